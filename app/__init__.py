@@ -1,0 +1,1 @@
+"""FeetSLAM: open collaborative indoor mapping built on FootSLAM."""

@@ -1,0 +1,60 @@
+"""The `feetslam` command line: one module per sub-command in this package.
+
+Each module `app/cli/<name>.py` defines `add_parser(subparsers)` (which registers the command and
+sets `func` to the function that runs it) and is listed in COMMANDS. A command returns its exit code;
+user errors (bad files, bad arguments) raise `UsageError` and exit with code 2 and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = [
+    "entropy",
+    "compare",
+    "simulate",
+    "run",
+    "align",
+    "turbo",
+    "imu",
+    "serve",
+    "worker",
+    "migrate",
+    "openapi",
+    "keys",
+]
+
+
+class UsageError(Exception):
+    """A problem with the user's input: printed as one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="feetslam", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"app.cli.{name}")
+        except ModuleNotFoundError as exc:  # a command whose module is not written yet
+            if exc.name != f"app.cli.{name}":
+                raise
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except UsageError as exc:
+        print(f"feetslam {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

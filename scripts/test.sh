@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Sets up everything the test suite needs on a fresh machine and runs it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ ! -x .venv/bin/python ]; then
+    python3 -m venv .venv
+fi
+.venv/bin/pip install -q -e '.[dev]'
+# Headless Chromium for the browser tests (Debian's package; playwright drives it).
+if ! command -v chromium >/dev/null 2>&1; then
+    (apt-get update -q && apt-get install -y -q chromium) >/dev/null 2>&1 \
+        || echo "warning: could not install chromium; browser tests will be skipped"
+fi
+# A fresh PostgreSQL database for the PostgreSQL half of the API tests.
+if command -v psql >/dev/null 2>&1 && psql -h 127.0.0.1 -U postgres -d test -c 'select 1' >/dev/null 2>&1; then
+    psql -h 127.0.0.1 -U postgres -d test -q -c 'DROP DATABASE IF EXISTS feetslam_test' \
+        -c 'CREATE DATABASE feetslam_test' >/dev/null
+    export FEETSLAM_TEST_POSTGRES_URL="${FEETSLAM_TEST_POSTGRES_URL:-postgresql+psycopg://postgres@127.0.0.1:5432/feetslam_test}"
+fi
+.venv/bin/ruff check .
+exec .venv/bin/python -m pytest -q "$@"
