@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from app.engine import hexgrid
 from app.engine.hexgrid import DEFAULT_HEX_RADIUS_M, NEIGHBOUR_OFFSETS
@@ -150,9 +149,11 @@ class TransitionMap:
     ) -> TransitionMap:
         """Rigid transform (rotate about ``pivot_m``, then translate), re-discretised onto the grid.
 
-        Each counted edge crossing is the segment between the two hexagon centres it joins; that
-        segment is transformed and its crossings on the grid receive the count. Hexagons of the
-        map stay in the result (transformed centres) so that visited-but-uncrossed cells survive.
+        Each counted edge is represented by its midpoint; the moved midpoint gives its count to the
+        nearest grid edge, so the total count is preserved exactly, rotations by multiples of 60 deg
+        about a hexagon centre and lattice translations are exact permutations, and the map stays
+        symmetric. The map's hexagons stay in the result (moved centres), so visited-but-uncrossed
+        cells survive.
         """
         return _transform(self, rotation_rad, tx_m, ty_m, pivot_m)
 
@@ -192,23 +193,6 @@ def sum_maps(maps: Sequence[TransitionMap]) -> TransitionMap:
 
 
 # -- rigid transform ------------------------------------------------------------------------------
-@njit(cache=True)
-def _transform_kernel(xs0, ys0, xs1, ys1, w, radius, buf_q, buf_r, buf_k, out_q, out_r, out_k, out_w):
-    m = 0
-    for i in range(xs0.shape[0]):
-        q0, r0 = hexgrid._point_to_hex_scalar(xs0[i], ys0[i], radius)
-        n, _, _ = hexgrid.crossings_kernel(
-            q0, r0, xs0[i], ys0[i], xs1[i], ys1[i], radius, buf_q, buf_r, buf_k
-        )
-        for j in range(n):
-            out_q[m] = buf_q[j]
-            out_r[m] = buf_r[j]
-            out_k[m] = buf_k[j]
-            out_w[m] = w[i]
-            m += 1
-    return m
-
-
 def _transform(tmap: TransitionMap, rotation_rad, tx_m, ty_m, pivot_m) -> TransitionMap:
     radius = tmap.hex_radius_m
     c, s = math.cos(rotation_rad), math.sin(rotation_rad)
@@ -217,24 +201,23 @@ def _transform(tmap: TransitionMap, rotation_rad, tx_m, ty_m, pivot_m) -> Transi
     def move(x, y):
         return c * (x - px) - s * (y - py) + px + tx_m, s * (x - px) + c * (y - py) + py + ty_m
 
-    # Each undirected edge once: directions 0, 1, 2 of every hexagon.
+    # Each undirected edge once (directions 0, 1, 2), represented by its midpoint.
     rows, ks = np.nonzero(tmap.counts[:, :3] > 0)
-    w = tmap.counts[rows, ks]
-    x0, y0 = hexgrid.hex_to_point(tmap.qr[rows, 0], tmap.qr[rows, 1], radius)
-    x1, y1 = hexgrid.hex_to_point(
-        tmap.qr[rows, 0] + NEIGHBOUR_OFFSETS[ks, 0], tmap.qr[rows, 1] + NEIGHBOUR_OFFSETS[ks, 1], radius
-    )
-    x0, y0 = move(x0, y0)
-    x1, y1 = move(x1, y1)
-    cap = 4 * len(rows) + 1
-    buf = np.empty((3, 16), np.int64)
-    out = np.empty((3, cap), np.int64)
-    out_w = np.empty(cap)
-    m = _transform_kernel(x0, y0, x1, y1, w, radius, buf[0], buf[1], buf[2], out[0], out[1], out[2], out_w)
-    moved = TransitionMap.from_crossings(out[0, :m], out[1, :m], out[2, :m], out_w[:m], radius, tmap.alpha)
-    cx, cy = move(*hexgrid.hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1], radius))
-    hq, hr = hexgrid.point_to_hex(cx, cy, radius)
+    cx, cy = hexgrid.hex_to_point(tmap.qr[rows, 0], tmap.qr[rows, 1], radius)
+    apothem = 0.5 * hexgrid.SQRT3 * radius
+    mx, my = move(cx + apothem * hexgrid.EDGE_NORMALS[ks, 0], cy + apothem * hexgrid.EDGE_NORMALS[ks, 1])
+    q, r, k = nearest_edge(mx, my, radius)
+    moved = TransitionMap.from_crossings(q, r, k, tmap.counts[rows, ks], radius, tmap.alpha)
+    hq, hr = hexgrid.point_to_hex(*move(*hexgrid.hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1], radius)), radius)
     return moved.with_hexes(np.stack([hq, hr], axis=1))
+
+
+def nearest_edge(x_m, y_m, hex_radius_m: float):
+    """The grid edge (q, r, k) nearest to each point: the containing hexagon's closest side."""
+    q, r = hexgrid.point_to_hex(x_m, y_m, hex_radius_m)
+    cx, cy = hexgrid.hex_to_point(q, r, hex_radius_m)
+    proj = np.stack([np.asarray(x_m) - cx, np.asarray(y_m) - cy], axis=-1) @ hexgrid.EDGE_NORMALS.T
+    return q, r, np.argmax(proj, axis=-1)
 
 
 # -- file format ----------------------------------------------------------------------------------
