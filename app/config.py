@@ -1,0 +1,44 @@
+"""Service settings, read from ``FEETSLAM_*`` environment variables (pydantic-settings).
+
+The defaults give the one-command local setup: a SQLite file under ``./var``, the API on
+127.0.0.1:8000, 50 MB uploads, 30 s job leases renewed every second.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DEFAULT_DATABASE_URL = "sqlite:///./var/feetslam.db"
+
+
+class Settings(BaseSettings):
+    """All knobs of the API and the workers; every duration is in seconds."""
+
+    model_config = SettingsConfigDict(env_prefix="FEETSLAM_", extra="ignore")
+
+    database_url: str = DEFAULT_DATABASE_URL
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    #: Largest accepted request body (walk or map upload), bytes; larger uploads get 413 unstored.
+    max_upload_bytes: int = Field(50 * 1024 * 1024, gt=0)
+    #: A running job's lease: a worker that stops renewing it for this long is presumed dead.
+    lease_s: float = Field(30.0, gt=0)
+    #: How often a worker renews its lease, writes progress and reads the cancel flag.
+    heartbeat_s: float = Field(1.0, gt=0)
+    #: How often an idle worker looks for a queued job.
+    poll_interval_s: float = Field(0.5, gt=0)
+    #: Claims of one job (first run plus retries after a crash or an unexpected error).
+    max_attempts: int = Field(3, ge=1)
+    #: SQLite busy timeout: how long a writer waits for the database lock.
+    sqlite_busy_timeout_s: float = Field(30.0, gt=0)
+    #: Responses of immutable maps' figures kept in memory per API process.
+    figures_cache_size: int = Field(4096, ge=0)
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process-wide settings (environment read once)."""
+    return Settings()

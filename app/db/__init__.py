@@ -1,0 +1,1 @@
+"""Persistence: SQLAlchemy 2 models, engine and session factory (SQLite by default, PostgreSQL-ready)."""
