@@ -94,6 +94,11 @@ def _require_rows(n_rows: int, what: str) -> None:
         raise EmptyMapError(f"the {what} of an empty map (no hexagons) is undefined")
 
 
+def _rowsum(a: np.ndarray) -> np.ndarray:
+    """Sum over the last axis as a matrix-vector product (much faster than ``sum(axis=-1)`` for 6)."""
+    return a @ np.ones(a.shape[-1])
+
+
 def _sorted_union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Union of two int64 key arrays; O(n) merge (timsort of two runs) when both are sorted."""
     if not (np.all(a[1:] > a[:-1]) and np.all(b[1:] > b[:-1])):
@@ -108,8 +113,8 @@ def _sorted_union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _row_entropy_weights_nats(u: np.ndarray) -> np.ndarray:
     """Per row, -sum_j u_j ln(u_j / u0): u0 times the row's step entropy (eq. 31 with its sum)."""
-    u0 = u.sum(axis=-1, keepdims=True)
-    return xlogy(u0[..., 0], u0[..., 0]) - xlogy(u, u).sum(axis=-1)
+    u0 = _rowsum(u)
+    return xlogy(u0, u0) - _rowsum(xlogy(u, u))
 
 
 # -- Dirichlet formulas -----------------------------------------------------------------------------
@@ -122,9 +127,9 @@ def dirichlet_entropy_nats(u) -> np.ndarray:
     u = np.asarray(u, np.float64)
     _check_positive(u, "u")
     k = u.shape[-1]
-    u0 = u.sum(axis=-1)
-    log_beta = gammaln(u).sum(axis=-1) - gammaln(u0)
-    return log_beta + (u0 - k) * digamma(u0) - ((u - 1.0) * digamma(u)).sum(axis=-1)
+    u0 = _rowsum(u)
+    per_edge = gammaln(u) - (u - 1.0) * digamma(u)
+    return _rowsum(per_edge) - gammaln(u0) + (u0 - k) * digamma(u0)
 
 
 def dirichlet_kl_nats(u, v) -> np.ndarray:
@@ -137,14 +142,11 @@ def dirichlet_kl_nats(u, v) -> np.ndarray:
     v = np.asarray(v, np.float64)
     _check_positive(u, "u")
     _check_positive(v, "v")
-    u0 = u.sum(axis=-1)
-    v0 = v.sum(axis=-1)
-    kl = (
-        gammaln(u0)
-        - gammaln(v0)
-        - (gammaln(u) - gammaln(v)).sum(axis=-1)
-        + ((u - v) * (digamma(u) - digamma(u0)[..., None])).sum(axis=-1)
-    )
+    u0 = _rowsum(u)
+    v0 = _rowsum(v)
+    # sum_j (u_j - v_j)(psi(u_j) - psi(u0)) = sum_j (u_j - v_j) psi(u_j) - (u0 - v0) psi(u0)
+    per_edge = gammaln(v) - gammaln(u) + (u - v) * digamma(u)
+    kl = gammaln(u0) - gammaln(v0) + _rowsum(per_edge) - (u0 - v0) * digamma(u0)
     # Rounding can leave -1e-16 where u == v; the divergence is non-negative.
     return np.maximum(kl, 0.0)
 
@@ -232,9 +234,9 @@ def relative_step_entropy_rate(p: TransitionMap, q: TransitionMap, units: str = 
     _, u, v = union_params(p, q)
     if len(u) == 0:
         return Entropy(0.0, units)
-    u0 = u.sum(axis=1, keepdims=True)
-    v0 = v.sum(axis=1, keepdims=True)
-    # sum_j u_ij log(p_ij / q_ij) = sum_j u_ij [log(u_ij / v_ij) + log(v_i / u_i)]
-    per_row = (u * np.log(u / v)).sum(axis=1) + u0[:, 0] * np.log(v0[:, 0] / u0[:, 0])
+    u0 = _rowsum(u)
+    v0 = _rowsum(v)
+    # sum_j u_ij log(p_ij / q_ij) = sum_j u_ij log(u_ij / v_ij) + u_i log(v_i / u_i)
+    per_row = _rowsum(u * np.log(u / v)) + u0 * np.log(v0 / u0)
     rate_nats = max(per_row.sum() / u0.sum(), 0.0)
     return Entropy(float(_from_nats(rate_nats, units)), units)
