@@ -1,0 +1,97 @@
+"""Resampling schemes and weight helpers for particle filters, as pure functions of the weights.
+
+Modelled on ``nchopin/particles``: every scheme takes normalised weights ``W`` (n,), the number ``m``
+of draws and a seeded ``numpy.random.Generator`` and returns ``m`` ancestor indices in increasing
+order, so the same generator state always gives the same ancestors. All schemes are unbiased
+(E[offspring of i] = m W_i); systematic resampling (the FootSLAM default) uses one uniform and has
+the lowest variance of the four, every particle getting floor(m W_i) or ceil(m W_i) offspring.
+Zero-weight particles are never drawn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _check_weights(W) -> np.ndarray:
+    W = np.asarray(W, np.float64)
+    if W.ndim != 1 or len(W) == 0:
+        raise ValueError("weights must be a non-empty 1-D array")
+    if not np.all(np.isfinite(W)) or np.any(W < 0) or not W.sum() > 0:
+        raise ValueError("weights must be finite, >= 0 and not all zero")
+    return W
+
+
+def exp_and_normalise(lw) -> np.ndarray:
+    """Normalised weights exp(lw) / sum exp(lw) from log-weights, stable against over/underflow."""
+    lw = np.asarray(lw, np.float64)
+    w = np.exp(lw - lw.max())
+    return w / w.sum()
+
+
+def log_mean_exp(lw) -> float:
+    """log((1/n) sum exp(lw)): the log of the mean incremental likelihood (marginal likelihood factor)."""
+    lw = np.asarray(lw, np.float64)
+    top = lw.max()
+    return float(top + np.log(np.mean(np.exp(lw - top))))
+
+
+def ess(W) -> float:
+    """Effective sample size 1 / sum W_i^2 of normalised weights (between 1 and n)."""
+    W = np.asarray(W, np.float64)
+    return float(1.0 / np.dot(W, W))
+
+
+def inverse_cdf(su, W) -> np.ndarray:
+    """Indices A with cumsum(W)[A-1] <= su * sum(W) < cumsum(W)[A] for sorted uniforms ``su`` in [0, 1)."""
+    cs = np.cumsum(W)
+    idx = np.searchsorted(cs, np.asarray(su) * cs[-1], side="right")
+    # Guard against su * total rounding up onto the last cumulative value: the last drawable index.
+    return np.minimum(idx, np.flatnonzero(W)[-1]).astype(np.int64)
+
+
+def systematic(W, m: int, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling: one uniform U, points (U + i) / m, i = 0..m-1."""
+    W = _check_weights(W)
+    return inverse_cdf((rng.uniform() + np.arange(m)) / m, W)
+
+
+def stratified(W, m: int, rng: np.random.Generator) -> np.ndarray:
+    """Stratified resampling: one uniform per stratum [i/m, (i+1)/m)."""
+    W = _check_weights(W)
+    return inverse_cdf((rng.uniform(size=m) + np.arange(m)) / m, W)
+
+
+def multinomial(W, m: int, rng: np.random.Generator) -> np.ndarray:
+    """Multinomial resampling: m independent draws from W (sorted)."""
+    W = _check_weights(W)
+    return inverse_cdf(np.sort(rng.uniform(size=m)), W)
+
+
+def residual(W, m: int, rng: np.random.Generator) -> np.ndarray:
+    """Residual resampling: floor(m W_i) copies of each particle, the rest multinomially on the residuals."""
+    W = _check_weights(W)
+    W = W / W.sum()
+    counts = np.floor(m * W).astype(np.int64)
+    rest = m - int(counts.sum())
+    if rest > 0:
+        extra = multinomial(m * W - counts, rest, rng)
+        counts += np.bincount(extra, minlength=len(W))
+    return np.repeat(np.arange(len(W), dtype=np.int64), counts)
+
+
+SCHEMES = {
+    "systematic": systematic,
+    "stratified": stratified,
+    "multinomial": multinomial,
+    "residual": residual,
+}
+
+
+def resample(scheme: str, W, m: int, rng: np.random.Generator) -> np.ndarray:
+    """Ancestor indices by the named scheme (one of :data:`SCHEMES`)."""
+    try:
+        fn = SCHEMES[scheme]
+    except KeyError:
+        raise ValueError(f"unknown resampling scheme {scheme!r}; one of {', '.join(SCHEMES)}") from None
+    return fn(W, m, rng)
