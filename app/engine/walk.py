@@ -1,0 +1,580 @@
+"""Walk files: the per-step odometry that users upload (what a ZUPT-aided foot-mounted INS outputs).
+
+A walk is one row per step in the walker's own odometry frame, either as step displacements
+``dx_m,dy_m`` or as stride length and absolute heading ``length_m,heading_rad`` (heading measured
+counter-clockwise from +x of that frame), with optional ``t_s`` (time at the end of the step) and
+``dz_m`` (vertical displacement). The walk starts at (0, 0) with heading 0 unless a start pose is
+given; the start pose rotates and translates the whole walk (:meth:`Walk.positions_m`).
+
+File forms
+----------
+CSV: a header row naming the columns (any order, case-insensitive, whitespace and a UTF-8 BOM
+allowed), then one row per step; blank trailing lines are ignored. CSV carries steps only: a start
+pose is passed as function arguments. Line numbers in errors count the header as line 1.
+
+JSON::
+
+    {"format": "feetslam-walk", "version": 1,
+     "start": {"x_m": 0, "y_m": 0, "heading_rad": 0},          # optional, each key optional
+     "steps": [{"dx_m": 1.3, "dy_m": 0.1, "t_s": 1.0}, {"length_m": 1.3, "heading_rad": 0.2}, ...]}
+
+or a bare list of step objects. Each step uses one of the two forms (they may be mixed between
+steps); ``t_s`` / ``dz_m`` must be given for every step or for none. Errors name ``steps[i]``
+(0-based index).
+
+Limits: every value finite, lengths non-negative, horizontal step length and ``|dz_m|`` at most
+:data:`MAX_STEP_M`, ``t_s`` non-decreasing, at least one and at most :data:`MAX_STEPS` steps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_STEP_M = 3.0
+MAX_STEPS = 1_000_000
+FORMAT_NAME = "feetslam-walk"
+FORMAT_VERSION = 1
+
+#: Every column a walk file may have; a file uses exactly one of the two step forms.
+COLUMNS = ("t_s", "dx_m", "dy_m", "dz_m", "length_m", "heading_rad")
+_CARTESIAN = ("dx_m", "dy_m")
+_POLAR = ("length_m", "heading_rad")
+_OPTIONAL = ("t_s", "dz_m")
+_START_KEYS = ("x_m", "y_m", "heading_rad")
+_FORM_HINT = "a walk needs the columns dx_m,dy_m or length_m,heading_rad (optionally t_s, dz_m)"
+
+
+class WalkFormatError(ValueError):
+    """A walk that breaks the format or its limits; the message names the line (CSV) or step (JSON).
+
+    ``line`` is the 1-based CSV line (header = line 1) and ``step_index`` the 0-based step, when known.
+    """
+
+    def __init__(self, message: str, line: int | None = None, step_index: int | None = None):
+        super().__init__(message)
+        self.line = line
+        self.step_index = step_index
+
+
+# A locator turns a 0-based step index into (text for the message, CSV line or None).
+_Locator = Callable[[int], tuple[str, int | None]]
+
+
+def _step_locator(i: int) -> tuple[str, int | None]:
+    return f"step {i}", None
+
+
+def _json_locator(i: int) -> tuple[str, int | None]:
+    return f"steps[{i}]", None
+
+
+def _csv_locator(i: int) -> tuple[str, int | None]:
+    return f"line {i + 2}", i + 2
+
+
+def _fail(locate: _Locator, i: int, what: str, prefix: str = "") -> WalkFormatError:
+    where, line = locate(i)
+    return WalkFormatError(f"{prefix}{where}: {what}", line=line, step_index=i)
+
+
+def _first_true(mask: np.ndarray) -> int | None:
+    idx = np.flatnonzero(mask)
+    return int(idx[0]) if idx.size else None
+
+
+def _check_steps(
+    raw: dict[str, np.ndarray | None],
+    dx_m: np.ndarray,
+    dy_m: np.ndarray,
+    locate: _Locator,
+    prefix: str = "",
+) -> None:
+    """Check the limits of the module docstring on the columns as given (``raw``, by name) and the
+    resulting displacements; report the earliest offending step."""
+    n = dx_m.shape[0]
+    if n == 0:
+        raise WalkFormatError(f"{prefix}the walk has no steps; {_FORM_HINT}, one row per step")
+    if n > MAX_STEPS:
+        raise _fail(locate, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+    problems: list[tuple[int, str]] = []
+    for name, col in raw.items():
+        if col is None:
+            continue
+        i = _first_true(~np.isfinite(col))
+        if i is not None:
+            problems.append((i, f"{name} is {float(col[i])!r}; every value must be a finite number"))
+    with np.errstate(invalid="ignore", over="ignore"):
+        length = raw.get("length_m")
+        if length is not None:
+            i = _first_true(length < 0)
+            if i is not None:
+                problems.append((i, f"length_m is {float(length[i])!r}; stride lengths must not be negative"))
+        horizontal = np.hypot(dx_m, dy_m)
+        i = _first_true(horizontal > MAX_STEP_M)
+        if i is not None:
+            problems.append(
+                (
+                    i,
+                    f"step length {horizontal[i]:.3f} m exceeds the {MAX_STEP_M} m limit; fix the step",
+                )
+            )
+        dz_m = raw.get("dz_m")
+        if dz_m is not None:
+            i = _first_true(np.abs(dz_m) > MAX_STEP_M)
+            if i is not None:
+                problems.append((i, f"|dz_m| = {abs(dz_m[i]):.3f} m exceeds the {MAX_STEP_M} m limit"))
+        t_s = raw.get("t_s")
+        if t_s is not None and n > 1:
+            j = _first_true(t_s[1:] < t_s[:-1])
+            if j is not None:
+                problems.append(
+                    (
+                        j + 1,
+                        f"t_s {float(t_s[j + 1])!r} < previous {float(t_s[j])!r}; times must not decrease",
+                    )
+                )
+    if problems:
+        i, what = min(problems, key=lambda p: p[0])
+        raise _fail(locate, i, what, prefix)
+
+
+def _as_column(values) -> np.ndarray:
+    arr = np.array(values, dtype=np.float64).reshape(-1)
+    arr.setflags(write=False)
+    return arr
+
+
+def _polar_to_cartesian(length_m: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return length_m * np.cos(heading_rad), length_m * np.sin(heading_rad)
+
+
+@dataclass(frozen=True, eq=False)
+class Walk:
+    """One walker's steps (``dx_m``, ``dy_m`` per step, optional ``t_s``, ``dz_m``) and start pose.
+
+    Immutable value with read-only float64 arrays; the constructor enforces the module's limits and
+    raises :class:`WalkFormatError` naming the step index. Steps are in the walk's own frame; the
+    start pose places that frame: position = start + R(start_heading_rad) @ cumulative steps.
+    """
+
+    dx_m: np.ndarray
+    dy_m: np.ndarray
+    t_s: np.ndarray | None = None
+    dz_m: np.ndarray | None = None
+    start_x_m: float = 0.0
+    start_y_m: float = 0.0
+    start_heading_rad: float = 0.0
+
+    def __post_init__(self):
+        cols = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
+        n = None
+        for name, values in cols.items():
+            if values is None:
+                continue
+            arr = _as_column(values)
+            if n is None:
+                n = arr.shape[0]
+            elif arr.shape[0] != n:
+                raise WalkFormatError(f"{name} has {arr.shape[0]} values but dx_m has {n}")
+            object.__setattr__(self, name, arr)
+        for name in ("start_x_m", "start_y_m", "start_heading_rad"):
+            value = float(getattr(self, name))
+            if not math.isfinite(value):
+                raise WalkFormatError(f"start pose {name} is {value!r}; it must be a finite number")
+            object.__setattr__(self, name, value)
+        raw = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
+        _check_steps(raw, self.dx_m, self.dy_m, _step_locator)
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_polar(cls, length_m, heading_rad, t_s=None, dz_m=None, **start) -> Walk:
+        """Steps given as stride length and absolute heading in the walk frame."""
+        length_m = np.asarray(length_m, np.float64).reshape(-1)
+        heading_rad = np.asarray(heading_rad, np.float64).reshape(-1)
+        if length_m.shape != heading_rad.shape:
+            raise WalkFormatError(
+                f"length_m has {length_m.size} values but heading_rad has {heading_rad.size}"
+            )
+        with np.errstate(invalid="ignore"):
+            dx, dy = _polar_to_cartesian(length_m, heading_rad)
+        raw = {"length_m": length_m, "heading_rad": heading_rad}
+        _check_steps(raw, dx, dy, _step_locator)
+        return cls(dx, dy, t_s, dz_m, **start)
+
+    @classmethod
+    def from_positions(cls, xy_m, t_s=None) -> Walk:
+        """The walk whose dead-reckoned positions are ``xy_m`` (n+1, 2), started at xy_m[0], heading 0."""
+        xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
+        d = np.diff(xy, axis=0)
+        return cls(d[:, 0], d[:, 1], t_s, None, float(xy[0, 0]), float(xy[0, 1]), 0.0)
+
+    def with_start(self, x_m: float = 0.0, y_m: float = 0.0, heading_rad: float = 0.0) -> Walk:
+        """The same steps placed at another start pose."""
+        return Walk(self.dx_m, self.dy_m, self.t_s, self.dz_m, x_m, y_m, heading_rad)
+
+    # -- derived quantities ---------------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        return int(self.dx_m.shape[0])
+
+    @property
+    def length_m(self) -> float:
+        """Total horizontal distance walked (sum of the step lengths)."""
+        return float(self.step_lengths_m().sum())
+
+    def step_lengths_m(self) -> np.ndarray:
+        """Horizontal length of each step."""
+        return np.hypot(self.dx_m, self.dy_m)
+
+    def step_headings_rad(self) -> np.ndarray:
+        """Direction of each step in the frame of :meth:`positions_m` (walk-frame heading plus the
+        start heading), wrapped to [-pi, pi); a zero-length step has the start heading."""
+        return _wrap_rad(np.arctan2(self.dy_m, self.dx_m) + self.start_heading_rad)
+
+    def positions_m(self) -> np.ndarray:
+        """Dead-reckoned positions (n+1, 2) including the start: start + R(start heading) cumsum(steps)."""
+        c, s = math.cos(self.start_heading_rad), math.sin(self.start_heading_rad)
+        out = np.empty((self.n_steps + 1, 2))
+        out[0] = 0.0
+        np.cumsum(c * self.dx_m - s * self.dy_m, out=out[1:, 0])
+        np.cumsum(s * self.dx_m + c * self.dy_m, out=out[1:, 1])
+        out[:, 0] += self.start_x_m
+        out[:, 1] += self.start_y_m
+        return out
+
+    def equals(self, other: Walk) -> bool:
+        """Exact equality of steps, optional columns and start pose."""
+
+        def same(a, b):
+            return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+        return (
+            isinstance(other, Walk)
+            and same(self.dx_m, other.dx_m)
+            and same(self.dy_m, other.dy_m)
+            and same(self.t_s, other.t_s)
+            and same(self.dz_m, other.dz_m)
+            and (self.start_x_m, self.start_y_m, self.start_heading_rad)
+            == (other.start_x_m, other.start_y_m, other.start_heading_rad)
+        )
+
+
+def _wrap_rad(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+# -- parsing ------------------------------------------------------------------------------------------
+
+
+def parse_walk(
+    data: bytes | str,
+    filename: str | None = None,
+    fmt: str | None = None,
+    *,
+    start_x_m: float | None = None,
+    start_y_m: float | None = None,
+    start_heading_rad: float | None = None,
+) -> Walk:
+    """Parse a walk file (CSV or JSON, see the module docstring) into a :class:`Walk`.
+
+    ``fmt`` is ``"csv"``, ``"json"`` or None to detect JSON by its first character (``{`` or ``[``).
+    ``filename`` only prefixes error messages. Start-pose arguments that are not None override the
+    JSON ``start`` (CSV has none; its default is (0, 0, 0)). Raises :class:`WalkFormatError`.
+    """
+    prefix = f"{filename}: " if filename else ""
+    if isinstance(data, bytes | bytearray | memoryview):
+        try:
+            text = bytes(data).decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise WalkFormatError(
+                f"{prefix}not UTF-8 text (byte {exc.start}); save the walk as UTF-8 CSV or JSON"
+            ) from None
+    elif isinstance(data, str):
+        text = data[1:] if data.startswith("\ufeff") else data
+    else:
+        raise TypeError(f"walk data must be bytes or str, not {type(data).__name__}")
+    if fmt is None:
+        fmt = "json" if text.lstrip()[:1] in ("{", "[") else "csv"
+    if fmt == "csv":
+        dx, dy, t, dz, start = *_parse_csv(text, prefix), {}
+    elif fmt == "json":
+        dx, dy, t, dz, start = _parse_json(text, prefix)
+    else:
+        raise ValueError(f"unknown walk format {fmt!r}; use 'csv' or 'json'")
+    for key, value in (("x_m", start_x_m), ("y_m", start_y_m), ("heading_rad", start_heading_rad)):
+        if value is not None:
+            start[key] = float(value)
+    try:
+        return Walk(
+            dx,
+            dy,
+            t,
+            dz,
+            start.get("x_m", 0.0),
+            start.get("y_m", 0.0),
+            start.get("heading_rad", 0.0),
+        )
+    except WalkFormatError as exc:  # only the start pose can still fail here
+        raise WalkFormatError(f"{prefix}{exc}") from None
+
+
+def load_walk(path: str | os.PathLike, fmt: str | None = None, **start) -> Walk:
+    """Read and parse a walk file; errors are prefixed with the file name."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return parse_walk(data, filename=os.path.basename(os.fspath(path)), fmt=fmt, **start)
+
+
+def _parse_header(line: str, prefix: str) -> list[str]:
+    names = [c.strip().strip('"').strip().lower() for c in line.split(",")]
+    if not line.strip():
+        raise WalkFormatError(f"{prefix}line 1: expected a header row; {_FORM_HINT}", line=1)
+    seen = set()
+    for pos, name in enumerate(names, start=1):
+        if not name:
+            raise WalkFormatError(f"{prefix}line 1: column {pos} has no name; remove the extra comma", line=1)
+        if name not in COLUMNS:
+            raise WalkFormatError(
+                f"{prefix}line 1: unknown column {name!r}; allowed columns are {', '.join(COLUMNS)}", line=1
+            )
+        if name in seen:
+            raise WalkFormatError(f"{prefix}line 1: column {name!r} appears twice", line=1)
+        seen.add(name)
+    has_cart = any(c in seen for c in _CARTESIAN)
+    has_polar = any(c in seen for c in _POLAR)
+    if has_cart and has_polar:
+        raise WalkFormatError(
+            f"{prefix}line 1: give either dx_m,dy_m or length_m,heading_rad, not columns of both", line=1
+        )
+    for group in (_CARTESIAN, _POLAR):
+        if has_cart and group is _CARTESIAN or has_polar and group is _POLAR:
+            missing = [c for c in group if c not in seen]
+            if missing:
+                raise WalkFormatError(f"{prefix}line 1: missing column {missing[0]}; {_FORM_HINT}", line=1)
+    if not (has_cart or has_polar):
+        raise WalkFormatError(f"{prefix}line 1: no step columns; {_FORM_HINT}", line=1)
+    return names
+
+
+def _parse_csv(text: str, prefix: str):
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise WalkFormatError(f"{prefix}line 1: the file is empty; {_FORM_HINT}, one row per step", line=1)
+    names = _parse_header(lines[0], prefix)
+    body = lines[1:]
+    if not body:
+        raise WalkFormatError(
+            f"{prefix}line 1: no step rows after the header; a walk needs at least one step", line=1
+        )
+    if len(body) > MAX_STEPS:
+        raise _fail(_csv_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+    ncol = len(names)
+    rows = [line.split(",") for line in body]
+    for i, row in enumerate(rows):
+        if len(row) != ncol:
+            if not body[i].strip():
+                raise _fail(_csv_locator, i, "blank line between steps; remove it", prefix)
+            raise _fail(
+                _csv_locator, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix
+            )
+    try:
+        table = np.array(rows, dtype=np.float64).reshape(len(rows), ncol)
+    except ValueError:
+        table = _parse_rows_slowly(rows, names, prefix)
+    cols = {name: table[:, j] for j, name in enumerate(names)}
+    if "length_m" in cols:
+        with np.errstate(invalid="ignore"):
+            dx, dy = _polar_to_cartesian(cols["length_m"], cols["heading_rad"])
+    else:
+        dx, dy = cols["dx_m"], cols["dy_m"]
+    _check_steps(cols, dx, dy, _csv_locator, prefix)
+    return dx, dy, cols.get("t_s"), cols.get("dz_m")
+
+
+def _parse_rows_slowly(rows: list[list[str]], names: list[str], prefix: str) -> np.ndarray:
+    """Row-by-row conversion, used only to name the line and column of a value that is not a number."""
+    out = np.empty((len(rows), len(names)))
+    for i, row in enumerate(rows):
+        for j, value in enumerate(row):
+            try:
+                out[i, j] = float(value)
+            except ValueError:
+                if not value.strip():
+                    raise _fail(
+                        _csv_locator, i, f"{names[j]} is empty; every step needs a number", prefix
+                    ) from None
+                raise _fail(
+                    _csv_locator, i, f"{names[j]} value {value.strip()!r} is not a number", prefix
+                ) from None
+    return out
+
+
+def _json_number(value, where: str, key: str, prefix: str, step_index: int | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise WalkFormatError(
+            f"{prefix}{where}: {key} must be a number, not {json.dumps(value)}", step_index=step_index
+        )
+    try:
+        value = float(value)
+    except OverflowError:  # an integer literal too large for a float
+        value = math.inf
+    if not math.isfinite(value):
+        raise WalkFormatError(
+            f"{prefix}{where}: {key} is {value!r}; every value must be a finite number", step_index=step_index
+        )
+    return value
+
+
+def _parse_json(text: str, prefix: str):
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise WalkFormatError(
+            f"{prefix}invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", line=exc.lineno
+        ) from None
+    start: dict[str, float] = {}
+    if isinstance(doc, dict):
+        unknown = sorted(set(doc) - {"format", "version", "start", "steps"})
+        if unknown:
+            raise WalkFormatError(
+                f"{prefix}unknown key {unknown[0]!r}; a walk object has format, version, start and steps"
+            )
+        if doc.get("format", FORMAT_NAME) != FORMAT_NAME:
+            raise WalkFormatError(f"{prefix}format is {doc['format']!r}; expected {FORMAT_NAME!r}")
+        if doc.get("version", FORMAT_VERSION) != FORMAT_VERSION:
+            raise WalkFormatError(
+                f"{prefix}version {doc['version']!r} is not supported; expected {FORMAT_VERSION}"
+            )
+        if "start" in doc:
+            s = doc["start"]
+            if not isinstance(s, dict):
+                raise WalkFormatError(f"{prefix}start must be an object with x_m, y_m, heading_rad")
+            bad = sorted(set(s) - set(_START_KEYS))
+            if bad:
+                raise WalkFormatError(
+                    f"{prefix}start: unknown key {bad[0]!r}; allowed are x_m, y_m, heading_rad"
+                )
+            start = {k: _json_number(v, "start", k, prefix) for k, v in s.items()}
+        if "steps" not in doc:
+            raise WalkFormatError(f"{prefix}missing key 'steps': a list with one object per step")
+        steps = doc["steps"]
+    elif isinstance(doc, list):
+        steps = doc
+    else:
+        raise WalkFormatError(f"{prefix}a JSON walk must be an object with 'steps' or a list of steps")
+    if not isinstance(steps, list):
+        raise WalkFormatError(f"{prefix}steps must be a list with one object per step")
+    if not steps:
+        raise WalkFormatError(f"{prefix}steps is empty; a walk needs at least one step")
+    if len(steps) > MAX_STEPS:
+        raise _fail(_json_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+    n = len(steps)
+    dx, dy = np.empty(n), np.empty(n)
+    first = steps[0] if isinstance(steps[0], dict) else {}
+    optional = {k: (np.empty(n) if k in first else None) for k in _OPTIONAL}
+    for i, step in enumerate(steps):
+        where = f"steps[{i}]"
+        if not isinstance(step, dict):
+            raise WalkFormatError(
+                f'{prefix}{where}: each step must be an object such as {{"dx_m": 1.2, "dy_m": 0}}',
+                step_index=i,
+            )
+        unknown = sorted(set(step) - set(COLUMNS))
+        if unknown:
+            raise WalkFormatError(
+                f"{prefix}{where}: unknown key {unknown[0]!r}; allowed keys are {', '.join(COLUMNS)}",
+                step_index=i,
+            )
+        cart = [k in step for k in _CARTESIAN]
+        polar = [k in step for k in _POLAR]
+        if any(cart) and any(polar):
+            raise WalkFormatError(
+                f"{prefix}{where}: give either dx_m,dy_m or length_m,heading_rad, not both", step_index=i
+            )
+        if all(cart):
+            dx[i] = _json_number(step["dx_m"], where, "dx_m", prefix, i)
+            dy[i] = _json_number(step["dy_m"], where, "dy_m", prefix, i)
+        elif all(polar):
+            length = _json_number(step["length_m"], where, "length_m", prefix, i)
+            heading = _json_number(step["heading_rad"], where, "heading_rad", prefix, i)
+            if length < 0:
+                raise WalkFormatError(
+                    f"{prefix}{where}: length_m is {length!r}; stride lengths must not be negative",
+                    step_index=i,
+                )
+            dx[i], dy[i] = length * math.cos(heading), length * math.sin(heading)
+        else:
+            group = _CARTESIAN if any(cart) else _POLAR
+            missing = next((k for k in group if k not in step), group[0])
+            raise WalkFormatError(f"{prefix}{where}: missing {missing}; {_FORM_HINT}", step_index=i)
+        for key, arr in optional.items():
+            if (key in step) != (arr is not None):
+                said = "given in steps[0] but missing here" if arr is not None else "missing in steps[0]"
+                raise WalkFormatError(
+                    f"{prefix}{where}: {key} is {said}; give {key} for every step or for none",
+                    step_index=i,
+                )
+            if arr is not None:
+                arr[i] = _json_number(step[key], where, key, prefix, i)
+    raw = {"dx_m": dx, "dy_m": dy, "t_s": optional["t_s"], "dz_m": optional["dz_m"]}
+    _check_steps(raw, dx, dy, _json_locator, prefix)
+    return dx, dy, optional["t_s"], optional["dz_m"], start
+
+
+# -- writing ------------------------------------------------------------------------------------------
+
+
+def walk_to_csv(walk: Walk) -> str:
+    """CSV text with columns ``t_s,dx_m,dy_m,dz_m`` (optional ones only when present); exact round trip.
+
+    The start pose is not part of the CSV form (pass it to :func:`parse_walk` again).
+    """
+    cols = [("t_s", walk.t_s), ("dx_m", walk.dx_m), ("dy_m", walk.dy_m), ("dz_m", walk.dz_m)]
+    cols = [(name, c) for name, c in cols if c is not None]
+    header = ",".join(name for name, _ in cols)
+    # repr of a Python float is the shortest text that parses back to the same float
+    rows = zip(*(c.tolist() for _, c in cols), strict=True)
+    return header + "\n" + "\n".join(",".join(map(repr, row)) for row in rows) + "\n"
+
+
+def walk_to_json_dict(walk: Walk) -> dict:
+    """The JSON form (format, version, start, steps with dx_m, dy_m and optional t_s, dz_m)."""
+    cols = [(k, getattr(walk, k)) for k in ("dx_m", "dy_m", "t_s", "dz_m")]
+    cols = [(k, c.tolist()) for k, c in cols if c is not None]
+    keys = [k for k, _ in cols]
+    steps = [dict(zip(keys, values, strict=True)) for values in zip(*(c for _, c in cols), strict=True)]
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "start": {"x_m": walk.start_x_m, "y_m": walk.start_y_m, "heading_rad": walk.start_heading_rad},
+        "steps": steps,
+    }
+
+
+def write_walk_csv(walk: Walk, path: str | os.PathLike) -> None:
+    """Write :func:`walk_to_csv` to a file."""
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write(walk_to_csv(walk))
+
+
+def write_walk_json(walk: Walk, path: str | os.PathLike) -> None:
+    """Write :func:`walk_to_json_dict` to a file."""
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(walk_to_json_dict(walk), fh)
+        fh.write("\n")
+
+
+def write_walk(walk: Walk, path: str | os.PathLike) -> None:
+    """Write JSON if the path ends with ``.json``, CSV otherwise."""
+    if os.fspath(path).lower().endswith(".json"):
+        write_walk_json(walk, path)
+    else:
+        write_walk_csv(walk, path)
