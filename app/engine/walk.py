@@ -377,18 +377,13 @@ def _parse_csv(text: str, prefix: str):
     if len(body) > MAX_STEPS:
         raise _fail(_csv_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
     ncol = len(names)
-    rows = [line.split(",") for line in body]
-    for i, row in enumerate(rows):
-        if len(row) != ncol:
-            if not body[i].strip():
-                raise _fail(_csv_locator, i, "blank line between steps; remove it", prefix)
-            raise _fail(
-                _csv_locator, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix
-            )
-    try:
-        table = np.array(rows, dtype=np.float64).reshape(len(rows), ncol)
+    try:  # fast C parser; any irregularity is located by the row-by-row pass below
+        table = np.loadtxt(body, delimiter=",", ndmin=2, comments=None, dtype=np.float64)
+        regular = table.shape == (len(body), ncol)
     except ValueError:
-        table = _parse_rows_slowly(rows, names, prefix)
+        regular = False
+    if not regular:
+        _raise_first_row_error(body, names, prefix)
     cols = {name: table[:, j] for j, name in enumerate(names)}
     if "length_m" in cols:
         with np.errstate(invalid="ignore"):
@@ -399,22 +394,26 @@ def _parse_csv(text: str, prefix: str):
     return dx, dy, cols.get("t_s"), cols.get("dz_m")
 
 
-def _parse_rows_slowly(rows: list[list[str]], names: list[str], prefix: str) -> np.ndarray:
-    """Row-by-row conversion, used only to name the line and column of a value that is not a number."""
-    out = np.empty((len(rows), len(names)))
-    for i, row in enumerate(rows):
-        for j, value in enumerate(row):
+def _raise_first_row_error(body: list[str], names: list[str], prefix: str) -> None:
+    """Find and report the first CSV row that is blank, has the wrong number of values or a non-number."""
+    ncol = len(names)
+    for i, line in enumerate(body):
+        row = line.split(",")
+        if len(row) != ncol:
+            if not line.strip():
+                raise _fail(_csv_locator, i, "blank line between steps; remove it", prefix)
+            raise _fail(
+                _csv_locator, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix
+            )
+        for name, value in zip(names, row, strict=True):
+            text = value.strip()
+            if not text:
+                raise _fail(_csv_locator, i, f"{name} is empty; every step needs a number", prefix)
             try:
-                out[i, j] = float(value)
+                float(text.replace("_", "!"))  # like the C parser: no digit separators
             except ValueError:
-                if not value.strip():
-                    raise _fail(
-                        _csv_locator, i, f"{names[j]} is empty; every step needs a number", prefix
-                    ) from None
-                raise _fail(
-                    _csv_locator, i, f"{names[j]} value {value.strip()!r} is not a number", prefix
-                ) from None
-    return out
+                raise _fail(_csv_locator, i, f"{name} value {text!r} is not a number", prefix) from None
+    raise WalkFormatError(f"{prefix}the step rows could not be read as numbers")
 
 
 def _json_number(value, where: str, key: str, prefix: str, step_index: int | None = None) -> float:
