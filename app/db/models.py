@@ -1,4 +1,4 @@
-"""Tables: sites, walks (steps stored as CSV text), maps (file stored as JSON text), jobs (the queue)
+"""Tables: sites, walks (stored as walk JSON text), maps (file stored as JSON text), jobs (the queue)
 and job artifacts (paths, entropy series). Everything lives in the database so one transaction covers it.
 """
 
@@ -39,7 +39,7 @@ class Site(Base):
 
 
 class Walk(Base):
-    """One uploaded walk: its steps in the canonical walk CSV, with step count and length."""
+    """One uploaded walk: the walk in its JSON form (start pose and steps), step count and length."""
 
     __tablename__ = "walks"
 
@@ -49,7 +49,7 @@ class Walk(Base):
     filename: Mapped[str] = mapped_column(String(255), default="")
     n_steps: Mapped[int] = mapped_column(Integer)
     length_m: Mapped[float] = mapped_column(Float)
-    steps_csv: Mapped[str] = mapped_column(Text)
+    walk_json: Mapped[str] = mapped_column(Text)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 

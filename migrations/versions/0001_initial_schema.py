@@ -71,7 +71,7 @@ def upgrade() -> None:
         sa.Column("filename", sa.String(length=255), nullable=False),
         sa.Column("n_steps", sa.Integer(), nullable=False),
         sa.Column("length_m", sa.Float(), nullable=False),
-        sa.Column("steps_csv", sa.Text(), nullable=False),
+        sa.Column("walk_json", sa.Text(), nullable=False),
         sa.Column("created_at", sa.DateTime(), nullable=False),
         sa.ForeignKeyConstraint(
             ["site_id"], ["sites.id"], name=op.f("fk_walks_site_id_sites"), ondelete="CASCADE"

@@ -1,0 +1,1 @@
+"""The HTTP layer: routers under /v1, pydantic schemas, problem+json errors and the upload size limit."""

@@ -1,0 +1,65 @@
+"""/v1/jobs: post a job (202), follow it, cancel it, fetch its non-map outputs."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Query, Response
+
+from app.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, problems
+from app.api.schemas import JobOut, JobPage, JobRequest, JobStatus
+from app.jobs import REGISTRY
+from app.services import jobs as service
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+KINDS = ", ".join(sorted(REGISTRY))
+
+
+@router.post(
+    "",
+    status_code=202,
+    operation_id="createJob",
+    responses=problems(404, 422),
+    description=f"Queue a job; kinds available: {KINDS}. Answers 202 with the job to poll.",
+)
+def create_job(
+    body: Annotated[JobRequest, Body()], session: SessionDep, settings: SettingsDep, response: Response
+) -> JobOut:
+    job = service.create_job(session, body, settings.max_attempts)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return JobOut.model_validate(job)
+
+
+@router.get("", operation_id="listJobs", responses=problems(422))
+def list_jobs(
+    session: SessionDep,
+    limit: Limit = 50,
+    offset: Offset = 0,
+    status: Annotated[JobStatus | None, Query(description="only jobs in this state")] = None,
+    kind: Annotated[str | None, Query(max_length=40)] = None,
+) -> JobPage:
+    items, total = service.list_jobs(session, limit, offset, status, kind)
+    return JobPage(items=[JobOut.model_validate(j) for j in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{job_id}", operation_id="getJob", responses=problems(404, 422))
+def get_job(session: SessionDep, job_id: int = IdPath) -> JobOut:
+    return JobOut.model_validate(service.get_job(session, job_id))
+
+
+@router.post("/{job_id}/cancel", operation_id="cancelJob", responses=problems(404, 409, 422))
+def cancel_job(session: SessionDep, job_id: int = IdPath) -> JobOut:
+    """Cancel a queued job now, or ask the worker running it to stop at its next step (409 if finished)."""
+    return JobOut.model_validate(service.cancel_job(session, job_id))
+
+
+@router.get("/{job_id}/path", operation_id="getJobPath", responses=problems(404, 409, 422))
+def get_job_path(session: SessionDep, job_id: int = IdPath) -> dict[str, Any]:
+    """The best particle's path of a finished FootSLAM job."""
+    return {"job_id": job_id, **service.get_artifact(session, job_id, "path")}
+
+
+@router.get("/{job_id}/entropy-series", operation_id="getJobEntropySeries", responses=problems(404, 409, 422))
+def get_job_entropy_series(session: SessionDep, job_id: int = IdPath) -> dict[str, Any]:
+    """The map entropy series recorded while a FootSLAM job ran."""
+    return {"job_id": job_id, **service.get_artifact(session, job_id, "entropy_series")}

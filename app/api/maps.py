@@ -1,0 +1,185 @@
+"""/v1/maps: upload (JSON body or multipart file), metadata, file, entropy figures, comparisons.
+
+Maps never change, so the entropy figures of one map are served from an in-process cache of encoded
+responses (the hot path measured by bench/api_bench.py).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, MapCacheDep, Offset, SessionDep, problems
+from app.api.schemas import (
+    CommonEntropy,
+    CommonEntropyRequest,
+    HexEntropies,
+    MapComparison,
+    MapEntropy,
+    MapFile,
+    MapOut,
+    MapPage,
+    Units,
+)
+from app.services import maps as service
+from app.services.errors import InvalidInputError
+
+router = APIRouter(prefix="/v1/maps", tags=["maps"])
+UnitsQuery = Annotated[Units, Query(description="bits (default) or nats")]
+
+_UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/MapFile"}},
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["file"],
+                    "properties": {
+                        "file": {"type": "string", "format": "binary", "description": "feetslam-hexmap file"},
+                        "site_id": {"type": "integer", "minimum": 1, "maximum": MAX_ID},
+                        "name": {"type": "string", "maxLength": 200},
+                    },
+                }
+            },
+        },
+    }
+}
+
+
+def _form_int(value, field: str) -> int | None:
+    if value is None or value == "":
+        return None
+    try:
+        number = int(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{field} must be an integer id, got {value!r}", field=field) from None
+    if not 1 <= number <= MAX_ID:
+        raise InvalidInputError(f"{field} must be between 1 and {MAX_ID}", field=field)
+    return number
+
+
+@router.post(
+    "",
+    status_code=201,
+    operation_id="uploadMap",
+    responses=problems(404, 413, 415, 422),
+    openapi_extra=_UPLOAD_BODY,
+)
+async def upload_map(
+    request: Request,
+    session: SessionDep,
+    site_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="site (JSON body form)")] = None,
+    name: Annotated[str, Query(max_length=200, description="name (JSON body form)")] = "",
+) -> MapOut:
+    """Store a finished map: the map file as the JSON body, or as multipart field ``file``."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "application/json" or ctype.endswith("+json"):
+        data = await request.body()
+    elif ctype == "multipart/form-data":
+        async with request.form(max_files=1, max_fields=10) as form:
+            upload = form.get("file")
+            if not isinstance(upload, UploadFile):
+                raise InvalidInputError("multipart upload needs the map file in field 'file'", field="file")
+            data = await upload.read()
+            site_id = _form_int(form.get("site_id"), "site_id") if "site_id" in form else site_id
+            name = str(form.get("name") or name)[:200]
+    else:
+        raise HTTPException(
+            415, f"send the map file as application/json or multipart/form-data, not {ctype or 'nothing'!r}"
+        )
+    row = await run_in_threadpool(service.upload_map, session, data, site_id, name)
+    return MapOut.of(row)
+
+
+@router.get("", operation_id="listMaps", responses=problems(422))
+def list_maps(
+    session: SessionDep,
+    limit: Limit = 50,
+    offset: Offset = 0,
+    site_id: int | None = IdQuery,
+    job_id: int | None = IdQuery,
+) -> MapPage:
+    items, total = service.list_maps(session, limit, offset, site_id, job_id)
+    return MapPage(items=[MapOut.of(m) for m in items], total=total, limit=limit, offset=offset)
+
+
+@router.post("/entropy", operation_id="commonMapEntropy", responses=problems(404, 422))
+def common_entropy(body: CommonEntropyRequest, session: SessionDep, cache: MapCacheDep) -> CommonEntropy:
+    """Each map's map entropy and step entropy rate over the maps' common hexagon set (5.1.2)."""
+    return CommonEntropy.model_validate(service.common_entropies(session, body.map_ids, body.units, cache))
+
+
+@router.get("/{map_id}", operation_id="getMap", responses=problems(404, 422))
+def get_map(session: SessionDep, map_id: int = IdPath) -> MapOut:
+    return MapOut.of(service.get_map(session, map_id))
+
+
+@router.get(
+    "/{map_id}/file",
+    operation_id="getMapFile",
+    responses={200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/MapFile"}}}}}
+    | problems(404, 422),
+    response_class=Response,
+)
+def get_map_file(session: SessionDep, map_id: int = IdPath) -> Response:
+    """The feetslam-hexmap file of the map, exactly as stored."""
+    row = service.get_map(session, map_id)
+    return Response(
+        row.map_file,
+        media_type="application/json",
+        headers={"Content-Disposition": f'attachment; filename="map-{map_id}.json"'},
+    )
+
+
+def _entropy_bytes(request: Request, map_id: int, units: str) -> bytes:
+    with request.app.state.session_factory() as session:
+        figures = service.map_entropy_figures(session, map_id, units)
+    return json.dumps(figures, separators=(",", ":")).encode()
+
+
+@router.get(
+    "/{map_id}/entropy", operation_id="getMapEntropy", response_model=MapEntropy, responses=problems(404, 422)
+)
+async def get_map_entropy(request: Request, map_id: int = IdPath, units: UnitsQuery = "bits") -> Response:
+    """Map entropy (eq. 26) and step entropy rate (eq. 32) of the map, in ``units``."""
+    cache = request.app.state.map_cache
+    key = ("entropy", map_id, units)
+    body = cache.get(key)
+    if body is None:
+        body = await run_in_threadpool(_entropy_bytes, request, map_id, units)
+        cache.put(key, body)
+    return Response(body, media_type="application/json")
+
+
+@router.get("/{map_id}/hex-entropies", operation_id="getMapHexEntropies", responses=problems(404, 422))
+def get_hex_entropies(
+    session: SessionDep, cache: MapCacheDep, map_id: int = IdPath, units: UnitsQuery = "bits"
+) -> HexEntropies:
+    """Every hexagon's map entropy (eq. 28) and step entropy (eq. 31)."""
+    return HexEntropies.model_validate(service.hex_entropies(session, map_id, units, cache))
+
+
+@router.get("/{map_id}/compare/{other_id}", operation_id="compareMaps", responses=problems(404, 422))
+def compare_maps(
+    session: SessionDep,
+    cache: MapCacheDep,
+    map_id: int = IdPath,
+    other_id: int = IdPath,
+    units: UnitsQuery = "bits",
+) -> MapComparison:
+    """Relative map entropy (eq. 35/37) and relative step entropy rate (eq. 40) of map || other."""
+    key = ("compare", map_id, other_id, units)
+    out = cache.get(key)
+    if out is None:
+        out = service.compare_maps(session, map_id, other_id, units, cache)
+        cache.put(key, out)
+    return MapComparison.model_validate(out)
+
+
+__all__ = ["router", "MapFile"]

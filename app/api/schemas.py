@@ -1,0 +1,210 @@
+"""Pydantic schemas of the API (request and response bodies); job request bodies come from the kinds."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.jobs import REGISTRY
+
+Units = Literal["bits", "nats"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    database: Literal["ok"]
+
+
+# -- sites --------------------------------------------------------------------------------------------
+class SiteCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=200, pattern=r"\S")
+    description: str = Field("", max_length=10_000)
+
+
+class SiteOut(_Out):
+    id: int
+    name: str
+    description: str
+    created_at: dt.datetime
+
+
+class Page(BaseModel):
+    total: int
+    limit: int
+    offset: int
+
+
+class SitePage(Page):
+    items: list[SiteOut]
+
+
+# -- walks --------------------------------------------------------------------------------------------
+class WalkOut(_Out):
+    id: int
+    site_id: int
+    name: str
+    filename: str
+    n_steps: int = Field(description="number of steps in the walk")
+    length_m: float = Field(description="total horizontal distance walked, metres")
+    created_at: dt.datetime
+
+
+class WalkPage(Page):
+    items: list[WalkOut]
+
+
+class StartPose(BaseModel):
+    x_m: float
+    y_m: float
+    heading_rad: float
+
+
+class Step(BaseModel):
+    dx_m: float
+    dy_m: float
+    t_s: float | None = None
+    dz_m: float | None = None
+
+
+class WalkSteps(Page):
+    walk_id: int
+    start: StartPose
+    steps: list[Step]
+
+
+# -- maps ---------------------------------------------------------------------------------------------
+class MapHex(BaseModel):
+    q: int
+    r: int
+    counts: list[float] = Field(min_length=6, max_length=6)
+
+
+class MapFile(BaseModel):
+    """The feetslam-hexmap v1 map file (see app/engine/transition_map.py)."""
+
+    format: Literal["feetslam-hexmap"]
+    version: Literal[1]
+    hex_radius_m: float = Field(gt=0)
+    alpha: float = Field(gt=0)
+    hexes: list[MapHex]
+
+
+class MapOut(BaseModel):
+    id: int
+    site_id: int | None
+    name: str
+    origin: Literal["uploaded", "job"] = Field(description="uploaded by a client, or made by job `job_id`")
+    job_id: int | None
+    role: str = Field(description="which output of its job the map is (accumulated, best, ...)")
+    hexes: int
+    hex_radius_m: float
+    alpha: float
+    created_at: dt.datetime
+
+    @classmethod
+    def of(cls, row) -> MapOut:
+        return cls(
+            id=row.id,
+            site_id=row.site_id,
+            name=row.name,
+            origin=row.origin,
+            job_id=row.job_id,
+            role=row.role,
+            hexes=row.n_hexes,
+            hex_radius_m=row.hex_radius_m,
+            alpha=row.alpha,
+            created_at=row.created_at,
+        )
+
+
+class MapPage(Page):
+    items: list[MapOut]
+
+
+class MapEntropy(BaseModel):
+    map_id: int
+    hexes: int
+    map_entropy: float = Field(description="eq. 26: mean Dirichlet entropy of the hexagons")
+    step_entropy_rate: float = Field(description="eq. 32")
+    units: Units
+
+
+class HexEntropy(BaseModel):
+    q: int
+    r: int
+    map_entropy: float = Field(description="eq. 28: entropy of Dir(C_i + alpha)")
+    step_entropy: float = Field(description="eq. 31 (with its sum): entropy of the six edge probabilities")
+
+
+class HexEntropies(BaseModel):
+    map_id: int
+    units: Units
+    hexes: list[HexEntropy]
+
+
+class CommonEntropyRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    map_ids: list[int] = Field(min_length=1, max_length=100)
+    units: Units = "bits"
+
+
+class CommonEntropyItem(BaseModel):
+    map_id: int
+    map_entropy: float
+    step_entropy_rate: float
+
+
+class CommonEntropy(BaseModel):
+    units: Units
+    hexes: int = Field(description="size of the common (union) hexagon set, paper 5.1.2")
+    maps: list[CommonEntropyItem]
+
+
+class MapComparison(BaseModel):
+    map_id: int
+    other_id: int
+    hexes: int = Field(description="size of the union of both maps' hexagons")
+    relative_map_entropy: float = Field(description="eq. 35 with the corrected eq. 37")
+    relative_step_entropy_rate: float = Field(description="eq. 40")
+    units: Units
+
+
+# -- jobs ---------------------------------------------------------------------------------------------
+_requests = tuple(kind.request_model for kind in REGISTRY.values())
+if len(_requests) == 1:
+    JobRequest = _requests[0]
+else:
+    JobRequest = Annotated[Union[_requests], Field(discriminator="kind")]  # noqa: UP007
+
+
+class JobOut(_Out):
+    id: int
+    kind: str
+    status: JobStatus
+    progress: float = Field(ge=0, le=1)
+    message: str
+    site_id: int | None
+    inputs: dict[str, Any]
+    params: dict[str, Any]
+    result: dict[str, Any] | None = Field(description="ids of the maps made, transforms, figures")
+    error: str | None
+    attempts: int
+    max_attempts: int
+    cancel_requested: bool
+    created_at: dt.datetime
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+
+
+class JobPage(Page):
+    items: list[JobOut]

@@ -1,0 +1,27 @@
+"""/v1/sites: buildings or venues."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.api.deps import IdPath, Limit, Offset, SessionDep, problems
+from app.api.schemas import SiteCreate, SiteOut, SitePage
+from app.services import sites as service
+
+router = APIRouter(prefix="/v1/sites", tags=["sites"])
+
+
+@router.post("", status_code=201, operation_id="createSite", responses=problems(409, 422))
+def create_site(body: SiteCreate, session: SessionDep) -> SiteOut:
+    return SiteOut.model_validate(service.create_site(session, body.name, body.description))
+
+
+@router.get("", operation_id="listSites", responses=problems(422))
+def list_sites(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -> SitePage:
+    items, total = service.list_sites(session, limit, offset)
+    return SitePage(items=[SiteOut.model_validate(s) for s in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{site_id}", operation_id="getSite", responses=problems(404, 422))
+def get_site(session: SessionDep, site_id: int = IdPath) -> SiteOut:
+    return SiteOut.model_validate(service.get_site(session, site_id))

@@ -1,0 +1,76 @@
+"""What a job kind is: its request schema, the check done when it is posted, and the worker's handler.
+
+A handler ``handler(session_factory, job, report_progress, is_cancelled)`` reads its inputs with its own
+short sessions, runs the engine (calling ``report_progress(fraction, message)`` as it goes and checking
+``is_cancelled()`` between steps, raising :class:`JobInterrupted` when it is true) and returns a
+*writer*: ``write(session) -> result dict`` that stages its outputs (maps, artifacts) in the session
+the worker uses to mark the job succeeded, so results and status commit together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from pydantic import BaseModel, Field, ValidationError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.services.errors import InvalidInputError
+
+ReportProgress = Callable[[float, str], None]
+IsCancelled = Callable[[], bool]
+Writer = Callable[[Session], dict]
+
+
+class JobInterrupted(Exception):
+    """Raised by a handler that saw ``is_cancelled()``: cancelled, lease lost or worker stopping."""
+
+
+class JobFailed(Exception):
+    """A failure that retrying cannot fix (bad input found by the engine): fails the job at once."""
+
+
+@dataclass(frozen=True)
+class JobSnapshot:
+    """The claimed job as the handler sees it (a plain value, not bound to any session)."""
+
+    id: int
+    kind: str
+    site_id: int | None
+    inputs: dict[str, Any]
+    params: dict[str, Any]
+    attempts: int
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A posted job after its references and params were checked: what goes into the jobs row."""
+
+    site_id: int | None
+    inputs: dict[str, Any]
+    params: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class JobKind:
+    """One kind: ``request_model`` (pydantic, ``kind: Literal[name]``), ``prepare`` and ``handler``."""
+
+    name: str
+    request_model: type[BaseModel]
+    prepare: Callable[[Session, Any], Prepared]
+    handler: Callable[[sessionmaker, JobSnapshot, ReportProgress, IsCancelled], Writer]
+
+
+def validate_params(model: type[BaseModel], params: dict) -> BaseModel:
+    """Validate a kind's ``params`` with its pydantic model; a problem becomes a 422 naming the field."""
+    try:
+        return model.model_validate(params)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in ("params", *err["loc"]))
+        raise InvalidInputError(f"{loc}: {err['msg']}", field=loc) from None
+
+
+#: A database id as accepted in request bodies (fits a 32-bit INTEGER on every dialect).
+DbId = Annotated[int, Field(ge=1, le=2**31 - 1)]

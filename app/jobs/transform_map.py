@@ -1,0 +1,72 @@
+"""Job kind ``transform_map``: a stored map moved by a rigid transform and re-discretised (paper 5.1.1)."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from sqlalchemy.orm import Session
+
+from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, Prepared, validate_params
+from app.services import maps as map_service
+
+
+class TransformParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    rotation_rad: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi)
+    tx_m: float = Field(0.0, ge=-1e6, le=1e6)
+    ty_m: float = Field(0.0, ge=-1e6, le=1e6)
+    pivot_m: tuple[float, float] = (0.0, 0.0)
+
+    @field_validator("pivot_m")
+    @classmethod
+    def _finite_pivot(cls, v):
+        if not all(math.isfinite(c) and abs(c) <= 1e6 for c in v):
+            raise ValueError("pivot_m must be two finite numbers within 1e6 m")
+        return v
+
+
+class TransformMapRequest(BaseModel):
+    """Move map ``map_id`` by a rotation about ``pivot_m`` then a translation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["transform_map"]
+    map_id: DbId
+    params: dict = Field(default_factory=dict)
+
+
+def prepare(session: Session, req: TransformMapRequest) -> Prepared:
+    src = map_service.get_map(session, req.map_id, field="map_id")
+    params = validate_params(TransformParams, req.params)
+    return Prepared(site_id=src.site_id, inputs={"map_id": req.map_id}, params=params.model_dump())
+
+
+def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
+    p = TransformParams.model_validate(job.params)
+    with session_factory() as session:
+        tmap = map_service.load_map(session, job.inputs["map_id"])
+    report_progress(0.1, f"transforming {tmap.n_hexes} hexagons")
+    moved = tmap.transformed(p.rotation_rad, p.tx_m, p.ty_m, p.pivot_m)
+    if is_cancelled():
+        raise JobInterrupted()
+    report_progress(0.9, "storing the transformed map")
+
+    def write(session: Session) -> dict:
+        row = map_service.add_map(
+            session,
+            moved,
+            site_id=job.site_id,
+            name=f"map {job.inputs['map_id']} transformed",
+            origin="job",
+            job_id=job.id,
+            role="transformed",
+        )
+        return {"maps": {"transformed": row.id}, "hexes": row.n_hexes, "figures": row.figures}
+
+    return write
+
+
+KIND = JobKind("transform_map", TransformMapRequest, prepare, handler)

@@ -1,0 +1,72 @@
+"""The FastAPI application: routers under /v1, problem+json errors, upload limit, stable OpenAPI.
+
+``create_app()`` is the factory (uvicorn ``--factory app.main:create_app``); it does not migrate the
+database, ``feetslam migrate`` / ``feetslam serve`` do. Browser pages (app/web, a later issue) plug in
+through :data:`EXTRA_ROUTERS`.
+"""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.api import health, jobs, maps, problems, sites, walks
+from app.api.problems import Problem
+from app.api.schemas import MapFile
+from app.config import Settings, get_settings
+from app.db.session import make_engine, make_session_factory
+from app.services.maps import MapCache
+
+API_VERSION = "1.0.0"
+#: Routers added by later issues (e.g. app.web pages): module paths exposing ``router``.
+EXTRA_ROUTERS: list[str] = []
+
+
+def create_app(
+    settings: Settings | None = None, session_factory: sessionmaker[Session] | None = None
+) -> FastAPI:
+    """Build the app for ``settings`` (default: from the environment) and its database."""
+    settings = settings or get_settings()
+    app = FastAPI(
+        title="feetslam",
+        version=API_VERSION,
+        description="FootSLAM maps of human motion, their map entropy metrics and Turbo FeetSLAM.",
+    )
+    if session_factory is None:
+        session_factory = make_session_factory(
+            make_engine(settings.database_url, settings.sqlite_busy_timeout_s)
+        )
+    app.state.settings = settings
+    app.state.session_factory = session_factory
+    app.state.map_cache = MapCache(settings.figures_cache_size)
+    problems.install(app)
+    for module in (health, sites, walks, maps, jobs):
+        app.include_router(module.router)
+    for path in EXTRA_ROUTERS:
+        app.include_router(__import__(path, fromlist=["router"]).router)
+    app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
+    app.openapi = lambda: openapi_document(app)
+    return app
+
+
+def openapi_document(app: FastAPI) -> dict:
+    """The OpenAPI document with problem+json for every error and the map file schema."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    for model in (Problem, MapFile):
+        js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        schemas.update(js.pop("$defs", {}))
+        schemas[model.__name__] = js
+    ref = {"$ref": "#/components/schemas/Problem"}
+    for path_item in doc.get("paths", {}).values():
+        for op in path_item.values():
+            for code, resp in op.get("responses", {}).items():
+                if code[0] in "45":
+                    resp["content"] = {"application/problem+json": {"schema": ref}}
+    for name in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(name, None)
+    app.openapi_schema = doc
+    return doc

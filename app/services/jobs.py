@@ -1,0 +1,90 @@
+"""Jobs as the API sees them: post (checked by the kind's ``prepare``), list, get, cancel, artifacts."""
+
+from __future__ import annotations
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session
+
+from app.db.base import utcnow
+from app.db.models import Job, JobArtifact
+from app.jobs import get_kind
+from app.services import queue
+from app.services.common import get_or_404, paginate
+from app.services.errors import ConflictError, InvalidInputError, NotFoundError
+
+
+def create_job(session: Session, request, max_attempts: int) -> Job:
+    """Check a job request with its kind's ``prepare`` and queue it; commits."""
+    kind = get_kind(request.kind)
+    if kind is None:  # the API's schema already restricts kinds; this guards direct callers
+        raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
+    prepared = kind.prepare(session, request)
+    job = queue.enqueue(
+        session,
+        kind.name,
+        site_id=prepared.site_id,
+        inputs=prepared.inputs,
+        params=prepared.params,
+        max_attempts=max_attempts,
+    )
+    session.commit()
+    return job
+
+
+def get_job(session: Session, job_id: int) -> Job:
+    return get_or_404(session, Job, job_id, "job")
+
+
+def list_jobs(
+    session: Session, limit: int, offset: int, status: str | None = None, kind: str | None = None
+) -> tuple[list[Job], int]:
+    stmt = select(Job).order_by(Job.id)
+    if status is not None:
+        stmt = stmt.where(Job.status == status)
+    if kind is not None:
+        stmt = stmt.where(Job.kind == kind)
+    return paginate(session, stmt, limit, offset)
+
+
+def cancel_job(session: Session, job_id: int) -> Job:
+    """Cancel a queued job at once, or flag a running one for its worker; 409 once it has finished."""
+    get_job(session, job_id)
+    now = utcnow()
+    n = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.status == "queued")
+        .values(status="cancelled", cancel_requested=True, message="cancelled", finished_at=now)
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    if n == 0:
+        n = session.execute(
+            update(Job)
+            .where(Job.id == job_id, Job.status == "running")
+            .values(cancel_requested=True, message="cancel requested")
+            .execution_options(synchronize_session=False)
+        ).rowcount
+    session.commit()
+    job = session.get(Job, job_id, populate_existing=True)
+    if n == 0:
+        raise ConflictError(
+            f"job {job_id} has already {job.status}; only queued or running jobs can be cancelled"
+        )
+    return job
+
+
+def get_artifact(session: Session, job_id: int, name: str):
+    """A job's stored output ``name`` (e.g. the best path): 409 while the job has not succeeded."""
+    job = get_job(session, job_id)
+    if job.status != "succeeded":
+        raise ConflictError(f"job {job_id} is {job.status}; its {name} exists once it has succeeded")
+    data = session.scalar(
+        select(JobArtifact.data).where(JobArtifact.job_id == job_id, JobArtifact.name == name)
+    )
+    if data is None:
+        raise NotFoundError(f"{name} of job", job_id)
+    return data
+
+
+def add_artifact(session: Session, job_id: int, name: str, data) -> None:
+    """Stage a job output (used by the handlers' writers, inside the success transaction)."""
+    session.add(JobArtifact(job_id=job_id, name=name, data=data))

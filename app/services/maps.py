@@ -1,0 +1,218 @@
+"""Maps: upload, metadata, the map file and the entropy figures of section 4 of the paper.
+
+Maps are immutable, so their map entropy (eq. 26) and step entropy rate (eq. 32) are computed once at
+insert (both units) and parsed maps are kept in a small per-process LRU cache (:class:`MapCache`).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.stats
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.db.models import Map
+from app.engine import entropy, transition_map
+from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
+from app.services.common import get_or_404, paginate
+from app.services.errors import InvalidInputError
+from app.services.sites import get_site
+
+UNITS = entropy.UNITS
+
+
+class MapCache:
+    """Thread-safe LRU of parsed maps and computed figures, keyed by map id (maps never change)."""
+
+    def __init__(self, size: int = 256):
+        self.size = size
+        self._items: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            value = self._items.get(key)
+            if value is not None:
+                self._items.move_to_end(key)
+            return value
+
+    def put(self, key, value) -> None:
+        if self.size <= 0:
+            return
+        with self._lock:
+            self._items[key] = value
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+
+
+def compute_figures(tmap: TransitionMap) -> dict | None:
+    """Map entropy (eq. 26) and step entropy rate (eq. 32) in bits and nats; None for an empty map."""
+    if tmap.n_hexes == 0:
+        return None
+    return {
+        units: {
+            "map_entropy": float(entropy.map_entropy(tmap, units)),
+            "step_entropy_rate": float(entropy.step_entropy_rate(tmap, units)),
+        }
+        for units in UNITS
+    }
+
+
+def parse_map(data: bytes | str) -> TransitionMap:
+    """Parse a feetslam-hexmap document; a format problem becomes a 422 naming the hexagon."""
+    try:
+        return transition_map.loads(data)
+    except MapFormatError as exc:
+        raise InvalidInputError(f"invalid map file: {exc}", field="file") from None
+
+
+def add_map(
+    session: Session,
+    tmap: TransitionMap,
+    *,
+    site_id: int | None = None,
+    name: str = "",
+    origin: str = "uploaded",
+    job_id: int | None = None,
+    role: str = "",
+) -> Map:
+    """Stage a map row (file text and figures) in ``session`` and flush it to get its id; no commit."""
+    row = Map(
+        site_id=site_id,
+        name=name,
+        origin=origin,
+        job_id=job_id,
+        role=role,
+        n_hexes=tmap.n_hexes,
+        hex_radius_m=tmap.hex_radius_m,
+        alpha=tmap.alpha,
+        map_file=transition_map.dumps(tmap),
+        figures=compute_figures(tmap),
+    )
+    session.add(row)
+    session.flush()
+    return row
+
+
+def upload_map(session: Session, data: bytes | str, site_id: int | None, name: str = "") -> Map:
+    """Validate and store an uploaded map file, then commit."""
+    if site_id is not None:
+        get_site(session, site_id, field="site_id")
+    tmap = parse_map(data)
+    row = add_map(session, tmap, site_id=site_id, name=name, origin="uploaded")
+    session.commit()
+    return row
+
+
+def get_map(session: Session, map_id: int, field: str | None = None) -> Map:
+    return get_or_404(session, Map, map_id, "map", field)
+
+
+def list_maps(
+    session: Session, limit: int, offset: int, site_id: int | None = None, job_id: int | None = None
+) -> tuple[list[Map], int]:
+    stmt = select(Map).order_by(Map.id)
+    if site_id is not None:
+        stmt = stmt.where(Map.site_id == site_id)
+    if job_id is not None:
+        stmt = stmt.where(Map.job_id == job_id)
+    return paginate(session, stmt, limit, offset)
+
+
+def load_map(session: Session, map_id: int, cache: MapCache | None = None, field: str | None = None):
+    """The parsed TransitionMap of a stored map (cached)."""
+    key = ("map", map_id)
+    tmap = cache.get(key) if cache is not None else None
+    if tmap is None:
+        tmap = transition_map.loads(get_map(session, map_id, field).map_file)
+        if cache is not None:
+            cache.put(key, tmap)
+    return tmap
+
+
+def _require_hexes(tmap: TransitionMap, map_id: int) -> None:
+    if tmap.n_hexes == 0:
+        raise InvalidInputError(f"map {map_id} has no hexagons; its entropy is undefined (eq. 26)")
+
+
+def map_entropy_figures(session: Session, map_id: int, units: str) -> dict:
+    """``{"hexes", "map_entropy", "step_entropy_rate", "units"}`` of one map, from the stored figures."""
+    row = get_map(session, map_id)
+    if row.figures is None:
+        raise InvalidInputError(f"map {map_id} has no hexagons; its entropy is undefined (eq. 26)")
+    fig = row.figures[units]
+    return {
+        "map_id": map_id,
+        "hexes": row.n_hexes,
+        "map_entropy": fig["map_entropy"],
+        "step_entropy_rate": fig["step_entropy_rate"],
+        "units": units,
+    }
+
+
+def hex_entropies(session: Session, map_id: int, units: str, cache: MapCache | None = None) -> dict:
+    """Per hexagon: its map entropy (eq. 28) and its step entropy (eq. 31 with the sum, erratum 4)."""
+    tmap = load_map(session, map_id, cache)
+    h_map = entropy.hex_entropies(tmap, units)
+    h_step = scipy.stats.entropy(tmap.u(), axis=1, base=2.0 if units == "bits" else None)
+    return {
+        "map_id": map_id,
+        "units": units,
+        "hexes": [
+            {"q": int(q), "r": int(r), "map_entropy": float(hm), "step_entropy": float(hs)}
+            for (q, r), hm, hs in zip(tmap.qr.tolist(), h_map, np.atleast_1d(h_step), strict=True)
+        ],
+    }
+
+
+def common_entropies(
+    session: Session, map_ids: Sequence[int], units: str, cache: MapCache | None = None
+) -> dict:
+    """Each map's entropies over the union of all the maps' hexagons, each padded (paper 5.1.2)."""
+    maps = [load_map(session, mid, cache, field="map_ids") for mid in map_ids]
+    try:
+        padded = transition_map.common_hexes(maps)
+    except MapMismatchError as exc:
+        raise InvalidInputError(str(exc), field="map_ids") from None
+    n = padded[0].n_hexes if padded else 0
+    if n == 0:
+        raise InvalidInputError("these maps have no hexagons; their entropy is undefined", field="map_ids")
+    return {
+        "units": units,
+        "hexes": n,
+        "maps": [
+            {
+                "map_id": mid,
+                "map_entropy": float(entropy.map_entropy(m, units)),
+                "step_entropy_rate": float(entropy.step_entropy_rate(m, units)),
+            }
+            for mid, m in zip(map_ids, padded, strict=True)
+        ],
+    }
+
+
+def compare_maps(
+    session: Session, map_id: int, other_id: int, units: str, cache: MapCache | None = None
+) -> dict:
+    """Relative map entropy (eqs. 35, 37 corrected) and relative step entropy rate (eq. 40) of p || q."""
+    p = load_map(session, map_id, cache)
+    q = load_map(session, other_id, cache)
+    try:
+        keys, _, _ = entropy.union_params(p, q)
+        rel_map = entropy.relative_map_entropy(p, q, units)
+        rel_step = entropy.relative_step_entropy_rate(p, q, units)
+    except MapMismatchError as exc:
+        raise InvalidInputError(str(exc), field="other_id") from None
+    return {
+        "map_id": map_id,
+        "other_id": other_id,
+        "hexes": int(len(keys)),
+        "relative_map_entropy": float(rel_map),
+        "relative_step_entropy_rate": float(rel_step),
+        "units": units,
+    }

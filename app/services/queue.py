@@ -1,0 +1,210 @@
+"""The durable job queue on the ``jobs`` table: enqueue, atomic claim with a lease, heartbeat, finish.
+
+Every state change of a claimed job is fenced by its ``lease_token``: a worker whose lease expired and
+was re-claimed by another cannot heartbeat or finish it any more, so a job finishes once with one result.
+The claim is the only dialect-specific statement (:func:`claim_next`).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import uuid
+from collections.abc import Callable
+
+from sqlalchemy import and_, or_, select, update
+from sqlalchemy.orm import Session
+
+from app.db.base import utcnow
+from app.db.models import Job
+
+TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
+
+
+def enqueue(
+    session: Session, kind: str, *, site_id: int | None, inputs: dict, params: dict, max_attempts: int
+) -> Job:
+    """Stage a queued job (the caller commits)."""
+    job = Job(
+        kind=kind,
+        status="queued",
+        site_id=site_id,
+        inputs=inputs,
+        params=params,
+        max_attempts=max_attempts,
+        progress=0.0,
+        message="queued",
+    )
+    session.add(job)
+    session.flush()
+    return job
+
+
+def fail_exhausted(session: Session, now: dt.datetime | None = None) -> int:
+    """Fail running jobs whose lease expired on their last allowed attempt; returns how many. Commits."""
+    now = now or utcnow()
+    expired = and_(Job.status == "running", Job.lease_expires_at < now)
+    n_cancelled = session.execute(
+        update(Job)
+        .where(expired, Job.cancel_requested.is_(True))
+        .values(status="cancelled", message="cancelled", finished_at=now, lease_token=None)
+    ).rowcount
+    n_failed = session.execute(
+        update(Job)
+        .where(expired, Job.attempts >= Job.max_attempts)
+        .values(
+            status="failed",
+            finished_at=now,
+            lease_token=None,
+            error="the worker stopped responding (lease expired) on the last allowed attempt",
+        )
+    ).rowcount
+    session.commit()
+    return int(n_cancelled or 0) + int(n_failed or 0)
+
+
+def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetime | None = None):
+    """Atomically claim the oldest runnable job (queued, or running with an expired lease); commits.
+
+    Returns ``(job_id, lease_token)`` or None. SQLite: one ``UPDATE ... WHERE id = (SELECT ...)
+    RETURNING`` statement, atomic under the database write lock. PostgreSQL: the sub-select takes
+    ``FOR UPDATE SKIP LOCKED`` so that concurrent workers skip each other's candidate rows.
+    """
+    fail_exhausted(session, now)
+    now = now or utcnow()
+    runnable = or_(
+        Job.status == "queued",
+        and_(Job.status == "running", Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
+    )
+    candidate = (
+        select(Job.id)
+        .where(runnable, Job.cancel_requested.is_(False))
+        .order_by(Job.created_at, Job.id)
+        .limit(1)
+    )
+    if session.get_bind().dialect.name == "postgresql":
+        candidate = candidate.with_for_update(skip_locked=True)
+    token = uuid.uuid4().hex
+    claimed = session.execute(
+        update(Job)
+        .where(Job.id == candidate.scalar_subquery())
+        .values(
+            status="running",
+            attempts=Job.attempts + 1,
+            lease_token=token,
+            lease_expires_at=now + dt.timedelta(seconds=lease_s),
+            heartbeat_at=now,
+            worker_id=worker_id,
+            started_at=now,
+            message="started",
+        )
+        .returning(Job.id)
+        .execution_options(synchronize_session=False)
+    ).scalar_one_or_none()
+    session.commit()
+    return None if claimed is None else (int(claimed), token)
+
+
+def _fenced(job_id: int, token: str):
+    return and_(Job.id == job_id, Job.lease_token == token, Job.status == "running")
+
+
+def heartbeat(
+    session: Session, job_id: int, token: str, lease_s: float, progress: float, message: str
+) -> bool | None:
+    """Renew the lease and write progress; returns the cancel flag, or None if the lease was lost."""
+    now = utcnow()
+    row = session.execute(
+        update(Job)
+        .where(_fenced(job_id, token))
+        .values(
+            heartbeat_at=now,
+            lease_expires_at=now + dt.timedelta(seconds=lease_s),
+            progress=min(max(float(progress), 0.0), 1.0),
+            message=message[:2000],
+        )
+        .returning(Job.cancel_requested)
+        .execution_options(synchronize_session=False)
+    ).first()
+    session.commit()
+    return None if row is None else bool(row[0])
+
+
+def finish_succeeded(session: Session, job_id: int, token: str, write: Callable[[Session], dict]) -> bool:
+    """Mark the job succeeded and write its outputs in one transaction; False if the lease was lost.
+
+    ``write(session)`` stages the result rows (maps, artifacts) and returns the job's ``result`` dict.
+    """
+    now = utcnow()
+    try:
+        n = session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(status="succeeded", progress=1.0, message="succeeded", finished_at=now, lease_token=None)
+            .execution_options(synchronize_session=False)
+        ).rowcount
+        if n != 1:
+            session.rollback()
+            return False
+        result = write(session)
+        session.execute(
+            update(Job)
+            .where(Job.id == job_id)
+            .values(result=result)
+            .execution_options(synchronize_session=False)
+        )
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    return True
+
+
+def finish_failed(session: Session, job_id: int, token: str, error: str, retry: bool) -> str | None:
+    """Record an error: queued again if ``retry`` and attempts remain, else failed; the new status."""
+    job = session.get(Job, job_id, populate_existing=True)
+    if job is None or job.lease_token != token or job.status != "running":
+        session.rollback()
+        return None
+    again = retry and job.attempts < job.max_attempts
+    values = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
+    if again:
+        values |= {"status": "queued", "message": f"attempt {job.attempts} failed; queued again"}
+    else:
+        values |= {"status": "failed", "error": error[:10000], "message": "failed", "finished_at": utcnow()}
+    n = session.execute(
+        update(Job)
+        .where(_fenced(job_id, token))
+        .values(**values)
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    session.commit()
+    return values["status"] if n == 1 else None
+
+
+def finish_cancelled(session: Session, job_id: int, token: str) -> bool:
+    n = session.execute(
+        update(Job)
+        .where(_fenced(job_id, token))
+        .values(status="cancelled", message="cancelled", finished_at=utcnow(), lease_token=None)
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    session.commit()
+    return n == 1
+
+
+def release(session: Session, job_id: int, token: str) -> bool:
+    """Give a claimed job back to the queue (worker shutting down); the attempt does not count."""
+    n = session.execute(
+        update(Job)
+        .where(_fenced(job_id, token))
+        .values(
+            status="queued",
+            attempts=Job.attempts - 1,
+            lease_token=None,
+            lease_expires_at=None,
+            message="worker stopped; queued again",
+        )
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    session.commit()
+    return n == 1
