@@ -1,0 +1,241 @@
+"""Parsing of raw foot-mounted IMU recordings (CSV) into SI arrays for the ZUPT-aided INS.
+
+The format: one header row naming the columns, then one row per sample with the time in seconds,
+three accelerometer and three gyroscope axes (sensor frame). Column names and units are chosen by
+the caller (the upload form or the CLI); everything is converted to m/s^2 and rad/s here, so the
+filter in `app.engine.zupt` only sees SI units. Bad input raises `ImuFormatError` naming the line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STANDARD_GRAVITY_MPS2 = 9.80665  # 1 g, used to convert accelerometers reporting in g
+ACCEL_UNITS = {"m/s^2": 1.0, "m/s2": 1.0, "g": STANDARD_GRAVITY_MPS2}
+GYRO_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+DEFAULT_TIME_COL = "t_s"
+DEFAULT_ACCEL_COLS = ("ax", "ay", "az")
+DEFAULT_GYRO_COLS = ("gx", "gy", "gz")
+MIN_SAMPLES = 20  # fewer cannot hold the static interval the attitude initialisation needs
+GAP_FACTOR = 3.0  # an interval longer than this many nominal sample periods is reported as a gap
+
+
+class ImuFormatError(ValueError):
+    """The IMU recording cannot be used; the message names the offending line where there is one."""
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A hole in the timestamps: the sample on `line` came `duration_s` after the previous one."""
+
+    line: int
+    t_start_s: float
+    duration_s: float
+
+
+@dataclass
+class ImuRecording:
+    """A parsed recording in SI units: increasing times, specific force and angular rate."""
+
+    t_s: np.ndarray  # (N,) seconds
+    accel_mps2: np.ndarray  # (N, 3) specific force in the sensor frame
+    gyro_radps: np.ndarray  # (N, 3) angular rate in the sensor frame
+    lines: np.ndarray  # (N,) the CSV line (1-based, header = 1) each sample came from
+    dropped_lines: list[int] = field(default_factory=list)  # repeated / non-increasing times
+    gaps: list[Gap] = field(default_factory=list)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def sample_period_s(self) -> float:
+        """Nominal sample period: the median interval between timestamps (robust to jitter)."""
+        return float(np.median(np.diff(self.t_s)))
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return 1.0 / self.sample_period_s
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+
+def _split_cols(cols: str | tuple[str, ...] | list[str], what: str) -> tuple[str, str, str]:
+    """Accept `"ax,ay,az"` or a sequence of three names."""
+    if isinstance(cols, str):
+        names = [c.strip() for c in cols.split(",")]
+    else:
+        names = [str(c).strip() for c in cols]
+    if len(names) != 3 or not all(names):
+        raise ImuFormatError(f"{what} columns must be three comma-separated names, got {cols!r}")
+    return names[0], names[1], names[2]
+
+
+def _unit_scale(unit: str, table: dict[str, float], what: str) -> float:
+    try:
+        return table[unit]
+    except KeyError:
+        choices = ", ".join(sorted(table))
+        raise ImuFormatError(f"unknown {what} unit {unit!r} (choose from {choices})") from None
+
+
+def _to_float_rows(rows: list[list[str]], line_nos: list[int], names: list[str]) -> np.ndarray:
+    """Convert the selected string fields to floats; on failure find and name the first bad line."""
+    try:
+        values = np.array(rows, dtype=np.float64)
+    except ValueError:
+        for row, line in zip(rows, line_nos, strict=True):
+            for name, text in zip(names, row, strict=True):
+                try:
+                    float(text)
+                except ValueError:
+                    raise ImuFormatError(
+                        f"line {line}: column {name!r} is not a number: {text!r}"
+                    ) from None
+        raise  # pragma: no cover - np.array failed for a reason float() accepts
+    finite = np.isfinite(values)
+    if not finite.all():
+        i, j = np.argwhere(~finite)[0]
+        raise ImuFormatError(
+            f"line {line_nos[i]}: column {names[j]!r} is not finite: {rows[i][j]!r}"
+        )
+    return values
+
+
+def _clean_times(
+    t_s: np.ndarray, lines: np.ndarray, on_bad_time: str
+) -> tuple[np.ndarray, list[int]]:
+    """Indices of the samples to keep so that time strictly increases, and the dropped lines.
+
+    A sample is dropped when its time is not later than the last kept one (repeats and steps
+    backwards), which keeps the earliest reading of every repeated stamp.
+    """
+    if on_bad_time not in ("drop", "reject"):
+        raise ImuFormatError(f"on_bad_time must be 'drop' or 'reject', got {on_bad_time!r}")
+    bad_step = np.flatnonzero(np.diff(t_s) <= 0.0) + 1
+    if bad_step.size == 0:
+        return np.arange(t_s.size), []
+    if on_bad_time == "reject":
+        i = int(bad_step[0])
+        raise ImuFormatError(
+            f"line {lines[i]}: timestamp {t_s[i]!r} s is not after the previous one "
+            f"({t_s[i - 1]!r} s on line {lines[i - 1]})"
+        )
+    keep = t_s > np.concatenate(([-np.inf], np.maximum.accumulate(t_s)[:-1]))
+    return np.flatnonzero(keep), [int(x) for x in lines[~keep]]
+
+
+def _find_gaps(t_s: np.ndarray, lines: np.ndarray, gap_factor: float) -> list[Gap]:
+    dt_s = np.diff(t_s)
+    if dt_s.size == 0:
+        return []
+    big = np.flatnonzero(dt_s > gap_factor * np.median(dt_s))
+    return [Gap(int(lines[i + 1]), float(t_s[i]), float(dt_s[i])) for i in big]
+
+
+def parse_imu_csv(
+    data: str | bytes,
+    *,
+    time_col: str = DEFAULT_TIME_COL,
+    accel_cols: str | tuple[str, ...] | list[str] = DEFAULT_ACCEL_COLS,
+    gyro_cols: str | tuple[str, ...] | list[str] = DEFAULT_GYRO_COLS,
+    accel_units: str = "m/s^2",
+    gyro_units: str = "rad/s",
+    on_bad_time: str = "drop",
+    min_samples: int = MIN_SAMPLES,
+    gap_factor: float = GAP_FACTOR,
+) -> ImuRecording:
+    """Parse an IMU CSV (text or bytes) into an `ImuRecording` in SI units.
+
+    `accel_units` is "m/s^2" or "g", `gyro_units` "rad/s" or "deg/s"; timestamps are seconds.
+    Rows whose time does not increase are dropped (`on_bad_time="drop"`, listed in
+    `dropped_lines`) or rejected (`"reject"`). Raises `ImuFormatError` (a `ValueError`) for missing
+    columns, non-numeric, NaN or infinite values, short rows and too few samples, naming the line.
+    """
+    if isinstance(data, bytes):
+        try:
+            data = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ImuFormatError(f"the recording is not UTF-8 text ({exc.reason})") from None
+    elif data.startswith("\ufeff"):
+        data = data[1:]
+    acc_names = _split_cols(accel_cols, "accelerometer")
+    gyr_names = _split_cols(gyro_cols, "gyroscope")
+    acc_scale = _unit_scale(accel_units, ACCEL_UNITS, "accelerometer")
+    gyr_scale = _unit_scale(gyro_units, GYRO_UNITS, "gyroscope")
+
+    reader = csv.reader(io.StringIO(data))
+    header = next(reader, None)
+    while header is not None and not any(h.strip() for h in header):
+        header = next(reader, None)
+    if header is None:
+        raise ImuFormatError("the recording is empty: expected a header row")
+    header_line = reader.line_num
+    header = [h.strip() for h in header]
+    wanted = [time_col, *acc_names, *gyr_names]
+    missing = [name for name in wanted if name not in header]
+    if missing:
+        raise ImuFormatError(
+            f"line {header_line}: missing column(s) {', '.join(missing)} "
+            f"(header has {', '.join(header)})"
+        )
+    idx = [header.index(name) for name in wanted]
+    need = max(idx) + 1
+
+    rows: list[list[str]] = []
+    line_nos: list[int] = []
+    for row in reader:
+        if not row or not any(f.strip() for f in row):
+            continue  # blank line
+        if len(row) < need:
+            raise ImuFormatError(
+                f"line {reader.line_num}: {len(row)} field(s), expected at least {need}"
+            )
+        rows.append([row[i] for i in idx])
+        line_nos.append(reader.line_num)
+    if len(rows) < min_samples:
+        raise ImuFormatError(
+            f"too few samples: {len(rows)} data row(s), need at least {min_samples}"
+        )
+
+    values = _to_float_rows(rows, line_nos, wanted)
+    lines = np.asarray(line_nos, dtype=np.int64)
+    keep, dropped = _clean_times(values[:, 0], lines, on_bad_time)
+    values, lines = values[keep], lines[keep]
+    if values.shape[0] < min_samples:
+        raise ImuFormatError(
+            f"too few samples with increasing time: {values.shape[0]}, need at least {min_samples}"
+        )
+    t_s = np.ascontiguousarray(values[:, 0])
+    return ImuRecording(
+        t_s=t_s,
+        accel_mps2=np.ascontiguousarray(values[:, 1:4] * acc_scale),
+        gyro_radps=np.ascontiguousarray(values[:, 4:7] * gyr_scale),
+        lines=lines,
+        dropped_lines=dropped,
+        gaps=_find_gaps(t_s, lines, gap_factor),
+    )
+
+
+def recording_from_arrays(
+    t_s: np.ndarray, accel_mps2: np.ndarray, gyro_radps: np.ndarray
+) -> ImuRecording:
+    """Wrap in-memory SI arrays (already clean, e.g. a dataset) as an `ImuRecording`."""
+    t_s = np.ascontiguousarray(np.asarray(t_s, dtype=np.float64).ravel())
+    acc = np.ascontiguousarray(np.asarray(accel_mps2, dtype=np.float64))
+    gyr = np.ascontiguousarray(np.asarray(gyro_radps, dtype=np.float64))
+    if acc.shape != (t_s.size, 3) or gyr.shape != (t_s.size, 3):
+        raise ImuFormatError("accelerometer and gyroscope arrays must be (N, 3) with N timestamps")
+    if t_s.size < 2 or np.any(np.diff(t_s) <= 0.0):
+        raise ImuFormatError("timestamps must be at least two and strictly increasing")
+    if not (np.isfinite(t_s).all() and np.isfinite(acc).all() and np.isfinite(gyr).all()):
+        raise ImuFormatError("the arrays contain NaN or infinite values")
+    lines = np.arange(2, t_s.size + 2, dtype=np.int64)
+    return ImuRecording(t_s, acc, gyr, lines, [], _find_gaps(t_s, lines, GAP_FACTOR))
