@@ -134,7 +134,14 @@ class Worker:
                 if outcome == "interrupted" or lease.lost:
                     self._interrupted(session, job, token, lease)
                 elif outcome == "succeeded":
-                    ok = queue.finish_succeeded(session, job.id, token, writer)
+                    try:
+                        ok = queue.finish_succeeded(session, job.id, token, writer)
+                    except Exception as exc:  # the writer failed: nothing of it was committed
+                        log.error("job %s: writing results failed\n%s", job.id, traceback.format_exc())
+                        detail = f"storing the results failed: {type(exc).__name__}: {exc}"
+                        status = queue.finish_failed(session, job.id, token, detail, retry=True)
+                        log.info("job %s -> %s", job.id, status)
+                        return
                     log.info(
                         "job %s %s in %.2f s",
                         job.id,

@@ -32,8 +32,8 @@ Limit = Annotated[int, Query(ge=1, le=500, description="page size")]
 Offset = Annotated[int, Query(ge=0, le=2**31 - 1, description="items to skip")]
 MAX_ID = 2**31 - 1
 #: An id in a path or query (bounded so that every dialect's INTEGER holds it).
-IdPath = Path(ge=1, le=MAX_ID)
-IdQuery = Query(None, ge=1, le=MAX_ID)
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+IdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID)]
 
 
 def problems(*codes: int) -> dict:

@@ -43,23 +43,23 @@ def list_jobs(
 
 
 @router.get("/{job_id}", operation_id="getJob", responses=problems(404, 422))
-def get_job(session: SessionDep, job_id: int = IdPath) -> JobOut:
+def get_job(session: SessionDep, job_id: IdPath) -> JobOut:
     return JobOut.model_validate(service.get_job(session, job_id))
 
 
 @router.post("/{job_id}/cancel", operation_id="cancelJob", responses=problems(404, 409, 422))
-def cancel_job(session: SessionDep, job_id: int = IdPath) -> JobOut:
+def cancel_job(session: SessionDep, job_id: IdPath) -> JobOut:
     """Cancel a queued job now, or ask the worker running it to stop at its next step (409 if finished)."""
     return JobOut.model_validate(service.cancel_job(session, job_id))
 
 
 @router.get("/{job_id}/path", operation_id="getJobPath", responses=problems(404, 409, 422))
-def get_job_path(session: SessionDep, job_id: int = IdPath) -> dict[str, Any]:
+def get_job_path(session: SessionDep, job_id: IdPath) -> dict[str, Any]:
     """The best particle's path of a finished FootSLAM job."""
     return {"job_id": job_id, **service.get_artifact(session, job_id, "path")}
 
 
 @router.get("/{job_id}/entropy-series", operation_id="getJobEntropySeries", responses=problems(404, 409, 422))
-def get_job_entropy_series(session: SessionDep, job_id: int = IdPath) -> dict[str, Any]:
+def get_job_entropy_series(session: SessionDep, job_id: IdPath) -> dict[str, Any]:
     """The map entropy series recorded while a FootSLAM job ran."""
     return {"job_id": job_id, **service.get_artifact(session, job_id, "entropy_series")}

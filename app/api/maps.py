@@ -102,8 +102,8 @@ def list_maps(
     session: SessionDep,
     limit: Limit = 50,
     offset: Offset = 0,
-    site_id: int | None = IdQuery,
-    job_id: int | None = IdQuery,
+    site_id: IdQuery = None,
+    job_id: IdQuery = None,
 ) -> MapPage:
     items, total = service.list_maps(session, limit, offset, site_id, job_id)
     return MapPage(items=[MapOut.of(m) for m in items], total=total, limit=limit, offset=offset)
@@ -116,7 +116,7 @@ def common_entropy(body: CommonEntropyRequest, session: SessionDep, cache: MapCa
 
 
 @router.get("/{map_id}", operation_id="getMap", responses=problems(404, 422))
-def get_map(session: SessionDep, map_id: int = IdPath) -> MapOut:
+def get_map(session: SessionDep, map_id: IdPath) -> MapOut:
     return MapOut.of(service.get_map(session, map_id))
 
 
@@ -127,7 +127,7 @@ def get_map(session: SessionDep, map_id: int = IdPath) -> MapOut:
     | problems(404, 422),
     response_class=Response,
 )
-def get_map_file(session: SessionDep, map_id: int = IdPath) -> Response:
+def get_map_file(session: SessionDep, map_id: IdPath) -> Response:
     """The feetslam-hexmap file of the map, exactly as stored."""
     row = service.get_map(session, map_id)
     return Response(
@@ -146,7 +146,7 @@ def _entropy_bytes(request: Request, map_id: int, units: str) -> bytes:
 @router.get(
     "/{map_id}/entropy", operation_id="getMapEntropy", response_model=MapEntropy, responses=problems(404, 422)
 )
-async def get_map_entropy(request: Request, map_id: int = IdPath, units: UnitsQuery = "bits") -> Response:
+async def get_map_entropy(request: Request, map_id: IdPath, units: UnitsQuery = "bits") -> Response:
     """Map entropy (eq. 26) and step entropy rate (eq. 32) of the map, in ``units``."""
     cache = request.app.state.map_cache
     key = ("entropy", map_id, units)
@@ -159,7 +159,7 @@ async def get_map_entropy(request: Request, map_id: int = IdPath, units: UnitsQu
 
 @router.get("/{map_id}/hex-entropies", operation_id="getMapHexEntropies", responses=problems(404, 422))
 def get_hex_entropies(
-    session: SessionDep, cache: MapCacheDep, map_id: int = IdPath, units: UnitsQuery = "bits"
+    session: SessionDep, cache: MapCacheDep, map_id: IdPath, units: UnitsQuery = "bits"
 ) -> HexEntropies:
     """Every hexagon's map entropy (eq. 28) and step entropy (eq. 31)."""
     return HexEntropies.model_validate(service.hex_entropies(session, map_id, units, cache))
@@ -169,8 +169,8 @@ def get_hex_entropies(
 def compare_maps(
     session: SessionDep,
     cache: MapCacheDep,
-    map_id: int = IdPath,
-    other_id: int = IdPath,
+    map_id: IdPath,
+    other_id: IdPath,
     units: UnitsQuery = "bits",
 ) -> MapComparison:
     """Relative map entropy (eq. 35/37) and relative step entropy rate (eq. 40) of map || other."""

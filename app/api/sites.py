@@ -23,5 +23,5 @@ def list_sites(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -> Si
 
 
 @router.get("/{site_id}", operation_id="getSite", responses=problems(404, 422))
-def get_site(session: SessionDep, site_id: int = IdPath) -> SiteOut:
+def get_site(session: SessionDep, site_id: IdPath) -> SiteOut:
     return SiteOut.model_validate(service.get_site(session, site_id))

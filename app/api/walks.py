@@ -26,21 +26,21 @@ def upload_walk(
 
 @router.get("", operation_id="listWalks", responses=problems(422))
 def list_walks(
-    session: SessionDep, limit: Limit = 50, offset: Offset = 0, site_id: int | None = IdQuery
+    session: SessionDep, limit: Limit = 50, offset: Offset = 0, site_id: IdQuery = None
 ) -> WalkPage:
     items, total = service.list_walks(session, limit, offset, site_id)
     return WalkPage(items=[WalkOut.model_validate(w) for w in items], total=total, limit=limit, offset=offset)
 
 
 @router.get("/{walk_id}", operation_id="getWalk", responses=problems(404, 422))
-def get_walk(session: SessionDep, walk_id: int = IdPath) -> WalkOut:
+def get_walk(session: SessionDep, walk_id: IdPath) -> WalkOut:
     return WalkOut.model_validate(service.get_walk(session, walk_id))
 
 
 @router.get("/{walk_id}/steps", operation_id="getWalkSteps", responses=problems(404, 422))
 def get_walk_steps(
     session: SessionDep,
-    walk_id: int = IdPath,
+    walk_id: IdPath,
     limit: Annotated[int, Query(ge=1, le=1_000_000)] = 100_000,
     offset: Offset = 0,
 ) -> WalkSteps:
@@ -48,6 +48,6 @@ def get_walk_steps(
 
 
 @router.delete("/{walk_id}", status_code=204, operation_id="deleteWalk", responses=problems(404, 409, 422))
-def delete_walk(session: SessionDep, walk_id: int = IdPath) -> Response:
+def delete_walk(session: SessionDep, walk_id: IdPath) -> Response:
     service.delete_walk(session, walk_id)
     return Response(status_code=204)

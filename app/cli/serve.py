@@ -1,0 +1,72 @@
+"""`feetslam serve`: migrate the database, start the embedded worker(s) and serve the API.
+
+Defaults: http://127.0.0.1:8000, SQLite under ./var, one worker process (``--workers N``).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+from app.cli import UsageError
+from app.cli.migrate import migrate, settings_from
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("serve", help="start the API and its worker(s)", description=__doc__)
+    p.add_argument(
+        "--database-url", help="SQLAlchemy URL (default: FEETSLAM_DATABASE_URL or ./var/feetslam.db)"
+    )
+    p.add_argument("--host", help="address to bind (default 127.0.0.1; FEETSLAM_HOST)")
+    p.add_argument("--port", type=int, help="port (default 8000; FEETSLAM_PORT)")
+    p.add_argument(
+        "--workers", type=int, default=1, help="worker processes to start with the API (default 1)"
+    )
+    p.add_argument("--access-log", action="store_true", help="log every request")
+    p.set_defaults(func=run)
+
+
+def start_workers(n: int, database_url: str) -> list[subprocess.Popen]:
+    """Spawn ``n`` `feetslam worker` processes on ``database_url`` that stop when this process does."""
+    env = dict(os.environ, FEETSLAM_DATABASE_URL=database_url)
+    cmd = [sys.executable, "-m", "app", "worker", "--parent-pid", str(os.getpid())]
+    return [subprocess.Popen(cmd, env=env) for _ in range(n)]
+
+
+def stop_workers(procs: list[subprocess.Popen], timeout_s: float = 10.0) -> None:
+    """SIGTERM every worker (each hands its job back to the queue), then SIGKILL stragglers."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def run(args) -> int:
+    import uvicorn
+
+    from app.main import create_app
+
+    if args.workers < 0:
+        raise UsageError("--workers must be 0 or more")
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    settings = settings_from(args).model_copy(update=overrides)
+    revision = migrate(settings.database_url)
+    app = create_app(settings)
+    procs = start_workers(args.workers, settings.database_url)
+    print(
+        f"feetslam serving on http://{settings.host}:{settings.port} "
+        f"(database {settings.database_url} at revision {revision}, {args.workers} worker(s))",
+        flush=True,
+    )
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, access_log=args.access_log, log_level="info")
+    finally:
+        stop_workers(procs)
+    return 0

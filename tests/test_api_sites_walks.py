@@ -1,0 +1,132 @@
+"""Sites and walks over HTTP: creation, pagination, problem+json errors, walk upload and steps."""
+
+from __future__ import annotations
+
+import numpy as np
+from conftest import random_walk_steps, steps_csv
+
+PROBLEM = "application/problem+json"
+
+
+def _is_problem(r, status: int) -> dict:
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    assert body["status"] == status and body["detail"] and body["type"].startswith("urn:feetslam:problem:")
+    return body
+
+
+def test_sites_create_list_get_and_errors(client):
+    ids = [client.post("/v1/sites", json={"name": f"site {i}"}).json()["id"] for i in range(5)]
+    assert ids == sorted(set(ids))
+    page = client.get("/v1/sites", params={"limit": 2, "offset": 1}).json()
+    assert page["total"] == 5 and [s["id"] for s in page["items"]] == ids[1:3]
+    assert client.get(f"/v1/sites/{ids[3]}").json()["name"] == "site 3"
+    dup = _is_problem(client.post("/v1/sites", json={"name": "site 0"}), 409)
+    assert "already exists" in dup["detail"]
+    missing = _is_problem(client.get("/v1/sites/999"), 404)
+    assert missing["detail"] == "site 999 does not exist"
+    bad = _is_problem(client.post("/v1/sites", json={"name": ""}), 422)
+    assert bad["errors"][0]["field"] == "body.name"
+    _is_problem(client.get("/v1/sites/0"), 422)
+    _is_problem(client.get("/v1/nowhere"), 404)
+    _is_problem(client.delete("/v1/sites"), 405)
+
+
+def test_walk_upload_reports_steps_and_length(client, site_id, rng):
+    steps = random_walk_steps(rng, 250)
+    r = client.post(
+        "/v1/walks",
+        data={"site_id": str(site_id), "name": "corridor"},
+        files={"file": ("corridor.csv", steps_csv(steps), "text/csv")},
+    )
+    assert r.status_code == 201, r.text
+    walk = r.json()
+    assert walk["n_steps"] == 250 and walk["name"] == "corridor" and walk["site_id"] == site_id
+    assert np.isclose(walk["length_m"], np.hypot(steps[:, 0], steps[:, 1]).sum(), rtol=1e-12)
+    got = client.get(f"/v1/walks/{walk['id']}/steps", params={"offset": 10, "limit": 5}).json()
+    assert got["total"] == 250 and got["start"] == {"x_m": 0.0, "y_m": 0.0, "heading_rad": 0.0}
+    np.testing.assert_array_equal([[s["dx_m"], s["dy_m"]] for s in got["steps"]], steps[10:15])
+    assert client.get(f"/v1/walks/{walk['id']}").json() == walk
+
+
+def test_walk_json_upload_keeps_start_pose(client, site_id):
+    doc = {
+        "format": "feetslam-walk",
+        "version": 1,
+        "start": {"x_m": 2.0, "y_m": -1.0, "heading_rad": 0.5},
+        "steps": [{"length_m": 1.0, "heading_rad": 0.0}, {"dx_m": 0.0, "dy_m": 0.5}],
+    }
+    import json
+
+    r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.json", json.dumps(doc))})
+    assert r.status_code == 201, r.text
+    assert r.json()["n_steps"] == 2 and np.isclose(r.json()["length_m"], 1.5)
+    steps = client.get(f"/v1/walks/{r.json()['id']}/steps").json()
+    assert steps["start"] == doc["start"]
+    assert steps["steps"][0]["dx_m"] == 1.0 and steps["steps"][1]["dy_m"] == 0.5
+
+
+def test_bad_walk_row_is_named_by_line_and_nothing_is_stored(client, site_id):
+    text = "dx_m,dy_m\n0.5,0.1\n0.4,0.2\n0.3,oops\n0.2,0.1\n"
+    body = _is_problem(
+        client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("bad.csv", text)}), 422
+    )
+    assert "line 4" in body["detail"] and body["errors"][0]["line"] == 4
+    assert body["errors"][0]["field"] == "file"
+    assert client.get("/v1/walks").json()["total"] == 0
+
+
+def test_walk_for_missing_site_is_404_and_missing_field_422(client, rng):
+    csv = steps_csv(random_walk_steps(rng, 5))
+    body = _is_problem(client.post("/v1/walks", data={"site_id": 77}, files={"file": ("w.csv", csv)}), 404)
+    assert body["errors"][0]["field"] == "site_id"
+    body = _is_problem(client.post("/v1/walks", files={"file": ("w.csv", csv)}), 422)
+    assert body["errors"][0]["field"] == "body.site_id"
+
+
+def test_walk_list_filter_pagination_and_delete(client, rng):
+    a = client.post("/v1/sites", json={"name": "a"}).json()["id"]
+    b = client.post("/v1/sites", json={"name": "b"}).json()["id"]
+    made = {a: [], b: []}
+    for i in range(7):
+        site = a if i % 3 else b
+        r = client.post(
+            "/v1/walks",
+            data={"site_id": site},
+            files={"file": (f"w{i}.csv", steps_csv(random_walk_steps(rng, 3 + i)))},
+        )
+        made[site].append(r.json()["id"])
+    page = client.get("/v1/walks", params={"site_id": a, "limit": 3}).json()
+    assert page["total"] == len(made[a]) and [w["id"] for w in page["items"]] == made[a][:3]
+    victim = made[b][0]
+    assert client.delete(f"/v1/walks/{victim}").status_code == 204
+    _is_problem(client.get(f"/v1/walks/{victim}"), 404)
+    _is_problem(client.delete(f"/v1/walks/{victim}"), 404)
+    assert client.get("/v1/walks").json()["total"] == 6
+
+
+def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
+    big = "dx_m,dy_m\n" + "0.5,0.1\n" * (settings.max_upload_bytes // 8 + 10)
+    body = _is_problem(
+        client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("big.csv", big)}), 413
+    )
+    assert str(settings.max_upload_bytes) in body["detail"]
+
+    def chunks():  # no Content-Length: the limit must stop the stream itself
+        boundary = b"--xyz\r\n"
+        yield boundary + b'Content-Disposition: form-data; name="site_id"\r\n\r\n1\r\n'
+        yield boundary + b'Content-Disposition: form-data; name="file"; filename="big.csv"\r\n\r\n'
+        for _ in range(settings.max_upload_bytes // 100_000 + 2):
+            yield b"0.5,0.1\n" * 12_500
+        yield b"\r\n--xyz--\r\n"
+
+    r = client.post(
+        "/v1/walks", content=chunks(), headers={"content-type": "multipart/form-data; boundary=xyz"}
+    )
+    _is_problem(r, 413)
+    assert client.get("/v1/walks").json()["total"] == 0
+
+
+def test_healthz(client):
+    assert client.get("/healthz").json() == {"status": "ok", "database": "ok"}
