@@ -200,8 +200,9 @@ def test_strengthening_lowers_map_entropy_linearly_in_log_factor():
     factors = np.logspace(2.0, 5.0, 13)
     h_bits = np.array([E.map_entropy(tmap.strengthened(f)) for f in factors])
     design = np.vstack([np.log(factors), np.ones_like(factors)]).T
-    (slope_bits, _), *_ = np.linalg.lstsq(design, h_bits, rcond=None)
-    residual_bits = h_bits - design @ np.linalg.lstsq(design, h_bits, rcond=None)[0]
+    coef, *_ = np.linalg.lstsq(design, h_bits, rcond=None)
+    slope_bits = coef[0]
+    residual_bits = h_bits - design @ coef
     assert slope_bits < 0
     assert np.abs(residual_bits).max() < 2e-3 * (h_bits.max() - h_bits.min())
     used = tmap.counts > 0
