@@ -530,7 +530,8 @@ def segment_strides(
 def _check_units(recording: ImuRecording) -> None:
     """Catch the usual unit mistakes (g read as m/s^2, deg/s read as rad/s) before filtering.
 
-    A walking foot's median |specific force| is close to 1 g and its median |rate| a few rad/s.
+    A walking foot's median |specific force| is close to 1 g; its angular rate stays below about
+    35 rad/s (2000 deg/s, the usual gyro range), so a 99th percentile above 40 means deg/s.
     """
     acc_norm = float(np.median(np.linalg.norm(recording.accel_mps2, axis=1)))
     if not 0.5 * STANDARD_GRAVITY_MPS2 <= acc_norm <= 2.0 * STANDARD_GRAVITY_MPS2:
@@ -538,10 +539,10 @@ def _check_units(recording: ImuRecording) -> None:
             f"the median accelerometer magnitude is {acc_norm:.3g} m/s^2, not about 9.8: "
             "check the accelerometer unit (m/s^2 or g) and columns"
         )
-    gyr_norm = float(np.median(np.linalg.norm(recording.gyro_radps, axis=1)))
-    if gyr_norm > 20.0:
+    gyr_norm = float(np.percentile(np.linalg.norm(recording.gyro_radps, axis=1), 99.0))
+    if gyr_norm > 40.0:
         raise ImuFormatError(
-            f"the median angular rate is {gyr_norm:.3g} rad/s, implausibly high for walking: "
+            f"the 99th percentile angular rate is {gyr_norm:.3g} rad/s, too high for a foot: "
             "check the gyroscope unit (rad/s or deg/s)"
         )
 
@@ -634,9 +635,11 @@ def armse_m(est_m: np.ndarray, ref_m: np.ndarray, dims: int = 2) -> float:
 # --------------------------------------------------------------------------------------------
 
 _P = np.polynomial.Polynomial
-_MIN_JERK = _P([0, 0, 0, 10, -15, 6])  # 0 -> 1 with zero rate and acceleration at both ends
-_LIFT = _P([0, 0, 0, 64]) * _P([1, -1]) ** 3  # 64 t^3 (1-t)^3: peak 1 at t = 1/2
-_ROCK = 65.0 * _P([0, 0, 1]) * _P([1, -1]) ** 2 * _P([1, -2])  # heel-off then toe-up, |.| < 1
+# 0 -> 1 with zero rate, acceleration and jerk at both ends (so the IMU signals are smooth)
+_MIN_SNAP = _P([0, 0, 0, 0, 35, -84, 70, -20])
+_LIFT = _P([0, 0, 0, 0, 256]) * _P([1, -1]) ** 4  # 256 t^4 (1-t)^4: peak 1 at t = 1/2
+# heel-off then toe-up, peak |.| = 1; like _LIFT, flat to second order at both ends
+_ROCK = 268.8867 * _P([0, 0, 0, 1]) * _P([1, -1]) ** 3 * _P([1, -2])
 
 
 @dataclass
@@ -687,8 +690,8 @@ def simulate_walk_imu(
     gyro_bias_radps: tuple[float, float, float] = (1e-4, -5e-5, 5e-5),
     gravity_mps2: float = STANDARD_GRAVITY_MPS2,
 ) -> SyntheticWalk:
-    """Simulate a foot: rest, then strides of random length, turn and rise, each a swing (minimum-
-    jerk translation with a lift and a heel-off / toe-up pitch) and a flat stance.
+    """Simulate a foot: rest, then strides of random length, turn and rise, each a swing (smooth
+    translation with a lift and a heel-off / toe-up pitch) and a flat stance.
 
     The sensor is mounted with a fixed rotation (by default nearly upside down, as in PyShoe); the
     IMU measures f = C^T (a + [0, 0, g]) and the body rate, plus white noise and constant biases.
@@ -718,7 +721,7 @@ def simulate_walk_imu(
     for length, turn, rise in zip(lengths_m, turns_rad, rises_m, strict=True):
         yaw1 = yaw0 + turn
         d = np.array([length * math.cos(yaw1), length * math.sin(yaw1), rise])
-        s, ds, dds = (_MIN_JERK.deriv(m)(tau) for m in range(3))
+        s, ds, dds = (_MIN_SNAP.deriv(m)(tau) for m in range(3))
         b, db, ddb = (_LIFT.deriv(m)(tau) for m in range(3))
         segs["p"].append(pos + np.outer(s, d) + np.outer(b, [0, 0, lift_m]))
         segs["v"].append((np.outer(ds, d) + np.outer(db, [0, 0, lift_m])) / swing_s)
