@@ -1,0 +1,150 @@
+"""`feetslam simulate`: synthetic office walks (the INS's walk and the ground truth) for FootSLAM.
+
+Files: ``--walk-out`` is the walk as the INS reports it (CSV ``t_s,dx_m,dy_m``, or JSON if the name
+ends in .json). ``--truth-out`` is CSV ``step,x_m,y_m,heading_rad`` with one row per pose including
+the start (step 0), expressed in the walker's own walk frame (origin at the start, heading 0 along
+the INS's heading zero), so that a FootSLAM path of the walk compares with it directly. The start
+pose of that frame in the building frame is printed, and written to ``--plan-out`` with the walls.
+With ``--walkers N`` > 1 every file name gets the walker index before its extension (WALK_1.csv ...).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+from app.cli import UsageError
+
+MAX_WALKERS = 100
+
+
+def add_parser(sub) -> None:
+    from app.engine.simulate import InsErrorModel
+
+    d = InsErrorModel()
+    p = sub.add_parser("simulate", help="simulate walks in a synthetic office with INS errors")
+    p.add_argument("--steps", type=int, default=1400, help="strides per walker (default 1400, about 1.9 km)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--walkers", type=int, default=1, help="number of walkers (default 1)")
+    p.add_argument("--walk-out", metavar="WALK.csv", help="the INS walk (CSV, or JSON for *.json)")
+    p.add_argument("--truth-out", metavar="TRUTH.csv", help="ground truth poses in the walk frame (CSV)")
+    p.add_argument("--plan-out", metavar="PLAN.json", help="floor plan walls, rooms and the start poses")
+    p.add_argument(
+        "--heading-rw-deg",
+        type=float,
+        default=math.degrees(d.heading_rw_sigma_rad),
+        help="heading random walk per step, deg (default %(default).2g)",
+    )
+    p.add_argument(
+        "--drift-deg-per-min",
+        type=float,
+        default=math.degrees(d.heading_drift_rad_per_s) * 60.0,
+        help="constant heading drift, deg/min (default %(default).2g)",
+    )
+    p.add_argument(
+        "--scale-sigma", type=float, default=d.scale_sigma, help="stride scale error sigma (%(default)s)"
+    )
+    p.add_argument(
+        "--noise-m", type=float, default=d.step_noise_sigma_m, help="white step noise, m (%(default)s)"
+    )
+    p.add_argument("--perfect-ins", action="store_true", help="no INS errors (the walk is the truth)")
+    p.set_defaults(func=run)
+
+
+def indexed_path(path: str, index: int, n: int) -> str:
+    """``WALK.csv`` for one walker; ``WALK_<index>.csv`` (1-based) when there are several."""
+    if n == 1:
+        return path
+    root, ext = os.path.splitext(path)
+    return f"{root}_{index}{ext}"
+
+
+def _truth_csv(truth) -> str:
+    rows = ["step,x_m,y_m,heading_rad"]
+    rows += [f"{i},{x!r},{y!r},{h!r}" for i, (x, y, h) in enumerate(truth.poses.tolist())]
+    return "\n".join(rows) + "\n"
+
+
+def _write(path: str, text: str) -> None:
+    try:
+        with open(path, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def run(args) -> int:
+    from app.engine.simulate import InsErrorModel, simulate_office
+    from app.engine.walk import MAX_STEPS, walk_to_csv, walk_to_json_dict
+
+    if not 1 <= args.steps <= MAX_STEPS:
+        raise UsageError(f"--steps must be between 1 and {MAX_STEPS:,}, not {args.steps}")
+    if not 1 <= args.walkers <= MAX_WALKERS:
+        raise UsageError(f"--walkers must be between 1 and {MAX_WALKERS}, not {args.walkers}")
+    values = (args.heading_rw_deg, args.drift_deg_per_min, args.scale_sigma, args.noise_m)
+    if (
+        not all(math.isfinite(v) for v in values)
+        or min(args.heading_rw_deg, args.scale_sigma, args.noise_m) < 0
+    ):
+        raise UsageError("INS error parameters must be finite, and the sigmas not negative")
+    if args.scale_sigma > 0.2:
+        raise UsageError(f"--scale-sigma {args.scale_sigma} is implausible; use at most 0.2")
+    if args.perfect_ins:
+        ins = InsErrorModel.perfect()
+    else:
+        ins = InsErrorModel(
+            heading_rw_sigma_rad=math.radians(args.heading_rw_deg),
+            heading_drift_rad_per_s=math.radians(args.drift_deg_per_min) / 60.0,
+            scale_sigma=args.scale_sigma,
+            step_noise_sigma_m=args.noise_m,
+        )
+    for path in (args.walk_out, args.truth_out, args.plan_out):
+        folder = os.path.dirname(os.path.abspath(path)) if path else None
+        if folder and not os.path.isdir(folder):
+            raise UsageError(f"{path}: the folder {folder} does not exist")
+    try:
+        result = simulate_office(args.steps, args.seed, n_walkers=args.walkers, ins=ins)
+    except ValueError as exc:  # the walk limits (e.g. a 3 m step from extreme noise settings)
+        raise UsageError(" ".join(str(exc).split())) from None
+
+    n = len(result.walkers)
+    for i, walker in enumerate(result.walkers, start=1):
+        written = []
+        if args.walk_out:
+            path = indexed_path(args.walk_out, i, n)
+            if path.lower().endswith(".json"):
+                _write(path, json.dumps(walk_to_json_dict(walker.walk)) + "\n")
+            else:
+                _write(path, walk_to_csv(walker.walk))
+            written.append(path)
+        if args.truth_out:
+            path = indexed_path(args.truth_out, i, n)
+            _write(path, _truth_csv(walker.truth_in_walk_frame()))
+            written.append(path)
+        x, y, h = walker.start_pose
+        err = walker.dead_reckoning_errors_m()
+        print(
+            f"walker {i}: start pose x_m={x:.3f} y_m={y:.3f} heading_rad={h:.4f} (building frame); "
+            f"{walker.walk.n_steps} steps, {walker.walk.length_m:.1f} m; "
+            f"dead-reckoning error mean {err.mean():.2f} m, final {err[-1]:.2f} m"
+            + (f"; wrote {', '.join(written)}" if written else "")
+        )
+    if args.plan_out:
+        doc = result.floor_plan.to_json_dict()
+        doc["walkers"] = [
+            {
+                "walker": i,
+                "start_pose": dict(zip(("x_m", "y_m", "heading_rad"), w.start_pose, strict=True)),
+                "walk_file": indexed_path(args.walk_out, i, n) if args.walk_out else None,
+                "truth_file": indexed_path(args.truth_out, i, n) if args.truth_out else None,
+            }
+            for i, w in enumerate(result.walkers, start=1)
+        ]
+        doc["note"] = (
+            "walls, corridors and rooms are in the building frame; each walker's walk and truth files are in "
+            "its walk frame: building = start_pose applied to walk-frame coordinates"
+        )
+        _write(args.plan_out, json.dumps(doc) + "\n")
+        print(f"wrote {args.plan_out}")
+    return 0
