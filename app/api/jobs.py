@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Body, Query, Response
 
 from app.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, problems
-from app.api.schemas import JobOut, JobPage, JobRequest, JobStatus
+from app.api.schemas import EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
 from app.jobs import REGISTRY
 from app.services import jobs as service
 
@@ -54,12 +54,12 @@ def cancel_job(session: SessionDep, job_id: IdPath) -> JobOut:
 
 
 @router.get("/{job_id}/path", operation_id="getJobPath", responses=problems(404, 409, 422))
-def get_job_path(session: SessionDep, job_id: IdPath) -> dict[str, Any]:
+def get_job_path(session: SessionDep, job_id: IdPath) -> JobPath:
     """The best particle's path of a finished FootSLAM job."""
-    return {"job_id": job_id, **service.get_artifact(session, job_id, "path")}
+    return JobPath(job_id=job_id, **service.get_artifact(session, job_id, "path"))
 
 
 @router.get("/{job_id}/entropy-series", operation_id="getJobEntropySeries", responses=problems(404, 409, 422))
-def get_job_entropy_series(session: SessionDep, job_id: IdPath) -> dict[str, Any]:
+def get_job_entropy_series(session: SessionDep, job_id: IdPath) -> EntropySeries:
     """The map entropy series recorded while a FootSLAM job ran."""
-    return {"job_id": job_id, **service.get_artifact(session, job_id, "entropy_series")}
+    return EntropySeries(job_id=job_id, **service.get_artifact(session, job_id, "entropy_series"))

@@ -208,3 +208,24 @@ class JobOut(_Out):
 
 class JobPage(Page):
     items: list[JobOut]
+
+
+class JobPath(BaseModel):
+    """The best particle's poses, start included (steps_done + 1 of them)."""
+
+    job_id: int
+    particle: int
+    x_m: list[float]
+    y_m: list[float]
+    heading_rad: list[float]
+
+
+class EntropySeries(BaseModel):
+    """Map entropy (eq. 26) and step entropy rate (eq. 32) of the accumulated map during the run."""
+
+    job_id: int
+    units: Units
+    step: list[int]
+    map_entropy: list[float]
+    step_entropy_rate: list[float]
+    hexes: list[int]

@@ -9,7 +9,7 @@ import importlib
 
 from app.jobs.base import JobKind
 
-_MODULES = ["transform_map"]
+_MODULES = ["footslam", "transform_map"]
 
 
 def _load() -> dict[str, JobKind]:

@@ -83,8 +83,3 @@ def get_artifact(session: Session, job_id: int, name: str):
     if data is None:
         raise NotFoundError(f"{name} of job", job_id)
     return data
-
-
-def add_artifact(session: Session, job_id: int, name: str, data) -> None:
-    """Stage a job output (used by the handlers' writers, inside the success transaction)."""
-    session.add(JobArtifact(job_id=job_id, name=name, data=data))

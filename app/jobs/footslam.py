@@ -1,0 +1,166 @@
+"""Job kind ``footslam``: run the FootSLAM particle filter (paper section 2) on a stored walk.
+
+Outputs: the accumulated posterior map (eq. 9) and the best particle's map as maps, the best path and
+the entropy series (map entropy eq. 26 and step entropy rate eq. 32, in bits) as job artifacts.
+``job.params`` holds the FootSLAM parameters; ``job.inputs`` the walk, seed and optional prior map.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from sqlalchemy.orm import Session
+
+from app.engine.footslam import FootSlam, FootSlamParams
+from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, Prepared
+from app.services import maps as map_service
+from app.services import walks as walk_service
+from app.services.artifacts import add_artifact
+from app.services.errors import InvalidInputError
+
+#: The service's cap on particles per job (memory and time on a shared machine).
+MAX_PARTICLES = 200_000
+_FIELDS = {f.name for f in dataclasses.fields(FootSlamParams)}
+
+
+class FootSlamRequest(BaseModel):
+    """Run FootSLAM on walk ``walk_id`` with ``params`` (FootSlamParams fields; defaults for the rest)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["footslam"]
+    walk_id: DbId
+    params: dict = Field(default_factory=dict, description="FootSLAM parameters (app/engine/footslam.py)")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the filter's random generator")
+    prior_map_id: DbId | None = Field(None, description="a map of the same site used as prior (eq. 18)")
+    prior_weight: float = Field(1.0, gt=0, le=1e6)
+
+    @field_validator("prior_weight")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("prior_weight must be finite")
+        return v
+
+
+def parse_params(params: dict) -> FootSlamParams:
+    """FootSlamParams from the request; a bad or unknown field becomes a 422 naming ``params.<field>``."""
+    try:
+        parsed = FootSlamParams.from_dict(params)
+    except (TypeError, ValueError) as exc:
+        words = re.findall(r"[A-Za-z_]+", str(exc))
+        named = next((w for w in words if w in _FIELDS or w in params), None)
+        field = f"params.{named}" if named else "params"
+        raise InvalidInputError(f"{field}: {exc}", field=field) from None
+    if parsed.n_particles > MAX_PARTICLES:
+        raise InvalidInputError(
+            f"params.n_particles: at most {MAX_PARTICLES} particles per job, got {parsed.n_particles}",
+            field="params.n_particles",
+        )
+    return parsed
+
+
+def prepare(session: Session, req: FootSlamRequest) -> Prepared:
+    walk = walk_service.get_walk(session, req.walk_id, field="walk_id")
+    params = parse_params(req.params)
+    if req.prior_map_id is not None:
+        prior = map_service.get_map(session, req.prior_map_id, field="prior_map_id")
+        if prior.site_id != walk.site_id:
+            raise InvalidInputError(
+                f"prior map {prior.id} belongs to site {prior.site_id}, walk {walk.id} to site "
+                f"{walk.site_id}; use a prior map of the walk's site",
+                field="prior_map_id",
+            )
+        if prior.hex_radius_m != params.hex_radius_m:
+            raise InvalidInputError(
+                f"prior map {prior.id} has hexagon radius {prior.hex_radius_m} m but params.hex_radius_m is "
+                f"{params.hex_radius_m} m; they must match",
+                field="prior_map_id",
+            )
+    if any(s > walk.n_steps for s in params.snapshot_steps):
+        raise InvalidInputError(
+            f"params.snapshot_steps: beyond the walk's {walk.n_steps} steps", field="params.snapshot_steps"
+        )
+    inputs = {
+        "walk_id": req.walk_id,
+        "seed": req.seed,
+        "prior_map_id": req.prior_map_id,
+        "prior_weight": req.prior_weight,
+    }
+    return Prepared(site_id=walk.site_id, inputs=inputs, params=params.to_dict())
+
+
+def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
+    params = FootSlamParams.from_dict(job.params)
+    with session_factory() as session:
+        walk = walk_service.load_walk(session, job.inputs["walk_id"])
+        prior_id = job.inputs.get("prior_map_id")
+        prior = map_service.load_map(session, prior_id) if prior_id else None
+    report_progress(0.0, f"FootSLAM on walk {job.inputs['walk_id']}: {walk.n_steps} steps")
+    fs = FootSlam(walk, params, job.inputs.get("seed", 0), prior, job.inputs.get("prior_weight", 1.0))
+    for status in fs:
+        report_progress(
+            0.98 * status.step / status.n_steps, f"step {status.step}/{status.n_steps}, ESS {status.ess:.0f}"
+        )
+        if is_cancelled():
+            raise JobInterrupted()
+    report_progress(0.98, "building the maps")
+    res = fs.result()
+
+    def write(session: Session) -> dict:
+        made = {}
+        for role, tmap in (("accumulated", res.accumulated_map), ("best", res.best_map)):
+            row = map_service.add_map(
+                session,
+                tmap,
+                site_id=job.site_id,
+                name=f"FootSLAM walk {job.inputs['walk_id']} ({role})",
+                origin="job",
+                job_id=job.id,
+                role=role,
+            )
+            made[role] = row
+        path = res.best_path
+        add_artifact(
+            session,
+            job.id,
+            "path",
+            {
+                "particle": int(res.best_particle),
+                "x_m": path[:, 0].tolist(),
+                "y_m": path[:, 1].tolist(),
+                "heading_rad": path[:, 2].tolist(),
+            },
+        )
+        series = res.entropy_series
+        add_artifact(
+            session,
+            job.id,
+            "entropy_series",
+            {
+                "units": "bits",
+                "step": series["step"].tolist(),
+                "map_entropy": series["map_entropy_bits"].tolist(),
+                "step_entropy_rate": series["step_entropy_rate_bits"].tolist(),
+                "hexes": series["hexes"].tolist(),
+            },
+        )
+        return {
+            "maps": {role: row.id for role, row in made.items()},
+            "figures": {role: row.figures["bits"] if row.figures else None for role, row in made.items()},
+            "units": "bits",
+            "steps_done": int(res.steps_done),
+            "n_steps": int(res.n_steps),
+            "best_particle": int(res.best_particle),
+            "resamples": int(len(res.resample_steps)),
+            "final_ess": float(res.ess[-1]) if len(res.ess) else None,
+        }
+
+    return write
+
+
+KIND = JobKind("footslam", FootSlamRequest, prepare, handler)
