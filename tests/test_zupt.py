@@ -38,7 +38,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 def _shoe_brute_force(acc, gyr, w, sa, sw, g, starts):
-    """Skog et al. 2010, eq. (13), literally: one window per start index, plain loops."""
+    """The SHOE statistic of Skog et al. (2010) literally: one window per start, plain loops."""
     out = []
     for k in starts:
         mean = [sum(acc[j][i] for j in range(k, k + w)) / w for i in range(3)]

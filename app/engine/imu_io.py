@@ -100,12 +100,6 @@ def _to_float_rows(rows: list[list[str]], line_nos: list[int], names: list[str])
                         f"line {line}: column {name!r} is not a number: {text!r}"
                     ) from None
         raise  # pragma: no cover - np.array failed for a reason float() accepts
-    finite = np.isfinite(values)
-    if not finite.all():
-        i, j = np.argwhere(~finite)[0]
-        raise ImuFormatError(
-            f"line {line_nos[i]}: column {names[j]!r} is not finite: {rows[i][j]!r}"
-        )
     return values
 
 
@@ -187,26 +181,21 @@ def parse_imu_csv(
             f"(header has {', '.join(header)})"
         )
     idx = [header.index(name) for name in wanted]
-    need = max(idx) + 1
-
-    rows: list[list[str]] = []
-    line_nos: list[int] = []
-    for row in reader:
-        if not row or not any(f.strip() for f in row):
-            continue  # blank line
-        if len(row) < need:
-            raise ImuFormatError(
-                f"line {reader.line_num}: {len(row)} field(s), expected at least {need}"
-            )
-        rows.append([row[i] for i in idx])
-        line_nos.append(reader.line_num)
-    if len(rows) < min_samples:
+    fast = _fast_body(data, header_line, idx)
+    if fast is not None:
+        values, lines = fast
+    else:
+        values, lines = _slow_body(reader, idx, wanted)
+    if values.shape[0] < min_samples:
         raise ImuFormatError(
-            f"too few samples: {len(rows)} data row(s), need at least {min_samples}"
+            f"too few samples: {values.shape[0]} data row(s), need at least {min_samples}"
         )
-
-    values = _to_float_rows(rows, line_nos, wanted)
-    lines = np.asarray(line_nos, dtype=np.int64)
+    finite = np.isfinite(values)
+    if not finite.all():
+        i, j = np.argwhere(~finite)[0]
+        raise ImuFormatError(
+            f"line {lines[i]}: column {wanted[j]!r} is not finite ({values[i, j]!r})"
+        )
     keep, dropped = _clean_times(values[:, 0], lines, on_bad_time)
     values, lines = values[keep], lines[keep]
     if values.shape[0] < min_samples:
@@ -222,6 +211,47 @@ def parse_imu_csv(
         dropped_lines=dropped,
         gaps=_find_gaps(t_s, lines, gap_factor),
     )
+
+
+def _fast_body(data: str, header_line: int, idx: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """numpy's C parser for the plain case (no quotes, CR or blank lines, every field a number);
+    None sends the caller to the row-by-row parser, which names the first bad line."""
+    pos = 0
+    for _ in range(header_line):
+        pos = data.find("\n", pos) + 1
+        if pos == 0:
+            return None
+    body = data[pos:]
+    if not body or "\r" in body or '"' in body or "\n\n" in body or body[0] == "\n":
+        return None
+    n_rows = body.count("\n") + (0 if body.endswith("\n") else 1)
+    try:
+        values = np.loadtxt(io.StringIO(body), delimiter=",", usecols=idx, ndmin=2,
+                            comments=None, dtype=np.float64)
+    except ValueError:
+        return None
+    if values.shape != (n_rows, len(idx)):
+        return None
+    return values, np.arange(header_line + 1, header_line + 1 + n_rows, dtype=np.int64)
+
+
+def _slow_body(reader, idx: list[int], wanted: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Row-by-row parsing with the csv module: blank lines skipped, errors name the line."""
+    need = max(idx) + 1
+    rows: list[list[str]] = []
+    line_nos: list[int] = []
+    for row in reader:
+        if not row or not any(f.strip() for f in row):
+            continue  # blank line
+        if len(row) < need:
+            raise ImuFormatError(
+                f"line {reader.line_num}: {len(row)} field(s), expected at least {need}"
+            )
+        rows.append([row[i] for i in idx])
+        line_nos.append(reader.line_num)
+    if not rows:
+        return np.zeros((0, len(idx))), np.zeros(0, dtype=np.int64)
+    return _to_float_rows(rows, line_nos, wanted), np.asarray(line_nos, dtype=np.int64)
 
 
 def recording_from_arrays(
