@@ -124,6 +124,14 @@ def test_crosses_wall_agrees_with_an_independent_test():
     np.testing.assert_array_equal(got, expected)
 
 
+def test_crosses_wall_counts_touching_and_collinear_overlap():
+    plan = office_floor()
+    p0 = np.array([[1.0, 1.0], [1.0, -1.0], [61.0, 1.0], [-1.0, 0.0], [-1.0, 0.0], [30.0, 6.0]])
+    p1 = np.array([[1.0, 0.0], [1.0, -0.5], [62.0, 1.0], [-0.5, 0.0], [0.5, 0.0], [31.0, 6.0]])
+    # ends on the outer wall; outside; outside; collinear but apart; collinear overlap; corridor
+    assert plan.crosses_wall(p0, p1).tolist() == [True, False, False, False, True, False]
+
+
 def test_contains_agrees_with_a_plain_loop():
     plan = office_floor()
     rng = np.random.default_rng(12)

@@ -129,36 +129,48 @@ class FloorPlan:
         }
 
 
-def _segments_hit(p0: np.ndarray, p1: np.ndarray, walls: np.ndarray) -> np.ndarray:
-    """Closed segment-segment intersection of each row of (p0, p1) with every wall, by orientations."""
-    p0 = p0.reshape(-1, 1, 2)
-    p1 = p1.reshape(-1, 1, 2)
-    a, b = walls[None, :, 0, :], walls[None, :, 1, :]
-
-    def cross(o, u, v):
-        return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (
-            v[..., 0] - o[..., 0]
-        )
-
-    d1, d2 = cross(a, b, p0), cross(a, b, p1)
-    d3, d4 = cross(p0, p1, a), cross(p0, p1, b)
-    proper = (d1 * d2 < 0) & (d3 * d4 < 0)
-
-    def on_segment(o, u, p, d):  # p collinear with o-u and within its bounding box
-        lo, hi = np.minimum(o, u), np.maximum(o, u)
-        return (np.abs(d) <= 1e-12) & np.all((p >= lo - 1e-12) & (p <= hi + 1e-12), axis=-1)
-
-    touch = (
-        on_segment(a, b, p0, d1)
-        | on_segment(a, b, p1, d2)
-        | on_segment(p0, p1, a, d3)
-        | on_segment(p0, p1, b, d4)
+def _cross(o, u, v):
+    """z of (u - o) x (v - o), broadcast over leading axes."""
+    return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (
+        v[..., 0] - o[..., 0]
     )
-    return (proper | touch).any(axis=1)
 
 
-def _wall_with_gaps(fixed: float, lo: float, hi: float, gaps: list[tuple[float, float]], horizontal: bool):
-    """Segments of the wall line (y = fixed if horizontal, else x = fixed) from lo to hi, minus gaps."""
+def _on_segment(o, u, p):
+    """Whether p, known to be collinear with o-u, lies within the segment's bounding box."""
+    return np.all((p >= np.minimum(o, u) - 1e-12) & (p <= np.maximum(o, u) + 1e-12), axis=-1)
+
+
+def _segments_hit(p0: np.ndarray, p1: np.ndarray, walls: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """Closed segment-segment intersection of each row of (p0, p1) with every wall, by orientations
+    (proper crossings, plus touching / collinear overlap); in chunks of rows to bound memory."""
+    p0, p1 = p0.reshape(-1, 2), p1.reshape(-1, 2)
+    out = np.zeros(len(p0), bool)
+    a, b = walls[None, :, 0, :], walls[None, :, 1, :]
+    for start in range(0, len(p0), chunk):
+        q0, q1 = p0[start : start + chunk, None, :], p1[start : start + chunk, None, :]
+        d1, d2 = _cross(a, b, q0), _cross(a, b, q1)
+        d3, d4 = _cross(q0, q1, a), _cross(q0, q1, b)
+        hit = (d1 * d2 < 0) & (d3 * d4 < 0)
+        tol = 1e-12
+        maybe = (np.abs(d1) <= tol) | (np.abs(d2) <= tol) | (np.abs(d3) <= tol) | (np.abs(d4) <= tol)
+        i, j = np.nonzero(maybe)  # rare: an endpoint on the other segment's line
+        if i.size:
+            s0, s1 = q0[i, 0], q1[i, 0]
+            w0, w1 = walls[j, 0], walls[j, 1]
+            touch = (
+                ((np.abs(d1[i, j]) <= tol) & _on_segment(w0, w1, s0))
+                | ((np.abs(d2[i, j]) <= tol) & _on_segment(w0, w1, s1))
+                | ((np.abs(d3[i, j]) <= tol) & _on_segment(s0, s1, w0))
+                | ((np.abs(d4[i, j]) <= tol) & _on_segment(s0, s1, w1))
+            )
+            hit[i[touch], j[touch]] = True
+        out[start : start + chunk] = hit.any(axis=1)
+    return out
+
+
+def _wall_with_gaps(y_m: float, lo: float, hi: float, gaps: list[tuple[float, float]]):
+    """Segments of the horizontal wall line y = y_m from x = lo to hi, minus the door gaps."""
     segs, cur = [], lo
     for g0, g1 in sorted(gaps):
         if g0 > cur:
@@ -166,9 +178,7 @@ def _wall_with_gaps(fixed: float, lo: float, hi: float, gaps: list[tuple[float, 
         cur = max(cur, g1)
     if hi > cur:
         segs.append((cur, hi))
-    if horizontal:
-        return [((a, fixed), (b, fixed)) for a, b in segs]
-    return [((fixed, a), (fixed, b)) for a, b in segs]
+    return [((a, y_m), (b, y_m)) for a, b in segs]
 
 
 def office_floor(layout: OfficeLayout | None = None) -> FloorPlan:
@@ -189,7 +199,7 @@ def office_floor(layout: OfficeLayout | None = None) -> FloorPlan:
         xs = np.linspace(x0, x1, n + 1)
         for k in range(n):
             a, b = xs[k], xs[k + 1]
-            lo, hi = a + 1.0, b - 1.0  # the door keeps 1 m from the side walls
+            lo, hi = a + 1.0, b - 1.0  # door centre at least 1 m from the side walls
             lo, hi = max(lo, 0.5 * cw + half_door), min(hi, L - 0.5 * cw - half_door)
             cx = float(rng.uniform(lo, hi)) if hi > lo else 0.5 * (a + b)
             rooms.append((a, y0, b, y1))
@@ -209,10 +219,10 @@ def office_floor(layout: OfficeLayout | None = None) -> FloorPlan:
         ((L - cw, y_s_in), (L - cw, y_n_in)),
         ((cw, y_mid), (L - cw, y_mid)),
     ]
-    walls += _wall_with_gaps(y_s_out, 0.0, L, gaps["s_out"], True)
-    walls += _wall_with_gaps(y_s_in, cw, L - cw, gaps["s_in"], True)
-    walls += _wall_with_gaps(y_n_in, cw, L - cw, gaps["n_in"], True)
-    walls += _wall_with_gaps(y_n_out, 0.0, L, gaps["n_out"], True)
+    walls += _wall_with_gaps(y_s_out, 0.0, L, gaps["s_out"])
+    walls += _wall_with_gaps(y_s_in, cw, L - cw, gaps["s_in"])
+    walls += _wall_with_gaps(y_n_in, cw, L - cw, gaps["n_in"])
+    walls += _wall_with_gaps(y_n_out, 0.0, L, gaps["n_out"])
 
     corridors = [
         (0, y_s_out, L, y_s_in),
