@@ -409,7 +409,7 @@ class InsErrorModel:
     heading error_i = sum of i random-walk increments N(0, heading_rw_sigma_rad) + drift rate * t_i
     and the scale error N(0, scale_sigma) drawn once per walker. The defaults (0.3 deg per step,
     2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average
-    (mean error 7.8 m over 300 seeds, 5-95 % range 4.9-11.1 m).
+    (mean error 7.8 m over 600 walkers, 5-95 % range 4.9-11.1 m).
     """
 
     heading_rw_sigma_rad: float = math.radians(0.3)
