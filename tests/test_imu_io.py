@@ -156,6 +156,23 @@ def test_gaps_are_reported_with_line_and_duration():
     assert rec.sample_period_s == pytest.approx(0.005, rel=1e-9)
 
 
+def test_fast_and_row_by_row_parsers_agree():
+    """Plain files take numpy's parser; CRLF, quotes or blank lines take the csv-module path.
+    Both must give the same samples, lines and dropped rows."""
+    rng = np.random.default_rng(6)
+    tab = _table(rng, 80)
+    tab[30, 0] = tab[29, 0]  # a repeated stamp, dropped on both paths
+    plain = _csv(["t_s", "ax", "ay", "az", "gx", "gy", "gz"], tab)
+    recs = [parse_imu_csv(text) for text in
+            (plain, plain.replace("\n", "\r\n"), plain.replace("t_s,", '"t_s",', 1))]
+    for rec in recs[1:]:
+        np.testing.assert_array_equal(rec.t_s, recs[0].t_s)
+        np.testing.assert_array_equal(rec.accel_mps2, recs[0].accel_mps2)
+        np.testing.assert_array_equal(rec.gyro_radps, recs[0].gyro_radps)
+        np.testing.assert_array_equal(rec.lines, recs[0].lines)
+        assert rec.dropped_lines == recs[0].dropped_lines == [32]
+
+
 def test_recording_from_arrays_validates():
     t = np.arange(30) * 0.01
     a = np.zeros((30, 3))

@@ -207,6 +207,35 @@ def test_filter_recovers_a_known_foot_trajectory():
     np.testing.assert_allclose(traj.euler_rad[-1, :2], true_eul[-1, [2, 1]], atol=5e-3)
 
 
+def test_nominal_timing_removes_timestamp_jitter():
+    """A steadily clocked IMU with jittery (+-1.5 ms) host stamps: integrating over each pair of
+    stamps costs millimetres per stride, the mean interval recovers the clean result."""
+    rng = np.random.default_rng(70)
+    w = zupt.simulate_walk_imu(rng, 10)
+    yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
+    true_steps = w.stride_d_m @ Rotation.from_euler("z", -yaw0).as_matrix().T
+    t_jit = w.t_s + rng.uniform(-0.0015, 0.0015, w.t_s.size)
+    rec = recording_from_arrays(t_jit, w.accel_mps2, w.gyro_radps)
+    err = {}
+    for timing in ("timestamps", "nominal"):
+        steps, _ = zupt.process_recording(rec, dataclasses.replace(zupt.ZuptParams(),
+                                                                   timing=timing))
+        assert len(steps) == 10
+        err[timing] = float(np.abs(steps.d_m - true_steps).max())
+    assert err["nominal"] < 0.0015  # measured 0.65 mm
+    assert err["timestamps"] < 0.01  # measured 3.3 mm
+    assert err["nominal"] < err["timestamps"] / 2
+
+
+def test_nominal_intervals_keep_gaps():
+    t = np.array([0.0, 0.011, 0.019, 0.030, 0.5, 0.511, 0.520])
+    dt = zupt._dt_array(t, "nominal")
+    ordinary = np.mean([0.011, 0.008, 0.011, 0.011, 0.009])
+    np.testing.assert_allclose(dt, [0.0, ordinary, ordinary, ordinary, 0.47, ordinary, ordinary],
+                               rtol=1e-12)
+    np.testing.assert_allclose(zupt._dt_array(t, "timestamps")[1:], np.diff(t), rtol=0)
+
+
 def test_without_zupts_the_same_walk_drifts_far():
     """The recovery above is the ZUPTs' doing: with updates only in the initial rest, the free
     inertial solution of the same walk ends about a metre off (measured 1.10 m; 1 cm with ZUPTs)."""

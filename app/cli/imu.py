@@ -47,6 +47,9 @@ def add_parser(subparsers) -> None:
                    help="SHOE window length in samples")
     p.add_argument("--detector-mode", choices=["sliding", "block"],
                    default=_DEFAULTS.detector_mode)
+    p.add_argument("--timing", choices=["timestamps", "nominal"], default=_DEFAULTS.timing,
+                   help="integrate over each pair of timestamps, or over their mean interval "
+                        "(for jittery stamps of a steadily clocked IMU)")
     p.add_argument("--min-stride-m", type=float, default=_DEFAULTS.min_stride_m,
                    help="shorter strides are merged into the next one")
     p.set_defaults(func=run)
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"cannot read {args.recording}: {exc.strerror}") from None
     params = dataclasses.replace(
         _DEFAULTS, threshold=args.threshold, window_samples=args.window,
-        detector_mode=args.detector_mode, min_stride_m=args.min_stride_m,
+        detector_mode=args.detector_mode, min_stride_m=args.min_stride_m, timing=args.timing,
     )
     try:
         rec = imu_io.parse_imu_csv(

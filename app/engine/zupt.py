@@ -15,6 +15,7 @@ Entry points: `process_recording` (recording -> (steps, trajectory)), built from
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from app.engine.imu_io import ImuFormatError, ImuRecording
+from app.engine.imu_io import GAP_FACTOR, ImuFormatError, ImuRecording
 from app.engine.walk import Walk, walk_to_csv
 
 __all__ = [
@@ -87,7 +88,7 @@ class ZuptParams:
     init_pos_sigma_m: float = 1e-5
     init_vel_sigma_mps: float = 1e-5
     init_att_sigma_rad: float = math.radians(0.1)
-    timing: str = "timestamps"  # "timestamps": dt from each pair of stamps; "nominal": median dt
+    timing: str = "timestamps"  # "timestamps": dt from each pair of stamps; "nominal": mean dt
     # --- initialisation and segmentation ---
     min_static_s: float = 0.1  # the initial static interval must last at least this long
     min_swing_s: float = 0.1  # shorter breaks in a stance are not a step (closed for segmentation)
@@ -188,9 +189,7 @@ def detect_zero_velocity(
     accel_mps2: np.ndarray, gyro_radps: np.ndarray, params: ZuptParams | None = None, **overrides
 ) -> np.ndarray:
     """Boolean zero-velocity decision per sample: SHOE statistic below the threshold."""
-    p = params or ZuptParams()
-    if overrides:
-        p = ZuptParams(**{**p.__dict__, **overrides})
+    p = dataclasses.replace(params or ZuptParams(), **overrides)
     t = shoe_statistic(
         accel_mps2, gyro_radps, window_samples=p.window_samples,
         sigma_accel_mps2=p.sigma_accel_mps2, sigma_gyro_radps=p.sigma_gyro_radps,
@@ -437,13 +436,17 @@ def _ins_kernel(dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag,
 
 
 def _dt_array(t_s: np.ndarray, timing: str) -> np.ndarray:
-    """Interval before each sample (dt[0] unused): from the stamps, or the median everywhere."""
+    """Interval before each sample (dt[0] unused), from the stamps or, for "nominal", the mean of
+    the ordinary intervals (gaps over 3 median periods keep their length): jittery host stamps
+    on a steadily clocked IMU then cost nothing. The mean, not the median: the median of jittery
+    intervals is off by a fraction of the jitter, a scale error of the whole trajectory."""
     dt_s = np.empty_like(t_s)
     dt_s[0] = 0.0
     dt_s[1:] = np.diff(t_s)
-    if timing == "nominal":
-        dt_s[1:] = np.median(dt_s[1:])
-    elif timing != "timestamps":
+    if timing == "nominal" and t_s.size > 1:
+        ordinary = dt_s[1:] <= GAP_FACTOR * np.median(dt_s[1:])
+        dt_s[1:][ordinary] = dt_s[1:][ordinary].mean()
+    elif timing not in ("timestamps", "nominal"):
         raise ValueError(f"timing must be 'timestamps' or 'nominal', got {timing!r}")
     return dt_s
 
