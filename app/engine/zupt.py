@@ -41,7 +41,9 @@ __all__ = [
     "rotation_from_euler",
     "run_ins",
     "segment_strides",
+    "SyntheticWalk",
     "shoe_statistic",
+    "simulate_walk_imu",
     "stance_intervals",
     "steps_to_walk",
     "trajectory_csv",
@@ -140,7 +142,8 @@ def _shoe_windows(accel_w: np.ndarray, gyro_w: np.ndarray, gravity_mps2: float, 
                   sw2: float) -> np.ndarray:
     """SHOE statistic of each window, for windows given as (n_windows, W, 3) arrays."""
     mean_a = accel_w.mean(axis=1, keepdims=True)
-    unit = mean_a / np.linalg.norm(mean_a, axis=2, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a zero mean gives NaN: "moving"
+        unit = mean_a / np.linalg.norm(mean_a, axis=2, keepdims=True)
     acc_term = np.sum((accel_w - gravity_mps2 * unit) ** 2, axis=(1, 2)) / sa2
     gyr_term = np.sum(gyro_w**2, axis=(1, 2)) / sw2
     return (acc_term + gyr_term) / accel_w.shape[1]
@@ -253,7 +256,7 @@ def rotation_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np
 def _rodrigues(wx: float, wy: float, wz: float, out: np.ndarray) -> None:
     """exp([w x]) for a rotation vector w (rad), written into the 3x3 `out`."""
     th2 = wx * wx + wy * wy + wz * wz
-    if th2 < 1e-12:  # second-order series, error O(th^3) < 1e-18
+    if th2 < 1e-12:  # series: the dropped th^4 terms are below 1e-26
         a = 1.0 - th2 / 6.0
         b = 0.5 - th2 / 24.0
     else:
