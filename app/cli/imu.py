@@ -32,8 +32,10 @@ def add_parser(subparsers) -> None:
                    help="where to write the walk (t_s,dx_m,dy_m,dz_m, one row per stride)")
     p.add_argument("--trajectory-out", metavar="TRAJ.csv",
                    help="also write the full-rate trajectory (t_s,x_m,y_m,z_m,...,zv)")
-    p.add_argument("--accel-units", choices=["m/s^2", "g"], default="m/s^2")
-    p.add_argument("--gyro-units", choices=["rad/s", "deg/s"], default="rad/s")
+    p.add_argument("--accel-units", choices=["m/s^2", "g"], default="m/s^2",
+                   help="unit of the accelerometer columns")
+    p.add_argument("--gyro-units", choices=["rad/s", "deg/s"], default="rad/s",
+                   help="unit of the gyroscope columns")
     p.add_argument("--time-col", default=imu_io.DEFAULT_TIME_COL, help="time column (seconds)")
     p.add_argument("--accel-cols", default=",".join(imu_io.DEFAULT_ACCEL_COLS),
                    help="accelerometer x,y,z column names")
@@ -46,7 +48,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--window", type=int, default=_DEFAULTS.window_samples,
                    help="SHOE window length in samples")
     p.add_argument("--detector-mode", choices=["sliding", "block"],
-                   default=_DEFAULTS.detector_mode)
+                   default=_DEFAULTS.detector_mode,
+                   help="SHOE windows centred on each sample, or PyShoe's non-overlapping blocks")
     p.add_argument("--timing", choices=["timestamps", "nominal"], default=_DEFAULTS.timing,
                    help="integrate over each pair of timestamps, or over their mean interval "
                         "(for jittery stamps of a steadily clocked IMU)")
