@@ -65,8 +65,22 @@ def run(args) -> int:
         f"(database {settings.database_url} at revision {revision}, {args.workers} worker(s))",
         flush=True,
     )
+    # uvicorn shuts down gracefully on SIGTERM/SIGINT and then re-raises the signal to the handler that
+    # was installed before it: this one, so that the workers are stopped and the exit code is 0.
+    previous = signal.signal(signal.SIGTERM, _stop_serving)
     try:
         uvicorn.run(app, host=settings.host, port=settings.port, access_log=args.access_log, log_level="info")
+    except (_StopServing, KeyboardInterrupt):
+        pass
     finally:
+        signal.signal(signal.SIGTERM, previous)
         stop_workers(procs)
     return 0
+
+
+class _StopServing(Exception):
+    pass
+
+
+def _stop_serving(signum, frame):
+    raise _StopServing()

@@ -1,0 +1,185 @@
+"""End to end: the real `feetslam serve` and `feetslam worker` processes, driven over HTTP with httpx.
+
+A simulated walk goes through a FootSLAM job to a map whose entropy matches `feetslam entropy`; a worker
+killed with SIGKILL mid-job is replaced and the job finishes once with one result; a server restart
+loses nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from conftest import random_walk_steps, steps_csv
+
+from app.engine.simulate import simulate_office
+from app.engine.walk import walk_to_csv
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.timeout(240)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Processes:
+    """Starts feetslam processes on one SQLite database and always stops them (only these, by pid)."""
+
+    def __init__(self, tmp_path: Path):
+        self.db_url = f"sqlite:///{tmp_path / 'var' / 'feetslam.db'}"
+        self.env = dict(
+            os.environ,
+            FEETSLAM_DATABASE_URL=self.db_url,
+            FEETSLAM_LEASE_S="2",
+            FEETSLAM_HEARTBEAT_S="0.2",
+            FEETSLAM_POLL_INTERVAL_S="0.1",
+        )
+        self.tmp_path = tmp_path
+        self.procs: list[subprocess.Popen] = []
+        self.base_url = ""
+
+    def spawn(self, *args: str, log: str) -> subprocess.Popen:
+        out = open(self.tmp_path / log, "ab")  # noqa: SIM115 - closed with the process
+        p = subprocess.Popen(
+            [sys.executable, "-m", "app", *args], cwd=REPO, env=self.env, stdout=out, stderr=out
+        )
+        self.procs.append(p)
+        return p
+
+    def serve(self, workers: int) -> subprocess.Popen:
+        port = _free_port()
+        self.base_url = f"http://127.0.0.1:{port}"
+        p = self.spawn("serve", "--port", str(port), "--workers", str(workers), log="serve.log")
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            assert p.poll() is None, (self.tmp_path / "serve.log").read_text()
+            try:
+                if httpx.get(f"{self.base_url}/healthz", timeout=1).status_code == 200:
+                    return p
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise AssertionError("server did not come up")
+
+    def stop(self, p: subprocess.Popen, sig=signal.SIGTERM) -> int:
+        if p.poll() is None:
+            p.send_signal(sig)
+        return p.wait(30)
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Processes(tmp_path)
+    yield ps
+    ps.close()
+
+
+def _wait_job(client: httpx.Client, job_id: int, until, timeout_s: float = 180.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}").json()
+        if until(job):
+            return job
+        assert job["status"] not in ("failed", "cancelled"), job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} did not get there: {job}")
+
+
+def _cli_entropy(path: Path, units: str) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-m", "app", "entropy", "--json", "--units", units, str(path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(out.stdout)
+
+
+def test_simulated_walk_to_map_entropy_matches_the_cli(procs, tmp_path):
+    procs.serve(workers=1)
+    walk = simulate_office(250, seed=11).walkers[0].walk
+    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+        site = client.post("/v1/sites", json={"name": "office"}).json()["id"]
+        r = client.post(
+            "/v1/walks", data={"site_id": site}, files={"file": ("office.csv", walk_to_csv(walk), "text/csv")}
+        )
+        assert r.status_code == 201 and r.json()["n_steps"] == 250
+        assert r.json()["length_m"] == pytest.approx(walk.length_m, rel=1e-12)
+        job = client.post(
+            "/v1/jobs",
+            json={"kind": "footslam", "walk_id": r.json()["id"], "params": {"n_particles": 100}, "seed": 3},
+        ).json()
+        done = _wait_job(client, job["id"], lambda j: j["status"] == "succeeded")
+        map_id = done["result"]["maps"]["accumulated"]
+        map_file = tmp_path / "accumulated.json"
+        map_file.write_bytes(client.get(f"/v1/maps/{map_id}/file").content)
+        for units in ("bits", "nats"):
+            api = client.get(f"/v1/maps/{map_id}/entropy", params={"units": units}).json()
+            cli = _cli_entropy(map_file, units)
+            assert {k: api[k] for k in cli} == cli  # the very same numbers
+        path = client.get(f"/v1/jobs/{job['id']}/path").json()
+        assert len(path["x_m"]) == 251
+
+
+def test_sigkilled_worker_is_replaced_and_the_job_finishes_once_and_restart_loses_nothing(procs):
+    server = procs.serve(workers=0)
+    rng = np.random.default_rng(5)
+    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+        site = client.post("/v1/sites", json={"name": "lab"}).json()["id"]
+        csv = steps_csv(random_walk_steps(rng, 800))
+        walk_id = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()[
+            "id"
+        ]
+        job = client.post(
+            "/v1/jobs",
+            json={"kind": "footslam", "walk_id": walk_id, "params": {"n_particles": 200}, "seed": 1},
+        ).json()
+        first = procs.spawn("worker", log="worker-a.log")
+        running = _wait_job(client, job["id"], lambda j: j["status"] == "running" and j["progress"] >= 0.15)
+        assert running["attempts"] == 1
+        first.send_signal(signal.SIGKILL)
+        first.wait(10)
+        stalled = client.get(f"/v1/jobs/{job['id']}").json()
+        assert stalled["status"] == "running" and stalled["progress"] < 1.0
+        procs.spawn("worker", log="worker-b.log")
+        done = _wait_job(client, job["id"], lambda j: j["status"] == "succeeded")
+        assert done["attempts"] == 2 and done["error"] is None
+        maps = client.get("/v1/maps", params={"job_id": job["id"]}).json()
+        assert maps["total"] == 2 and {m["role"] for m in maps["items"]} == {"accumulated", "best"}
+        assert sorted(done["result"]["maps"].values()) == sorted(m["id"] for m in maps["items"])
+        before = {
+            p: client.get(p).json()
+            for p in (
+                f"/v1/jobs/{job['id']}",
+                f"/v1/jobs/{job['id']}/path",
+                f"/v1/jobs/{job['id']}/entropy-series",
+                "/v1/maps",
+                "/v1/walks",
+                "/v1/sites",
+                f"/v1/maps/{done['result']['maps']['best']}/entropy",
+            )
+        }
+    assert procs.stop(server) == 0
+    procs.serve(workers=0)
+    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+        after = {p: client.get(p).json() for p in before}
+    assert after == before
