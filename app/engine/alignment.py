@@ -287,8 +287,81 @@ def _scatter(buf: np.ndarray, tmap: TransitionMap, values: np.ndarray, origin, m
     _scatter_kernel(buf, tmap.qr, values, int(origin[0]), int(origin[1]), mode, indicator)
 
 
-def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str) -> np.ndarray:
-    """Scores (nats) of every rotation x every box shift by FFT cross-correlation (module docstring)."""
+@dataclass(frozen=True, eq=False)
+class _SearchScores:
+    """Search values (nats) of (rotation a, shift i, j): ``inner[a, i - i0, j - j0]`` on a sub-box of the
+    shift axes, ``outside[a]`` elsewhere (shifts at which P' and Q share no hexagon); NaN off the disk."""
+
+    inner: np.ndarray
+    i0: int
+    j0: int
+    outside: np.ndarray
+    mask: np.ndarray
+
+    def at(self, a, i, j) -> np.ndarray:
+        a, i, j = np.broadcast_arrays(np.asarray(a), np.asarray(i), np.asarray(j))
+        ii, jj = i - self.i0, j - self.j0
+        n_i, n_j = self.inner.shape[1:]
+        inside = (ii >= 0) & (ii < n_i) & (jj >= 0) & (jj < n_j)
+        val = np.array(self.outside[a], dtype=np.float64)
+        val[inside] = self.inner[a[inside], ii[inside], jj[inside]]
+        return np.where(self.mask[i, j], val, np.nan)
+
+    def full(self) -> np.ndarray:
+        out = np.repeat(self.outside[:, None, None], self.mask.size, axis=1).reshape(-1, *self.mask.shape)
+        n_i, n_j = self.inner.shape[1:]
+        out[:, self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = self.inner
+        out[:, ~self.mask] = np.nan
+        return out
+
+    def best(self, k: int) -> list[tuple[int, int, int]]:
+        """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value)."""
+        n_i, n_j = self.inner.shape[1:]
+        sub_mask = self.mask[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j]
+        values = [np.where(sub_mask, self.inner, np.inf).ravel()]
+        cells = [
+            np.stack(np.unravel_index(np.arange(values[0].size), self.inner.shape), 1) + [0, self.i0, self.j0]
+        ]
+        rest = self.mask.copy()
+        rest[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = False
+        if rest.any():
+            i, j = np.argwhere(rest)[0]
+            values.append(self.outside)
+            cells.append(
+                np.stack(
+                    [
+                        np.arange(len(self.outside)),
+                        np.full_like(self.outside, i, int),
+                        np.full_like(self.outside, j, int),
+                    ],
+                    1,
+                )
+            )
+        values, cells = np.concatenate(values), np.concatenate(cells)
+        k = min(k, int(np.isfinite(values).sum()))
+        pick = np.argpartition(values, k - 1)[:k]
+        pick = pick[np.argsort(values[pick], kind="stable")]
+        return [tuple(int(v) for v in cells[c]) for c in pick]
+
+
+def _fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str) -> _SearchScores:
+    """Scores (nats) of every rotation x every shift by FFT cross-correlation (module docstring).
+
+    Shifts at which no hexagon of any rotated P' can meet Q's box have no overlap: their score is the
+    shift-independent part alone. The FFT covers only the other shifts, so its size is bounded by the
+    maps' extent, not by max_shift_m.
+    """
+    p_lo = np.min([m.qr.min(axis=0) for m in rotated], axis=0)
+    p_hi = np.max([m.qr.max(axis=0) for m in rotated], axis=0)
+    d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
+    i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
+    j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
+    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric)
+    return _SearchScores(inner, int(i0), int(j0), outside, mask)
+
+
+def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
+    """Scores (nats) of every rotation x every shift of the box dq x dr, and of no overlap (n_rot,)."""
     kl = metric == "relative_map_entropy"
     a_ubar_scalar, a_ubar = _p_terms(metric, np.zeros(6), alpha_p)
     b_vbar_scalar, b_vbar = _q_terms(metric, np.zeros(6), q.alpha)
@@ -307,35 +380,42 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str) ->
     need_overlap = (not kl) or h0 != 0.0
     indicator = n_edge if need_overlap else -1
     n_ch = n_edge + int(need_overlap)
+    has_box = len(dq) > 0 and len(dr) > 0
 
-    # Only the part of P' that can meet Q's channels under some shift matters: crop P' to Q's box minus
-    # the shifts (length LQ + LD - 1 per axis); an FFT length >= that makes the wanted lags alias-free.
-    margin = 1 if mode_q == _MODE_FOLD else 0  # folded values move by one hexagon
-    origin_q = q.qr.min(axis=0) - margin
-    len_q = q.qr.max(axis=0) + margin - origin_q + 1
-    d_max = np.array([dq[-1], dr[-1]])
-    len_p = len_q + np.array([len(dq), len(dr)]) - 1
-    origin_p = origin_q - d_max
-    shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
-    g = np.zeros((n_ch, *shape))
-    _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
-    g_hat_conj = np.conj(scipy.fft.rfft2(g, workers=_FFT_WORKERS))
-    if kl and need_overlap:
-        g_hat_conj[n_edge] *= -h0  # one output: cross term - h0 |P' n Q|
-    lag_q = (d_max[0] - dq)[:, None]  # lag = (origin_q - origin_p) - d = d_max - d >= 0
-    lag_r = (d_max[1] - dr)[None, :]
+    if has_box:
+        # Only the part of P' that can meet Q's channels under some shift matters: crop P' to Q's box
+        # minus the shifts (length LQ + LD - 1 per axis); an FFT that long keeps the wanted lags alias-free.
+        margin = 1 if mode_q == _MODE_FOLD else 0  # folded values move by one hexagon
+        origin_q = q.qr.min(axis=0) - margin
+        len_q = q.qr.max(axis=0) + margin - origin_q + 1
+        d_max = np.array([dq[-1], dr[-1]])
+        len_p = len_q + np.array([len(dq), len(dr)]) - 1
+        origin_p = origin_q - d_max
+        shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
+        g = np.zeros((n_ch, *shape))
+        _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
+        g_hat_conj = np.conj(scipy.fft.rfft2(g, workers=_FFT_WORKERS))
+        if kl and need_overlap:
+            g_hat_conj[n_edge] *= -h0  # one output: cross term - h0 |P' n Q|
+        lag_q = (d_max[0] - dq)[:, None]  # lag = (origin_q - origin_p) - d = d_max - d >= 0
+        lag_r = (d_max[1] - dr)[None, :]
 
-    out = np.empty((len(rotated), len(dq), len(dr)))
+    inner = np.empty((len(rotated), len(dq), len(dr)))
+    outside = np.empty(len(rotated))
     for start in range(0, len(rotated), _ROTATION_CHUNK):
         chunk = rotated[start : start + _ROTATION_CHUNK]
-        f = np.zeros((len(chunk), n_ch, *shape))
         base = np.empty(len(chunk))
         mass_p = np.empty(len(chunk))
+        f = np.zeros((len(chunk), n_ch, *shape)) if has_box else None
         for b, moved in enumerate(chunk):
             a_u_scalar, a_u = _p_terms(metric, moved.counts, alpha_p)
             base[b] = (a_u_scalar + b_vbar_scalar[0] + a_u @ b_vbar[0]).sum() + sum_q
             mass_p[b] = moved.counts.sum() + 6.0 * alpha_p * (moved.n_hexes + q.n_hexes)
-            _scatter(f[b], moved, a_u - a_ubar, origin_p, mode_p, indicator)
+            if has_box:
+                _scatter(f[b], moved, a_u - a_ubar, origin_p, mode_p, indicator)
+        outside[start : start + len(chunk)] = base if kl else base / mass_p
+        if not has_box:
+            continue
         prods = scipy.fft.rfft2(f, workers=_FFT_WORKERS) * g_hat_conj
         if kl:
             total = scipy.fft.irfft2(prods.sum(axis=1), s=shape, workers=_FFT_WORKERS)[:, lag_q, lag_r]
@@ -346,8 +426,8 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str) ->
             overlap = np.rint(corr[:, 1])
             numerator = base[:, None, None] + corr[:, 0] - h0 * overlap
             total = numerator / (mass_p[:, None, None] - 6.0 * alpha_p * overlap)
-        out[start : start + len(chunk)] = total
-    return out
+        inner[start : start + len(chunk)] = total
+    return inner, outside
 
 
 # -- the search ----------------------------------------------------------------------------------------------
@@ -369,21 +449,21 @@ def _check_args(p, q, metric, units, method, pivot_m, top_k):
     return pivot
 
 
-def _profiles(scores, rotations, dq, dr, a, i, j, radius):
+def _profiles(scores: _SearchScores, rotations, dq, dr, a, i, j, radius, units):
     """Lines through the optimum (a, i, j): x (dr fixed), y (lattice zigzag closest to vertical), rotation."""
 
     def line(axis, ii, jj, aa):
-        keep = np.isfinite(scores[aa, ii, jj])
+        values = scores.at(aa, ii, jj)
+        keep = np.isfinite(values)
         ii, jj, aa = ii[keep], jj[keep], aa[keep]
         tx, ty = hexgrid.hex_to_point(dq[ii], dr[jj], radius)
-        values = {"tx_m": tx, "ty_m": ty, "rotation_rad": rotations[aa]}[axis]
-        return Profile(axis, values, rotations[aa], tx, ty, scores[aa, ii, jj])
+        along = {"tx_m": tx, "ty_m": ty, "rotation_rad": rotations[aa]}[axis]
+        return Profile(axis, along, rotations[aa], tx, ty, _to_units(values[keep], units))
 
     all_q = np.arange(len(dq))
     px = line("tx_m", all_q, np.full(len(dq), j), np.full(len(dq), a))
     # y: for each dr the dq whose centre offset from the optimum has x offset 0 or +sqrt(3) R / 2.
-    step_r = dr - dr[j]
-    want_q = dq[i] - np.floor_divide(step_r, 2)
+    want_q = dq[i] - np.floor_divide(dr - dr[j], 2)
     ok = (want_q >= dq[0]) & (want_q <= dq[-1])
     jj = np.nonzero(ok)[0]
     py = line("ty_m", (want_q[ok] - dq[0]).astype(np.int64), jj, np.full(len(jj), a))
@@ -423,35 +503,31 @@ def align_maps(
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
     rotated = [_rotated(p, a, pivot) for a in rotations]
     if method == "fft":
-        nats = _fft_grid(rotated, q, p.alpha, dq, dr, metric)
+        scores = _fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
     else:
-        nats = _brute_force_grid(rotated, q, dq, dr, mask, metric)
-    nats[:, ~mask] = np.nan
+        grid = _brute_force_grid(rotated, q, dq, dr, mask, metric)
+        scores = _SearchScores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
-    flat = np.where(np.isnan(nats), np.inf, nats).ravel()
-    k = min(int(top_k), int(np.isfinite(flat).sum()))
-    cand = np.argpartition(flat, k - 1)[:k]
-    cand = cand[np.argsort(flat[cand], kind="stable")]
-    exact = []
-    for c in cand:
-        a, i, j = np.unravel_index(c, nats.shape)
-        exact.append(exact_score(_shifted(rotated[a], int(dq[i]), int(dr[j])), q, metric, "nats"))
-    best = int(np.argmin(exact))
-    a, i, j = (int(v) for v in np.unravel_index(cand[best], nats.shape))
+    cand = scores.best(int(top_k))
+    exact = [exact_score(_shifted(rotated[a], int(dq[i]), int(dr[j])), q, metric, "nats") for a, i, j in cand]
+    a, i, j = cand[int(np.argmin(exact))]
 
-    scores = _to_units(nats, units)
     tx, ty = hexgrid.hex_to_point(dq[i], dr[j], p.hex_radius_m)
-    px, py, prot = _profiles(scores, rotations, dq, dr, a, i, j, p.hex_radius_m)
-    grid = AlignmentGrid(rotations, dq, dr, scores, p.hex_radius_m) if return_grid else None
+    px, py, prot = _profiles(scores, rotations, dq, dr, a, i, j, p.hex_radius_m, units)
+    grid = (
+        AlignmentGrid(rotations, dq, dr, _to_units(scores.full(), units), p.hex_radius_m)
+        if return_grid
+        else None
+    )
     return AlignmentResult(
         rotation_rad=float(rotations[a]),
         tx_m=float(tx),
         ty_m=float(ty),
         dq=int(dq[i]),
         dr=int(dr[j]),
-        score=float(_to_units(exact[best], units)),
-        search_score=float(scores[a, i, j]),
+        score=float(_to_units(min(exact), units)),
+        search_score=float(_to_units(scores.at(a, i, j), units)),
         units=units,
         metric=metric,
         pivot_m=pivot,
