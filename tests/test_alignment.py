@@ -1,14 +1,18 @@
 """Map alignment (paper 4.2, 5.2.2): decomposition identities, FFT vs brute force, recovery, Figure 14."""
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from scipy.special import digamma, gammaln
 
+from app.cli import main
 from app.engine import alignment as al
 from app.engine import entropy, hexgrid
-from app.engine.transition_map import MapMismatchError, TransitionMap
+from app.engine.transition_map import MapMismatchError, TransitionMap, load, save
 
 R_M = hexgrid.DEFAULT_HEX_RADIUS_M
 SPACING_M = math.sqrt(3.0) * R_M  # one hexagon: distance between neighbouring centres
@@ -435,3 +439,91 @@ def test_bad_arguments_raise(office_pair):
     other = TransitionMap.from_path(np.array([[0.0, 0.0], [3.0, 0.0]]), hex_radius_m=0.4)
     with pytest.raises(MapMismatchError):
         al.align_maps(other, q)
+
+
+# -- the `feetslam align` command ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def map_files(tmp_path_factory, office_pair):
+    p, q = office_pair
+    d = tmp_path_factory.mktemp("align")
+    save(p, d / "P.json")
+    save(q, d / "Q.json")
+    save(TransitionMap.from_path(np.array([[0.0, 0.0], [3.0, 0.0]]), hex_radius_m=0.4), d / "R04.json")
+    return d
+
+
+def test_cli_json_matches_engine_and_writes_aligned_map(map_files, office_pair, capsys):
+    p, q = office_pair
+    out = map_files / "aligned.json"
+    argv = ["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--json"]
+    argv += ["--rotation-step-deg", "2", "--max-shift-m", "5", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    ref = al.align_maps(p, q, rotation_step_deg=2.0, max_shift_m=5.0)
+    assert doc["units"] == "bits" and doc["metric"] == "relative_map_entropy"
+    assert (doc["rotation_rad"], doc["tx_m"], doc["ty_m"]) == (ref.rotation_rad, ref.tx_m, ref.ty_m)
+    assert doc["relative_map_entropy"] == pytest.approx(ref.score, rel=1e-12)
+    assert len(doc["profile_rotation"]["score"]) == 180
+    assert doc["profile_x"]["score"] == pytest.approx(ref.profile_x.scores.tolist(), rel=1e-12)
+    aligned = load(out)
+    assert aligned.equals(al.apply_alignment(p, ref))
+    assert float(entropy.relative_map_entropy(aligned, q)) == pytest.approx(ref.score, rel=1e-12)
+
+
+def test_cli_text_output_nats_and_metric(map_files, office_pair, capsys):
+    p, q = office_pair
+    argv = ["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--rotation-step-deg", "10"]
+    argv += ["--max-shift-m", "3", "--metric", "relative_step_entropy_rate", "--units", "nats"]
+    assert main(argv + ["--pivot-m", "1.5", "-2"]) == 0
+    text = capsys.readouterr().out
+    ref = al.align_maps(
+        p,
+        q,
+        rotation_step_deg=10,
+        max_shift_m=3,
+        metric="relative_step_entropy_rate",
+        units="nats",
+        pivot_m=(1.5, -2),
+    )
+    assert f"{math.degrees(ref.rotation_rad):.3f} deg" in text and "about (1.5, -2) m" in text
+    assert f"relative step entropy rate: {ref.score:.6f} nats" in text
+    assert f"tx = {ref.tx_m:.3f} m, ty = {ref.ty_m:.3f} m" in text
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--rotation-step-deg", "0"], "--rotation-step-deg must be in (0, 360]"),
+        (["--max-shift-m", "nan"], "--max-shift-m must be a finite number"),
+        (["--pivot-m", "inf", "0"], "--pivot-m must be two finite numbers"),
+    ],
+)
+def test_cli_bad_numbers_exit_2_with_one_line(map_files, capsys, extra, message):
+    assert main(["align", str(map_files / "P.json"), str(map_files / "Q.json"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and err.startswith("feetslam align: error:")
+
+
+def test_cli_bad_files_exit_2_with_one_line(map_files, capsys):
+    (map_files / "broken.json").write_text('{"format": "feetslam-hexmap", "version": 1, "hexes": 3}')
+    cases = [
+        ([str(map_files / "missing.json"), str(map_files / "Q.json")], "missing.json: cannot read the map"),
+        ([str(map_files / "broken.json"), str(map_files / "Q.json")], "broken.json"),
+        ([str(map_files / "R04.json"), str(map_files / "Q.json")], "different hexagon radii"),
+    ]
+    for files, message in cases:
+        assert main(["align", *files, "--rotation-step-deg", "90", "--max-shift-m", "1"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err
+
+
+def test_cli_runs_as_a_program(map_files):
+    """The installed entry point path: `python -m app align ... --json` prints one JSON document."""
+    cmd = [sys.executable, "-m", "app", "align", str(map_files / "P.json"), str(map_files / "Q.json")]
+    run = subprocess.run(
+        cmd + ["--json", "--rotation-step-deg", "45"], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    doc = json.loads(run.stdout)
+    assert set(doc) >= {"rotation_rad", "tx_m", "ty_m", "relative_map_entropy", "units", "profile_x"}
+    assert doc["units"] == "bits" and len(doc["profile_rotation"]["rotation_rad"]) == 8
