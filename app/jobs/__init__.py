@@ -1,21 +1,29 @@
 """The registry of job kinds: ``kind -> JobKind`` (request schema, prepare, handler).
 
-A new kind is one module here defining ``KIND`` and one line in ``_MODULES``.
+A new kind is one module here defining ``KIND`` and one line in ``_MODULES``. Like the CLI's command
+list, a kind whose engine module is not in the tree yet is left out (and so absent from the API schema).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 
 from app.jobs.base import JobKind
 
-_MODULES = ["footslam", "transform_map"]
+_MODULES = ["footslam", "align", "turbo_feetslam", "transform_map"]
 
 
 def _load() -> dict[str, JobKind]:
     kinds = {}
     for name in _MODULES:
-        kind = importlib.import_module(f"app.jobs.{name}").KIND
+        try:
+            kind = importlib.import_module(f"app.jobs.{name}").KIND
+        except ModuleNotFoundError as exc:
+            if not (exc.name or "").startswith("app.engine."):
+                raise
+            logging.getLogger("feetslam.jobs").warning("job kind %s left out: %s is missing", name, exc.name)
+            continue
         kinds[kind.name] = kind
     return kinds
 

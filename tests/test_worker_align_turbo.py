@@ -1,0 +1,107 @@
+"""The align and turbo_feetslam job kinds through the API and a real worker, checked against the
+engine functions called directly with the same inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+from conftest import random_walk_steps
+
+from app.engine import alignment, entropy
+from app.engine import feetslam as turbo
+from app.engine import transition_map as tm
+from app.engine.simulate import simulate_office
+from app.engine.transition_map import TransitionMap
+from app.engine.walk import parse_walk, walk_to_csv
+
+
+def _upload_map(client, tmap, site_id) -> int:
+    r = client.post(
+        "/v1/maps",
+        params={"site_id": site_id},
+        content=tm.dumps(tmap),
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(client, worker, site_id, rng):
+    xy = np.vstack([[0.0, 0.0], np.cumsum(random_walk_steps(rng, 300), axis=0)])
+    q = TransitionMap.from_path(xy)
+    p = q.transformed(-0.5, -1.3, 0.9)  # Q seen from another frame
+    pid, qid = _upload_map(client, p, site_id), _upload_map(client, q, site_id)
+    params = {"rotation_step_deg": 5.0, "max_shift_m": 4.0}
+    r = client.post(
+        "/v1/jobs", json={"kind": "align", "map_id": pid, "reference_map_id": qid, "params": params}
+    )
+    assert r.status_code == 202, r.text
+    worker.run_once()
+    job = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    assert job["status"] == "succeeded", job
+    direct = alignment.align_maps(p, q, rotation_step_deg=5.0, max_shift_m=4.0)
+    res = job["result"]
+    assert res["transform"]["rotation_rad"] == direct.rotation_rad
+    assert (res["transform"]["tx_m"], res["transform"]["ty_m"]) == (direct.tx_m, direct.ty_m)
+    assert res["score"] == direct.score and res["metric"] == "relative_map_entropy"
+    aligned = tm.loads(client.get(f"/v1/maps/{res['maps']['aligned']}/file").content)
+    assert aligned.equals(alignment.apply_alignment(p, direct))
+    # the found transform fits Q better than leaving P where it is (eq. 35/37)
+    assert res["score"] < float(entropy.relative_map_entropy(p, q))
+
+
+def test_align_rejects_bad_params_and_other_radii(client, site_id, rng):
+    xy = np.cumsum(random_walk_steps(rng, 40), axis=0)
+    a = _upload_map(client, TransitionMap.from_path(xy), site_id)
+    b = _upload_map(client, TransitionMap.from_path(xy, hex_radius_m=1.0), site_id)
+    r = client.post("/v1/jobs", json={"kind": "align", "map_id": a, "reference_map_id": b})
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "reference_map_id"
+    r = client.post(
+        "/v1/jobs", json={"kind": "align", "map_id": a, "reference_map_id": a, "params": {"metric": "vibes"}}
+    )
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params.metric"
+
+
+def test_turbo_feetslam_job_matches_run_turbo(client, worker, site_id):
+    sim = simulate_office(120, seed=4, n_walkers=2)
+    ids = []
+    for i, w in enumerate(sim.walkers):
+        r = client.post(
+            "/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w.walk))}
+        )
+        ids.append(r.json()["id"])
+    params = {
+        "rounds": 1,
+        "processes": 1,
+        "rotation_step_deg": 15.0,
+        "max_shift_m": 20.0,
+        "footslam": {"n_particles": 30},
+    }
+    r = client.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": ids, "params": params, "seed": 9})
+    assert r.status_code == 202, r.text
+    worker.run_once()
+    job = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    assert job["status"] == "succeeded", job
+    walks = [parse_walk(walk_to_csv(w.walk)) for w in sim.walkers]
+    direct = turbo.run_turbo(walks, turbo.TurboParams.from_dict(params), 9)
+    res = job["result"]
+    merged = tm.loads(client.get(f"/v1/maps/{res['maps']['merged']}/file").content)
+    assert merged.equals(direct.merged_map)
+    assert [f["map_entropy"] for f in res["rounds"]] == [f.map_entropy_bits for f in direct.rounds]
+    assert res["transforms"][str(ids[1])] == direct.walks[1].transform.as_dict()
+    assert set(res["maps"]["walks"]) == {str(i) for i in ids}
+
+
+def test_turbo_walks_must_exist_and_share_a_site(client, site_id, rng):
+    other = client.post("/v1/sites", json={"name": "other"}).json()["id"]
+    ids = []
+    for s in (site_id, other):
+        csv = "dx_m,dy_m\n0.5,0.1\n0.5,0.2\n"
+        ids.append(client.post("/v1/walks", data={"site_id": s}, files={"file": ("w.csv", csv)}).json()["id"])
+    r = client.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": ids})
+    assert r.status_code == 422 and "different sites" in r.json()["detail"]
+    r = client.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": [ids[0], 999]})
+    assert r.status_code == 404 and r.json()["errors"][0]["field"] == "walk_ids"
+    r = client.post(
+        "/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": [ids[0]], "params": {"rounds": -1}}
+    )
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params"
