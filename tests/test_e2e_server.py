@@ -116,6 +116,8 @@ def _cli_entropy(path: Path, units: str) -> dict:
 
 def test_simulated_walk_to_map_entropy_matches_the_cli(procs, tmp_path):
     procs.serve(workers=1)
+    first_line = (procs.tmp_path / "serve.log").read_text().splitlines()[0]
+    assert first_line.startswith(f"feetslam serving on {procs.base_url} ") and "1 worker(s)" in first_line
     walk = simulate_office(250, seed=11).walkers[0].walk
     with httpx.Client(base_url=procs.base_url, timeout=30) as client:
         site = client.post("/v1/sites", json={"name": "office"}).json()["id"]
