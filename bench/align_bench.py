@@ -1,11 +1,12 @@
 """Benchmark of map alignment (app/engine/alignment.py): FFT grid search against brute force.
 
-Two ~2,000-hexagon maps of one office building (two different walks, the second in its own frame,
-rotated by 123 deg and started 12 m along the corridor); the search is 360 rotations (1 deg) x every
-lattice translation within 20 m (a disk, 1,935 vectors at R = 0.5 m). Prints the FFT search time (best
-and median of --repeats runs, after one warm-up run that loads numba's cache), the recovered transform,
-the brute-force time per grid point (timed on --brute-rotations rotations with every translation,
-then extrapolated to the full grid unless --full-brute-force) and the speed ratio.
+Two 2,000-hexagon maps (2,105 and 2,038 hexagons) of one 130 m x 40 m office building: two different
+walks, the second in its own frame, rotated by 123 deg and started 12 m along the corridor. The search
+is 360 rotations (1 deg) x every lattice translation within 20 m (a disk, 1,945 vectors at R = 0.5 m).
+Prints the FFT search time (best and median of --repeats runs, after one warm-up run that loads numba's
+cache), the share of it spent rotating P (TransitionMap.transformed), the recovered transform, the
+brute-force time per grid point (timed on --brute-rotations rotations with every translation, then
+extrapolated to the full grid unless --full-brute-force) and the speed ratio.
 
     .venv/bin/python bench/align_bench.py [--repeats 5] [--brute-rotations 2] [--full-brute-force]
 """
@@ -26,7 +27,7 @@ TRUE_ROTATION_DEG = 123.0
 TRUE_START_M = (12.0, 0.0)
 
 
-def building(seed: int, width_m: float = 120.0, height_m: float = 40.0) -> dict:
+def building(seed: int, width_m: float = 130.0, height_m: float = 40.0) -> dict:
     """A corridor loop with rooms of irregular widths on both sides of both long corridors, desks fixed."""
     rng = np.random.default_rng(seed)
     rooms = []
@@ -118,6 +119,11 @@ def main() -> None:
         times.append(time.perf_counter() - t0)
     best_s, median_s = min(times), statistics.median(times)
     print(f"FFT search: best {best_s:.3f} s, median {median_s:.3f} s over {args.repeats} runs")
+    rotations = alignment.default_rotations_rad(1.0)
+    t0 = time.perf_counter()
+    for a in rotations:
+        p.transformed(float(a))
+    print(f"  of which {n_rot} x TransitionMap.transformed (the rotations): {time.perf_counter() - t0:.3f} s")
     rot_err = (math.degrees(result.rotation_rad) - TRUE_ROTATION_DEG + 180) % 360 - 180
     t_err = math.hypot(result.tx_m - TRUE_START_M[0], result.ty_m - TRUE_START_M[1])
     print(
@@ -126,7 +132,6 @@ def main() -> None:
         f"(FFT {result.search_score:.6f}); error {rot_err:+.1f} deg, {t_err:.3f} m"
     )
 
-    rotations = alignment.default_rotations_rad(1.0)
     if not args.full_brute_force:
         rotations = rotations[:: max(1, n_rot // args.brute_rotations)][: args.brute_rotations]
     t0 = time.perf_counter()
