@@ -229,6 +229,23 @@ def test_fft_grid_equals_brute_force_grid(office_pair, metric, variant):
 
 
 @pytest.mark.parametrize("metric", al.METRICS)
+def test_fft_search_of_asymmetric_maps_equals_brute_force(office_pair, metric):
+    """Without symmetric counts on either side no fold applies; the six-channel search is still exact."""
+    p, q = office_pair
+    cp, cq = p.counts.copy(), q.counts.copy()
+    cp[::5, 4] += 1.0
+    cq[::7, 1] += 0.5
+    p_asym = TransitionMap(p.qr, cp, p.hex_radius_m, p.alpha)
+    q_asym = TransitionMap(q.qr, cq, q.hex_radius_m, 0.9)
+    assert not al.is_symmetric(p_asym) and not al.is_symmetric(q_asym)
+    dq, dr, mask = al.lattice_shifts(2.0, R_M)
+    moved = [p_asym, al._shifted(p_asym, 1, -1)]
+    fast = al._fft_search(moved, q_asym, p.alpha, dq, dr, mask, metric).full()
+    slow = al._brute_force_grid(moved, q_asym, dq, dr, mask, metric)
+    np.testing.assert_allclose(fast, slow, rtol=1e-9)
+
+
+@pytest.mark.parametrize("metric", al.METRICS)
 def test_shifts_without_overlap_are_scored_exactly(metric):
     """Small maps, large search disk: shifts at which the maps cannot meet are outside the FFT box and get
     the no-overlap score; the whole grid still equals the definition point by point."""

@@ -15,7 +15,7 @@ Search space (defaults: the paper's brute-force search, made fast):
 - translations at lattice resolution: integer axial shifts (dq, dr) of the rotated map, i.e. the
   translation in metres is the centre offset of (dq, dr), ``tx = sqrt(3) R (dq + dr/2)``,
   ``ty = 1.5 R dr``. "Within max_shift_m" is a **disk**: every lattice vector with |t| <= max_shift_m
-  (about 1,935 vectors for 20 m at R = 0.5 m). Scores outside the disk are NaN in the grid.
+  (1,945 vectors for 20 m at R = 0.5 m). Scores outside the disk are NaN in the grid.
 
 Fast path (``method="fft"``). Every per-hexagon score h(u, v) used here separates as
 ``h(u, v) = A(u) + B(v) + sum_j a_j(u) b_j(v)`` (u = C^p + alpha_p, v = C^q + alpha_q):
@@ -34,13 +34,25 @@ U = P' u Q (P' = P rotated and shifted by d)::
 since h(u, v) - h(u, vbar) - h(ubar, v) = -h(ubar, vbar) + (a(u) - a(ubar)) . (b(v) - b(vbar)) and the
 differences vanish off each map's support. The first two sums do not depend on the shift d; the
 overlap count |P' n Q| and the last term are 2-D cross-correlations over the axial (q, r) array (the
-hex lattice is a regular 2-D array in axial coordinates): 7 per rotation (six edge directions plus the
-indicator), all by real FFTs (Q's transforms once, P's once per rotation). The step rate is that sum
-divided by sum_U u0 = sum_P' u0 + 6 alpha_p (|Q| - |P' n Q|): eq. 40's stationary law is normalised
-over the union, which the overlap count gives. FFT products carry ~1e-12 relative rounding, so the best
-``top_k`` candidates are re-scored exactly by the brute-force definition (:func:`exact_score`) and the
-best of those is returned. ``method="brute_force"`` evaluates the definition at every grid point
-(the test oracle and the benchmark's reference).
+hex lattice is a regular 2-D array in axial coordinates), done by real FFTs (Q's transforms once, P's
+once per rotation). Six edge channels fold onto three because one side's channel is a symmetric count
+(C_x[k+3] = C_{x - off_k}[k]): C^q for the KL, C^p' for the step rate; the indicator channel is only
+needed when alpha_p != alpha_q (KL) or for the step rate's normaliser. The step rate is the sum divided
+by sum_U u0 = sum_P' u0 + 6 alpha_p (|Q| - |P' n Q|): eq. 40's stationary law is normalised over the
+union, which the overlap count gives. Shifts at which no rotated P' can meet Q's bounding box have no
+overlap and are scored without FFT, so the FFT size is bounded by the maps' extent, not max_shift_m.
+FFT products carry ~1e-12 relative rounding, so the best ``top_k`` candidates are re-scored exactly by
+the definition (:func:`exact_score`) and the best of those is returned. ``method="brute_force"``
+evaluates the definition at every grid point (the test oracle and the benchmark's reference).
+
+Limits, measured in tests/test_alignment.py and bench/align_bench.py: a rotation that is not a
+multiple of 60 deg re-discretises P (each edge snaps to its nearest grid edge), so even the true
+transform leaves a residual divergence. The relative map entropy still finds it on office-like maps
+(within 1 deg and one hexagon). The relative step entropy rate does not, as a global search criterion:
+a hexagon only one map holds is compared with the uniform walk of an unvisited hexagon, which is close
+to any transition law, so placements with almost no overlap can beat the true one (e.g. 0.153 bits at
+11 common hexagons against 0.167 bits at the truth with 239). Use it for profiles around a known
+alignment (the paper's Figures 12-14 note its "smaller differences").
 """
 
 from __future__ import annotations
@@ -61,7 +73,6 @@ METHODS = ("fft", "brute_force")
 DEFAULT_TOP_K = 8
 _FFT_WORKERS = 2
 _ROTATION_CHUNK = 8
-_N_CHANNELS = 7  # six edge directions + the hexagon indicator
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,7 +319,7 @@ class _SearchScores:
         return np.where(self.mask[i, j], val, np.nan)
 
     def full(self) -> np.ndarray:
-        out = np.repeat(self.outside[:, None, None], self.mask.size, axis=1).reshape(-1, *self.mask.shape)
+        out = np.broadcast_to(self.outside[:, None, None], (len(self.outside), *self.mask.shape)).copy()
         n_i, n_j = self.inner.shape[1:]
         out[:, self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = self.inner
         out[:, ~self.mask] = np.nan
@@ -317,31 +328,23 @@ class _SearchScores:
     def best(self, k: int) -> list[tuple[int, int, int]]:
         """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value)."""
         n_i, n_j = self.inner.shape[1:]
-        sub_mask = self.mask[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j]
-        values = [np.where(sub_mask, self.inner, np.inf).ravel()]
-        cells = [
-            np.stack(np.unravel_index(np.arange(values[0].size), self.inner.shape), 1) + [0, self.i0, self.j0]
-        ]
+        box = (slice(self.i0, self.i0 + n_i), slice(self.j0, self.j0 + n_j))
+        values = np.where(self.mask[box], self.inner, np.inf).ravel()
         rest = self.mask.copy()
-        rest[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = False
-        if rest.any():
-            i, j = np.argwhere(rest)[0]
-            values.append(self.outside)
-            cells.append(
-                np.stack(
-                    [
-                        np.arange(len(self.outside)),
-                        np.full_like(self.outside, i, int),
-                        np.full_like(self.outside, j, int),
-                    ],
-                    1,
-                )
-            )
-        values, cells = np.concatenate(values), np.concatenate(cells)
+        rest[box] = False
+        outside_cell = tuple(int(v) for v in np.argwhere(rest)[0]) if rest.any() else None
+        if outside_cell is not None:
+            values = np.concatenate([values, self.outside])
         k = min(k, int(np.isfinite(values).sum()))
         pick = np.argpartition(values, k - 1)[:k]
-        pick = pick[np.argsort(values[pick], kind="stable")]
-        return [tuple(int(v) for v in cells[c]) for c in pick]
+        out = []
+        for c in pick[np.argsort(values[pick], kind="stable")]:
+            if c < self.inner.size:
+                a, i, j = np.unravel_index(c, self.inner.shape)
+                out.append((int(a), int(i) + self.i0, int(j) + self.j0))
+            else:
+                out.append((int(c - self.inner.size), *outside_cell))
+        return out
 
 
 def _fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str) -> _SearchScores:
@@ -368,12 +371,12 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
     h0 = float(a_ubar_scalar[0] + b_vbar_scalar[0] + a_ubar[0] @ b_vbar[0])
     b_v_scalar, b_v = _q_terms(metric, q.counts, q.alpha)
     sum_q = float((a_ubar_scalar + b_v_scalar + b_v @ a_ubar[0]).sum())
-    # KL: Q's channels b(v) - b(vbar) = C^q are symmetric counts (checked), so P's fold; step rate: P's
-    # channels a(u) - a(ubar) = C^p' are symmetric (transformed maps are built by from_crossings), Q's fold.
-    if not kl:
-        mode_p, mode_q = _MODE_HALF, _MODE_FOLD
-    elif is_symmetric(q):
+    # KL: Q's channels b(v) - b(vbar) = C^q are symmetric counts, so P's fold; step rate: P's channels
+    # a(u) - a(ubar) = C^p' are (transformed maps are built by from_crossings), so Q's fold. Checked.
+    if kl and is_symmetric(q):
         mode_p, mode_q = _MODE_FOLD, _MODE_HALF
+    elif not kl and all(is_symmetric(m) for m in rotated):
+        mode_p, mode_q = _MODE_HALF, _MODE_FOLD
     else:
         mode_p = mode_q = _MODE_ALL
     n_edge = 6 if mode_p == _MODE_ALL else 3
