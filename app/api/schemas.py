@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.jobs import REGISTRY
+from app.jobs.base import DbId
 
 Units = Literal["bits", "nats"]
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -154,7 +155,7 @@ class HexEntropies(BaseModel):
 class CommonEntropyRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    map_ids: list[int] = Field(min_length=1, max_length=100)
+    map_ids: list[DbId] = Field(min_length=1, max_length=100)
     units: Units = "bits"
 
 
