@@ -20,7 +20,7 @@ from app.services.maps import MapCache
 
 API_VERSION = "1.0.0"
 #: Routers added by later issues (e.g. app.web pages): module paths exposing ``router``.
-EXTRA_ROUTERS: list[str] = []
+EXTRA_ROUTERS: list[str] = ["app.web.pages", "app.web.render"]
 
 
 def create_app(

@@ -1,0 +1,145 @@
+"""What the pages read, on top of the service functions: a map's drawable layer and paths, a job's
+artifacts and maps, per-site counts. Reads only; every function takes its session explicitly.
+
+Job outputs the pages understand (by artifact name; missing ones are simply not shown):
+
+- ``path`` (FootSLAM): the best particle's poses ``{"x_m", "y_m", "heading_rad"}`` in the walk frame,
+  drawn over the job's ``accumulated`` and ``best`` maps and, cut at the snapshot's step, its snapshots.
+- ``entropy_series`` (FootSLAM): ``{"units", "step", "map_entropy", "step_entropy_rate", "hexes"}``.
+- ``ess`` (FootSLAM, optional): ``{"step": [...], "ess": [...], "n_particles": N, "resample_steps"}``.
+- snapshot maps (FootSLAM, Fig. 11): maps of the job whose role is ``snapshot-<step>``.
+- ``alignment`` (map alignment): ``AlignmentResult.to_json_dict()`` of app/engine/alignment.py.
+- ``paths`` (Turbo FeetSLAM): ``{"walks": [{"walk_id", "x_m", "y_m"}, ...]}`` in the merged map's
+  frame, drawn over the job's ``merged`` map, one colour per walk.
+- ``rounds`` (Turbo FeetSLAM): ``[{"round", "map_entropy", "step_entropy_rate",
+  "relative_map_entropy_to_previous", "units"}, ...]`` (the ``feetslam turbo --json`` rows), and
+  optionally ``alignments``: ``[{"walk_id", "round", **AlignmentResult.to_json_dict()}, ...]``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.db.models import Job, JobArtifact, Map, Walk
+from app.services import jobs as job_service
+from app.services import maps as map_service
+from app.services.maps import MapCache
+from app.web import colours
+from app.web.svg_map import HexLayer, MapPath
+
+SNAPSHOT_ROLE = re.compile(r"^snapshot-(\d+)$")
+
+
+def web_cache(state) -> MapCache:
+    """The pages' own small LRU of drawn maps, per app (maps and finished jobs never change)."""
+    cache = getattr(state, "web_cache", None)
+    if cache is None:
+        cache = MapCache(24)
+        state.web_cache = cache
+    return cache
+
+
+def map_layer(session: Session, map_id: int, units: str, cache: MapCache | None = None) -> HexLayer:
+    """The drawable layer of a stored map: its hexagons and counts, and per-hexagon entropies in
+    ``units`` exactly as ``GET /v1/maps/{id}/hex-entropies`` reports them (eqs. 28, 31)."""
+    tmap = map_service.load_map(session, map_id, cache)
+    rows = map_service.hex_entropies(session, map_id, units, cache)["hexes"]
+    n = len(rows)
+    return HexLayer(
+        qr=tmap.qr,
+        counts=tmap.counts,
+        map_entropy=np.fromiter((h["map_entropy"] for h in rows), np.float64, n),
+        step_entropy=np.fromiter((h["step_entropy"] for h in rows), np.float64, n),
+        units=units,
+        hex_radius_m=tmap.hex_radius_m,
+    )
+
+
+def job_artifacts(session: Session, job_id: int) -> dict:
+    """Every stored artifact of a job, by name (empty until it has succeeded)."""
+    rows = session.execute(select(JobArtifact.name, JobArtifact.data).where(JobArtifact.job_id == job_id))
+    return dict(rows.all())
+
+
+def job_maps(session: Session, job_id: int) -> list[Map]:
+    items, _ = map_service.list_maps(session, 500, 0, job_id=job_id)
+    return items
+
+
+def snapshot_step(role: str) -> int | None:
+    m = SNAPSHOT_ROLE.match(role or "")
+    return int(m.group(1)) if m else None
+
+
+@dataclass(frozen=True)
+class MapOverlay:
+    """What is drawn over a map: paths and an optional current position (Fig. 11)."""
+
+    paths: tuple[MapPath, ...] = ()
+    here_m: tuple[float, float] | None = None
+
+
+def _xy(doc: dict) -> np.ndarray:
+    return np.column_stack([np.asarray(doc["x_m"], np.float64), np.asarray(doc["y_m"], np.float64)])
+
+
+def map_overlay(session: Session, row: Map) -> MapOverlay:
+    """The paths of the job that made this map, in the map's frame (nothing for uploaded maps)."""
+    if row.job_id is None:
+        return MapOverlay()
+    job = session.get(Job, row.job_id)
+    if job is None or job.status != "succeeded":
+        return MapOverlay()
+    arts = job_artifacts(session, row.job_id)
+    if row.role == "merged" and isinstance(arts.get("paths"), dict):
+        walks = arts["paths"].get("walks", [])
+        return MapOverlay(
+            tuple(
+                MapPath(f"walk {w.get('walk_id', i + 1)}", _xy(w), colours.path_colour(i))
+                for i, w in enumerate(walks)
+            )
+        )
+    path = arts.get("path")
+    if not isinstance(path, dict):
+        return MapOverlay()
+    xy = _xy(path)
+    if row.role in ("accumulated", "best"):
+        return MapOverlay((MapPath("best particle's path", xy, colours.BEST_PATH),))
+    step = snapshot_step(row.role)
+    if step is not None and step < len(xy):
+        here = (float(xy[step, 0]), float(xy[step, 1]))
+        return MapOverlay((MapPath(f"best path to step {step}", xy[: step + 1], colours.BEST_PATH),), here)
+    return MapOverlay()
+
+
+def site_counts(session: Session, site_ids: list[int]) -> dict[int, dict[str, int]]:
+    """Number of walks, maps and jobs of each site."""
+    out = {sid: {"walks": 0, "maps": 0, "jobs": 0} for sid in site_ids}
+    for name, model in (("walks", Walk), ("maps", Map), ("jobs", Job)):
+        stmt = select(model.site_id, func.count()).where(model.site_id.in_(site_ids)).group_by(model.site_id)
+        for sid, n in session.execute(stmt):
+            out[sid][name] = int(n)
+    return out
+
+
+def site_jobs(session: Session, site_id: int | None, limit: int = 200) -> tuple[list[Job], int]:
+    """A site's jobs, newest first (``None``: every site)."""
+    stmt = select(Job).order_by(Job.id.desc())
+    if site_id is not None:
+        stmt = stmt.where(Job.site_id == site_id)
+    total = session.scalar(select(func.count()).select_from(stmt.order_by(None).subquery()))
+    return list(session.scalars(stmt.limit(limit))), int(total or 0)
+
+
+def unsited_maps(session: Session, limit: int = 200) -> list[Map]:
+    """Maps uploaded without a site."""
+    return list(session.scalars(select(Map).where(Map.site_id.is_(None)).order_by(Map.id).limit(limit)))
+
+
+def get_job(session: Session, job_id: int) -> Job:
+    return job_service.get_job(session, job_id)

@@ -1,0 +1,328 @@
+"""The browser pages, server-rendered at ``/`` (not part of the OpenAPI document): sites with their
+walks, maps and jobs, upload forms, the map page (Fig. 8), job pages with a live progress bar and
+their results (FootSLAM: Figs. 9-11; alignment: Figs. 12-14; Turbo FeetSLAM: merged map and rounds).
+
+Pages read through the service functions; the forms and the progress bar talk to the JSON API
+from the page script (app/web/static/web.js) through its one fetch helper.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import Response
+from sqlalchemy.orm import Session
+
+from app.api.deps import IdPath, SessionDep
+from app.db.models import Job
+from app.services import maps as map_service
+from app.services import sites as site_service
+from app.services import walks as walk_service
+from app.services.errors import NotFoundError, ServiceError
+from app.web import data, html, views
+
+router = APIRouter(include_in_schema=False)
+
+Units = Annotated[Literal["bits", "nats"], Query(description="bits (default) or nats")]
+Shade = Annotated[Literal["visits", "map_entropy", "step_entropy"], Query(description="hexagon shading")]
+LIST_LIMIT = 200
+#: pages go to the browser compressed when they are at least this big
+GZIP_MIN_BYTES = 4096
+CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' blob: data:; "
+    "object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'"
+)
+
+_STATIC_DIR = Path(__file__).with_name("static")
+_STATIC_TYPES = {".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
+STATIC = {p.name: p.read_bytes() for p in sorted(_STATIC_DIR.iterdir()) if p.suffix in _STATIC_TYPES}
+html.STATIC_VERSION = hashlib.sha256(b"".join(STATIC.values())).hexdigest()[:10]
+
+
+def send(request: Request, body: str | bytes, media_type: str, status: int = 200, headers=None) -> Response:
+    """A response compressed with gzip when the client accepts it and the body is large."""
+    raw = body.encode() if isinstance(body, str) else body
+    hdrs = {"Vary": "Accept-Encoding", **(headers or {})}
+    if len(raw) >= GZIP_MIN_BYTES and "gzip" in request.headers.get("accept-encoding", ""):
+        raw = gzip.compress(raw, compresslevel=1)
+        hdrs["Content-Encoding"] = "gzip"
+    return Response(raw, status_code=status, media_type=media_type, headers=hdrs)
+
+
+def _html(request: Request, build: Callable[[], str], title_on_error: str = "Error") -> Response:
+    """Render a page; a service error (unknown id, wrong state) becomes an HTML error page."""
+    try:
+        body, status = build(), 200
+    except ServiceError as exc:
+        msg = (
+            f'<div class="error-box"><p>{html.esc(exc.detail)}</p><p>{html.link("/", "all sites")}</p></div>'
+        )
+        body, status = html.page(f"{exc.title}", msg), exc.status
+    return send(request, body, "text/html; charset=utf-8", status, {"Content-Security-Policy": CSP})
+
+
+# -- index and sites ------------------------------------------------------------------------------------
+def index_html(session: Session, units: str) -> str:
+    sites, n_sites = site_service.list_sites(session, LIST_LIMIT, 0)
+    counts = data.site_counts(session, [s.id for s in sites])
+    jobs, n_jobs = data.site_jobs(session, None, 20)
+    loose = data.unsited_maps(session, LIST_LIMIT)
+    body = (
+        '<section><h2>Sites</h2><p class="lead">A site is a building; its walks (foot-mounted IMU step '
+        "logs) become hexagon transition maps with FootSLAM, measured by the map entropy metrics.</p>"
+        f"{views.sites_table(sites, counts)}{views.more(len(sites), n_sites, 'sites')}"
+        f'<div class="forms">{views.create_site_form()}{views.upload_map_form(None, sites)}</div></section>'
+        f"<section><h2>Recent jobs</h2>{views.jobs_table(jobs)}{views.more(len(jobs), n_jobs, 'jobs')}"
+        "</section>"
+        f"<section><h2>Maps without a site</h2>{views.maps_table(loose, units)}</section>"
+    )
+    return html.page("Sites", body)
+
+
+@router.get("/")
+def index(request: Request, session: SessionDep, units: Units = "bits") -> Response:
+    return _html(request, lambda: index_html(session, units))
+
+
+def site_html(session: Session, site_id: int, units: str) -> str:
+    site = site_service.get_site(session, site_id)
+    walks, n_walks = walk_service.list_walks(session, LIST_LIMIT, 0, site_id)
+    maps, n_maps = map_service.list_maps(session, LIST_LIMIT, 0, site_id=site_id)
+    jobs, n_jobs = data.site_jobs(session, site_id, LIST_LIMIT)
+    body = (
+        f'<p class="lead">{html.esc(site.description)}</p>'
+        f"<section><h2>Walks</h2>{views.walks_table(walks)}{views.more(len(walks), n_walks, 'walks')}"
+        f'<div class="forms">{views.upload_walk_form(site.id)}{views.upload_map_form(site.id)}</div>'
+        "</section>"
+        f"<section><h2>Maps</h2>{views.units_switch(f'/sites/{site.id}', units)}"
+        f"{views.maps_table(maps, units)}{views.more(len(maps), n_maps, 'maps')}</section>"
+        f"<section><h2>Jobs</h2>{views.jobs_table(jobs)}{views.more(len(jobs), n_jobs, 'jobs')}</section>"
+    )
+    return html.page(f"Site {site.name}", body, [(f"/sites/{site.id}", site.name)])
+
+
+@router.get("/sites/{site_id}")
+def site_page(request: Request, session: SessionDep, site_id: IdPath, units: Units = "bits") -> Response:
+    return _html(request, lambda: site_html(session, site_id, units))
+
+
+# -- maps -----------------------------------------------------------------------------------------------
+def drawn_map(request: Request, session: Session, row, units: str, shade: str, detail: bool = True):
+    """(layer, overlay, svg) of a stored map, the SVG cached per app (maps never change)."""
+    cache = data.web_cache(request.app.state)
+    key = ("drawn", row.id, units, shade, detail)
+    hit = cache.get(key)
+    if hit is None:
+        layer = data.map_layer(session, row.id, units, request.app.state.map_cache)
+        overlay = data.map_overlay(session, row)
+        hit = (layer, overlay, views.map_svg(layer, overlay, shade, detail))
+        cache.put(key, hit)
+    return hit
+
+
+def _figures(session: Session, row, units: str) -> dict | None:
+    return None if row.figures is None else map_service.map_entropy_figures(session, row.id, units)
+
+
+def _crumbs(session: Session, site_id: int | None) -> list[tuple[str, str]]:
+    if site_id is None:
+        return []
+    try:
+        return [(f"/sites/{site_id}", site_service.get_site(session, site_id).name)]
+    except NotFoundError:
+        return []
+
+
+def map_html(request: Request, session: Session, map_id: int, units: str, shade: str) -> str:
+    row = map_service.get_map(session, map_id)
+    job = session.get(Job, row.job_id) if row.job_id else None
+    layer, overlay, svg = drawn_map(request, session, row, units, shade)
+    switch = views.units_switch(f"/maps/{map_id}", units, shade=shade)
+    body = (
+        views.map_meta(row, job.kind if job else None)
+        + views.map_section(map_id, layer, svg, overlay, _figures(session, row, units), units, shade, switch)
+        + views.downloads(map_id, units, shade)
+    )
+    title = f"Map {map_id}" + (f": {row.name}" if row.name else "")
+    return html.page(title, body, [*_crumbs(session, row.site_id), (f"/maps/{map_id}", f"map {map_id}")])
+
+
+@router.get("/maps/{map_id}")
+def map_page(
+    request: Request, session: SessionDep, map_id: IdPath, units: Units = "bits", shade: Shade = "visits"
+) -> Response:
+    return _html(request, lambda: map_html(request, session, map_id, units, shade))
+
+
+# -- jobs -----------------------------------------------------------------------------------------------
+def _map_row(session: Session, map_id) -> object | None:
+    try:
+        return map_service.get_map(session, int(map_id))
+    except (NotFoundError, TypeError, ValueError):
+        return None
+
+
+def footslam_results(request: Request, session: Session, job, units: str, shade: str) -> str:
+    arts = data.job_artifacts(session, job.id)
+    res = job.result or {}
+    made = {r.role: r for r in data.job_maps(session, job.id)}
+    out = ["<h2>Results</h2>", views.footslam_summary(res)]
+    acc = made.get("accumulated") or _map_row(session, (res.get("maps") or {}).get("accumulated"))
+    best = made.get("best") or _map_row(session, (res.get("maps") or {}).get("best"))
+    if acc is not None:
+        layer, overlay, svg = drawn_map(request, session, acc, units, shade)
+        caption = (
+            f"Accumulated posterior map (eq. 9) with the best particle's path; "
+            f"{html.link(f'/maps/{acc.id}?units={units}', f'map {acc.id}')}"
+            + (
+                f", best particle's map {html.link(f'/maps/{best.id}?units={units}', f'map {best.id}')}"
+                if best
+                else ""
+            )
+        )
+        out += [
+            "<h3>Accumulated posterior map (Fig. 8)</h3>",
+            views.map_section(acc.id, layer, svg, overlay, _figures(session, acc, units), units, shade,
+                              views.units_switch(f"/jobs/{job.id}", units), caption),
+        ]  # fmt: skip
+    if isinstance(arts.get("entropy_series"), dict):
+        out += [
+            "<h3>Entropy over time (Figs. 9-10)</h3>",
+            views.entropy_series_plots(arts["entropy_series"], units),
+        ]
+    out += [
+        "<h3>Effective sample size</h3>",
+        views.ess_section(arts.get("ess"), res, (job.params or {}).get("n_particles")),
+    ]
+    snaps = sorted(
+        ((data.snapshot_step(r.role), r) for r in made.values() if data.snapshot_step(r.role) is not None),
+        key=lambda t: t[0],
+    )
+    out += ["<h3>Snapshots (Fig. 11)</h3>", views.snapshots_section(snaps, best.id if best else None, units)]
+    return "".join(out)
+
+
+def alignment_results(request: Request, session: Session, job, units: str, shade: str) -> str:
+    al = data.job_artifacts(session, job.id).get("alignment") or job.result or {}
+    maps = data.job_maps(session, job.id)
+    thumbs = "".join(views.thumbnail(m.id, f"{html.esc(m.role or m.name)}", units) for m in maps)
+    return (
+        "<h2>Results</h2>"
+        + views.alignment_summary(al)
+        + "<h3>Relative entropy through the optimum (Figs. 12-14)</h3>"
+        + views.alignment_plots(al)
+        + (f'<div class="thumbs">{thumbs}</div>' + views.maps_made(maps, units) if maps else "")
+    )
+
+
+def turbo_results(request: Request, session: Session, job, units: str, shade: str) -> str:
+    arts = data.job_artifacts(session, job.id)
+    res = job.result or {}
+    maps = data.job_maps(session, job.id)
+    merged = next((m for m in maps if m.role == "merged"), None)
+    out = ["<h2>Results</h2>"]
+    if merged is not None:
+        layer, overlay, svg = drawn_map(request, session, merged, units, shade)
+        caption = (
+            f"Merged map in the common frame, each walk's best path in its own colour; "
+            f"{html.link(f'/maps/{merged.id}?units={units}', f'map {merged.id}')}"
+        )
+        out += [
+            "<h3>Merged map</h3>",
+            views.map_section(merged.id, layer, svg, overlay, _figures(session, merged, units), units, shade,
+                              views.units_switch(f"/jobs/{job.id}", units), caption),
+        ]  # fmt: skip
+    rounds = arts.get("rounds") or res.get("rounds")
+    if rounds:
+        out += ["<h3>Rounds</h3>", views.rounds_section(rounds, units)]
+    if res.get("walks"):
+        out += ["<h3>Transforms into the common frame</h3>", views.walk_transforms(res["walks"])]
+    alignments = arts.get("alignments") or []
+    if alignments:
+        last = max(a.get("round", 0) for a in alignments)
+        out.append(f"<h3>Alignment profiles of round {last} (Figs. 12-14)</h3>")
+        for i, al in enumerate(a for a in alignments if a.get("round", 0) == last):
+            out.append(f"<h4>walk {html.esc(al.get('walk_id', i + 1))}</h4>")
+            out += [views.alignment_summary(al), views.alignment_plots(al, f"align-{i}")]
+    out.append(views.maps_made(maps, units))
+    return "".join(out)
+
+
+def results_html(request: Request, session: Session, job, units: str, shade: str) -> str:
+    """The results part of a job page, by what the job produced."""
+    if job.status != "succeeded":
+        return views.job_not_done(job)
+    arts = data.job_artifacts(session, job.id)
+    res = job.result or {}
+    if job.kind == "footslam" or "entropy_series" in arts:
+        return footslam_results(request, session, job, units, shade)
+    if "rounds" in arts or "rounds" in res or any(m.role == "merged" for m in data.job_maps(session, job.id)):
+        return turbo_results(request, session, job, units, shade)
+    if "alignment" in arts or "profile_x" in res:
+        return alignment_results(request, session, job, units, shade)
+    maps = data.job_maps(session, job.id)
+    thumbs = "".join(views.thumbnail(m.id, html.esc(m.role or m.name), units) for m in maps)
+    return (
+        "<h2>Results</h2>"
+        + (f'<div class="thumbs">{thumbs}</div>{views.maps_made(maps, units)}' if maps else "")
+        + views.generic_result(job)
+    )
+
+
+def job_html(request: Request, session: Session, job_id: int, units: str, shade: str) -> str:
+    job = data.get_job(session, job_id)
+    body = (
+        views.job_head(job)
+        + f'<section id="job-results" data-units="{units}">'
+        + results_html(request, session, job, units, shade)
+        + "</section>"
+    )
+    return html.page(
+        f"Job {job.id}: {job.kind}",
+        body,
+        [*_crumbs(session, job.site_id), (f"/jobs/{job.id}", f"job {job.id}")],
+    )
+
+
+@router.get("/jobs/{job_id}")
+def job_page(
+    request: Request, session: SessionDep, job_id: IdPath, units: Units = "bits", shade: Shade = "visits"
+) -> Response:
+    return _html(request, lambda: job_html(request, session, job_id, units, shade))
+
+
+@router.get("/jobs/{job_id}/results")
+def job_results(
+    request: Request, session: SessionDep, job_id: IdPath, units: Units = "bits", shade: Shade = "visits"
+) -> Response:
+    """The results fragment the job page fetches once the job has finished."""
+
+    def build():
+        return results_html(request, session, data.get_job(session, job_id), units, shade)
+
+    try:
+        body, status = build(), 200
+    except ServiceError as exc:
+        body, status = f'<div class="error-box">{html.esc(exc.detail)}</div>', exc.status
+    return send(request, body, "text/html; charset=utf-8", status)
+
+
+# -- static files ---------------------------------------------------------------------------------------
+@router.get("/static/{name}")
+def static(name: str) -> Response:
+    body = STATIC.get(name)
+    if body is None:
+        raise NotFoundError("static file", name)
+    return Response(
+        body,
+        media_type=_STATIC_TYPES[Path(name).suffix],
+        headers={"Cache-Control": "public, max-age=86400"},
+    )
+
+
+__all__ = ["router", "send"]

@@ -1,0 +1,288 @@
+// feetslam pages: forms, the live job progress bar, the zoomable hexagon map and lazy images.
+// Plain JavaScript, no build step and no external library.
+"use strict";
+
+const POLL_MS = 500;
+const ACTIVE = ["queued", "running"];
+
+// The one place where the pages talk to the server. Adding an API key later (an Authorization
+// header) is a change to this function only.
+async function request(path, options = {}) {
+  const opts = Object.assign({}, options);
+  opts.headers = Object.assign({}, options.headers || {});
+  const response = await fetch(path, opts);
+  if (!response.ok) {
+    let detail = `${response.status} ${response.statusText}`;
+    try {
+      const problem = await response.json();
+      if (problem && problem.detail) detail = problem.detail;
+    } catch (e) {
+      // not a problem+json body: keep the status line
+    }
+    throw new Error(detail);
+  }
+  return response;
+}
+
+async function api(path, options) {
+  const response = await request(path, options);
+  return response.status === 204 ? null : response.json();
+}
+
+function postJson(path, body) {
+  return api(path, {
+    method: "POST",
+    headers: { "content-type": "application/json" },
+    body: JSON.stringify(body),
+  });
+}
+
+function flash(message, kind = "error") {
+  const box = document.getElementById("flash");
+  if (!box) return;
+  box.textContent = message;
+  box.className = kind;
+  box.hidden = false;
+}
+
+// -- forms ----------------------------------------------------------------------------------------
+function stepList(text) {
+  return (text || "").split(/[\s,]+/).filter((s) => s !== "").map((s) => Number.parseInt(s, 10));
+}
+
+const ACTIONS = {
+  async "create-site"(form) {
+    const site = await postJson("/v1/sites", {
+      name: form.elements.name.value,
+      description: form.elements.description.value,
+    });
+    location.assign(`/sites/${site.id}`);
+  },
+  async "upload-walk"(form) {
+    const body = new FormData(form);
+    body.append("site_id", form.dataset.siteId);
+    if (!body.get("name")) body.delete("name");
+    const walk = await api("/v1/walks", { method: "POST", body });
+    location.assign(`/sites/${walk.site_id}?uploaded=${walk.id}#walk-${walk.id}`);
+  },
+  async "upload-map"(form) {
+    const body = new FormData(form);
+    if (!body.get("site_id")) body.delete("site_id");
+    const map = await api("/v1/maps", { method: "POST", body });
+    location.assign(`/maps/${map.id}`);
+  },
+  async "run-footslam"(form) {
+    const params = { n_particles: Number.parseInt(form.elements.n_particles.value, 10) };
+    const snaps = stepList(form.elements.snapshot_steps.value);
+    if (snaps.length) params.snapshot_steps = snaps;
+    const job = await postJson("/v1/jobs", {
+      kind: "footslam",
+      walk_id: Number.parseInt(form.dataset.walkId, 10),
+      seed: Number.parseInt(form.elements.seed.value || "0", 10),
+      params,
+    });
+    location.assign(`/jobs/${job.id}`);
+  },
+};
+
+function initForms(root) {
+  for (const form of root.querySelectorAll("form[data-action]")) {
+    form.addEventListener("submit", async (event) => {
+      event.preventDefault();
+      const button = form.querySelector("button[type=submit]");
+      if (button) button.disabled = true;
+      try {
+        await ACTIONS[form.dataset.action](form);
+      } catch (err) {
+        flash(err.message);
+        if (button) button.disabled = false;
+      }
+    });
+  }
+  for (const button of root.querySelectorAll("button[data-action=cancel-job]")) {
+    button.addEventListener("click", async () => {
+      button.disabled = true;
+      try {
+        await api(`/v1/jobs/${button.dataset.jobId}/cancel`, { method: "POST" });
+        flash("cancel requested", "info");
+      } catch (err) {
+        flash(err.message);
+        button.disabled = false;
+      }
+    });
+  }
+}
+
+// -- job progress ---------------------------------------------------------------------------------
+function showProgress(head, job) {
+  const bar = head.querySelector(".progress");
+  const pct = Math.round(job.progress * 100);
+  bar.dataset.progress = String(job.progress);
+  bar.setAttribute("aria-valuenow", String(pct));
+  bar.className = `progress status-${job.status}`;
+  bar.querySelector(".bar").style.width = `${(job.progress * 100).toFixed(1)}%`;
+  head.querySelector(".pct").textContent = `${pct}%`;
+  const status = head.querySelector("[data-role=status]");
+  status.textContent = job.status;
+  status.className = `status status-${job.status}`;
+  head.querySelector("[data-role=message]").textContent = job.message;
+  head.dataset.status = job.status;
+}
+
+function initJob(head) {
+  if (!ACTIVE.includes(head.dataset.status)) return;
+  const id = head.dataset.jobId;
+  const tick = async () => {
+    let job;
+    try {
+      job = await api(`/v1/jobs/${id}`);
+    } catch (err) {
+      setTimeout(tick, 4 * POLL_MS);
+      return;
+    }
+    showProgress(head, job);
+    if (ACTIVE.includes(job.status)) {
+      setTimeout(tick, POLL_MS);
+      return;
+    }
+    const cancel = head.querySelector("button[data-action=cancel-job]");
+    if (cancel) cancel.remove();
+    const target = document.getElementById("job-results");
+    const units = target.dataset.units || "bits";
+    const response = await request(`/jobs/${id}/results?units=${units}`);
+    target.innerHTML = await response.text();
+    initAll(target);
+    target.dataset.loaded = job.status;
+  };
+  setTimeout(tick, POLL_MS);
+}
+
+// -- the hexagon map: zoom (wheel, buttons), pan (drag), hover box, shading switch ---------------------
+const EDGE_NAMES = ["0 deg", "60 deg", "120 deg", "180 deg", "240 deg", "300 deg"];
+
+function hexTipText(path, units) {
+  const d = path.dataset;
+  const counts = (d.c || "").split(" ").map(Number);
+  const lines = [`hexagon (q, r) = (${d.q}, ${d.r})`];
+  if (counts.length === 6) {
+    const total = counts.reduce((a, b) => a + b, 0);
+    lines.push(`edge counts C_ij (edge k at 60k deg), total ${+total.toPrecision(6)}:`);
+    counts.forEach((c, k) => lines.push(`  k=${k} (${EDGE_NAMES[k]}): ${c}`));
+  }
+  if (d.h !== undefined) lines.push(`map entropy (eq. 28): ${d.h} ${units}`);
+  if (d.s !== undefined) lines.push(`step entropy (eq. 31): ${d.s} ${units}`);
+  return lines.join("\n");
+}
+
+function initHexmap(viewer) {
+  const svg = viewer.querySelector("svg.hexmap");
+  if (!svg || svg.dataset.ready) return;
+  svg.dataset.ready = "1";
+  const canvas = viewer.querySelector(".map-canvas");
+  const tip = viewer.querySelector(".hex-tip");
+  const home = svg.getAttribute("viewBox").split(/[\s,]+/).map(Number);
+  let view = home.slice();
+  const apply = () => svg.setAttribute("viewBox", view.map((v) => v.toFixed(3)).join(" "));
+  const toMap = (clientX, clientY) => new DOMPoint(clientX, clientY).matrixTransform(svg.getScreenCTM().inverse());
+  const zoomAt = (point, factor) => {
+    const w = Math.min(Math.max(view[2] * factor, home[2] * 0.002), home[2] * 8);
+    const f = w / view[2];
+    view = [point.x - (point.x - view[0]) * f, point.y - (point.y - view[1]) * f, view[2] * f, view[3] * f];
+    apply();
+  };
+  const centre = () => ({ x: view[0] + view[2] / 2, y: view[1] + view[3] / 2 });
+
+  svg.addEventListener("wheel", (event) => {
+    event.preventDefault();
+    zoomAt(toMap(event.clientX, event.clientY), Math.exp(event.deltaY * 0.0015));
+  }, { passive: false });
+
+  let drag = null;
+  svg.addEventListener("pointerdown", (event) => {
+    if (event.button !== 0) return;
+    drag = { x: event.clientX, y: event.clientY, view: view.slice(), scale: svg.getScreenCTM().a, moved: false };
+    canvas.classList.add("dragging");
+    svg.setPointerCapture(event.pointerId);
+  });
+  svg.addEventListener("pointermove", (event) => {
+    if (drag) {
+      const dx = event.clientX - drag.x;
+      const dy = event.clientY - drag.y;
+      if (Math.abs(dx) + Math.abs(dy) > 2) drag.moved = true;
+      view = [drag.view[0] - dx / drag.scale, drag.view[1] - dy / drag.scale, drag.view[2], drag.view[3]];
+      apply();
+      tip.hidden = true;
+      return;
+    }
+    const target = event.target;
+    if (target && target.dataset && target.dataset.q !== undefined) {
+      tip.textContent = hexTipText(target, svg.dataset.units);
+      tip.hidden = false;
+      const box = canvas.getBoundingClientRect();
+      let x = event.clientX - box.left + 14;
+      let y = event.clientY - box.top + 14;
+      if (x + tip.offsetWidth > box.width) x = Math.max(0, event.clientX - box.left - tip.offsetWidth - 14);
+      if (y + tip.offsetHeight > box.height) y = Math.max(0, event.clientY - box.top - tip.offsetHeight - 14);
+      tip.style.left = `${x}px`;
+      tip.style.top = `${y}px`;
+    } else {
+      tip.hidden = true;
+    }
+  });
+  const endDrag = () => {
+    drag = null;
+    canvas.classList.remove("dragging");
+  };
+  svg.addEventListener("pointerup", endDrag);
+  svg.addEventListener("pointercancel", endDrag);
+  svg.addEventListener("pointerleave", () => {
+    if (!drag) tip.hidden = true;
+  });
+  svg.addEventListener("dblclick", () => {
+    view = home.slice();
+    apply();
+  });
+
+  for (const button of viewer.querySelectorAll("button[data-zoom]")) {
+    button.addEventListener("click", () => {
+      const how = button.dataset.zoom;
+      if (how === "reset") {
+        view = home.slice();
+        apply();
+      } else {
+        zoomAt(centre(), how === "in" ? 1 / 1.5 : 1.5);
+      }
+    });
+  }
+  const select = viewer.querySelector("select[data-role=shade]");
+  if (select) {
+    select.addEventListener("change", () => {
+      for (const c of Array.from(svg.classList)) if (c.startsWith("shade-")) svg.classList.remove(c);
+      svg.classList.add(`shade-${select.value}`);
+      viewer.dataset.shade = select.value;
+      const url = new URL(location.href);
+      url.searchParams.set("shade", select.value);
+      history.replaceState(null, "", url);
+    });
+  }
+}
+
+// -- images that must come through the fetch helper -------------------------------------------------
+async function loadImage(img) {
+  try {
+    const response = await request(img.dataset.src);
+    img.src = URL.createObjectURL(await response.blob());
+    img.dataset.loaded = "1";
+  } catch (err) {
+    img.alt = `could not load: ${err.message}`;
+  }
+}
+
+function initAll(root) {
+  initForms(root);
+  for (const head of root.querySelectorAll(".job-head[data-job-id]")) initJob(head);
+  for (const viewer of root.querySelectorAll("[data-hexmap]")) initHexmap(viewer);
+  for (const img of root.querySelectorAll("img[data-src]")) loadImage(img);
+}
+
+document.addEventListener("DOMContentLoaded", () => initAll(document));

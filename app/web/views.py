@@ -1,0 +1,538 @@
+"""HTML of the pages' parts: the map viewer and entropy box, site tables and forms, job sections and the
+result views of FootSLAM (Figs. 8-11), map alignment (Figs. 12-14) and Turbo FeetSLAM jobs.
+
+Builders take plain data (rows, layers, artifacts) and return HTML strings; routing is app/web/pages.py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from urllib.parse import urlencode
+
+import numpy as np
+
+from app.web import colours
+from app.web.data import MapOverlay
+from app.web.html import entropy_value, esc, link, pretty_json, progress_bar, table, when
+from app.web.plots import Series, VLine, line_plot
+from app.web.svg_map import HexLayer, hex_map_svg, legend_html
+
+ACTIVE = ("queued", "running")
+NATS_PER_BIT = math.log(2.0)
+SHADE_NAMES = {
+    "visits": "edge crossings",
+    "map_entropy": "map entropy per hexagon",
+    "step_entropy": "step entropy per hexagon",
+}
+
+
+def href(path: str, **query) -> str:
+    q = {k: v for k, v in query.items() if v is not None}
+    return path + ("?" + urlencode(q) if q else "")
+
+
+def units_switch(path: str, units: str, **query) -> str:
+    """Links to the same page in bits and in nats (the current one not a link)."""
+    parts = []
+    for u in ("bits", "nats"):
+        parts.append(f"<strong>{u}</strong>" if u == units else link(href(path, units=u, **query), u))
+    return f'<span class="units-switch">units: {" | ".join(parts)}</span>'
+
+
+# -- map viewer -----------------------------------------------------------------------------------------
+def map_viewer(layer: HexLayer, svg: str, overlay: MapOverlay, shade: str, caption: str = "") -> str:
+    """The zoomable map (wheel + drag, hover box with the six counts), shading switch, legends."""
+    options = "".join(
+        f'<option value="{m}"{" selected" if m == shade else ""}>{SHADE_NAMES[m]}</option>'
+        for m in colours.SHADES
+    )
+    keys = "".join(
+        f'<li><span class="swatch-line" style="background:{esc(p.colour)}"></span>{esc(p.label)}</li>'
+        for p in overlay.paths
+    )
+    keys = (
+        f'<li><span class="swatch-hex" style="background:{colours.START_RED}"></span>'
+        "start hexagon (0, 0)</li>" + keys
+    )
+    if overlay.here_m is not None:
+        keys += (
+            f'<li><span class="swatch-dot" style="background:{colours.START_RED}"></span>'
+            "current position</li>"
+        )
+    return (
+        f'<div class="map-viewer" data-hexmap data-shade="{esc(shade)}">'
+        '<div class="toolbar">'
+        f'<label>shade by <select data-role="shade">{options}</select></label>'
+        '<span class="zoom"><button type="button" data-zoom="in" title="zoom in">+</button>'
+        '<button type="button" data-zoom="out" title="zoom out">&minus;</button>'
+        '<button type="button" data-zoom="reset" title="whole map">reset</button></span>'
+        '<span class="hint">wheel to zoom, drag to pan, hover a hexagon for its counts</span></div>'
+        f'<div class="map-canvas">{svg}<div class="hex-tip" hidden></div></div>'
+        f'<div class="map-keys">{legend_html(layer)}<ul class="path-keys">{keys}</ul></div>'
+        + (f'<p class="caption">{caption}</p>' if caption else "")
+        + "</div>"
+    )
+
+
+def map_svg(layer: HexLayer, overlay: MapOverlay, shade: str, detail: bool = True) -> str:
+    return hex_map_svg(layer, overlay.paths, here_m=overlay.here_m, shade=shade, detail=detail)
+
+
+def entropy_box(map_id: int, figures: dict | None, units: str, n_hexes: int, switch: str = "") -> str:
+    """Map entropy (eq. 26) and step entropy rate (eq. 32) exactly as GET /v1/maps/{id}/entropy gives
+    them: 4 decimals shown, the raw value in ``data-value``."""
+    if figures is None:
+        values = '<p class="undefined">This map has no hexagons: its entropy is undefined (eq. 26).</p>'
+    else:
+        values = (
+            "<dl>"
+            "<dt>map entropy <i>h</i>(<b>M</b> | P<sub>0:k</sub>) (eq. 26)</dt>"
+            f"<dd>{entropy_value(figures['map_entropy'], units, f'map-entropy-{map_id}')}</dd>"
+            "<dt>step entropy rate <i>H</i>(P<sub>k</sub> | P<sub>0:k-1</sub>) (eq. 32)</dt>"
+            f"<dd>{entropy_value(figures['step_entropy_rate'], units, f'step-entropy-rate-{map_id}')}</dd>"
+            f"<dt>hexagons</dt><dd>{n_hexes:,}</dd></dl>"
+        )
+    return (
+        f'<aside class="entropy-box" data-map-id="{map_id}" data-units="{esc(units)}">'
+        f"<h3>Map {map_id}</h3>{values}{switch}"
+        '<p class="note">Unvisited hexagon (prior alpha = 0.8 only): -7.0403 bits = -4.8800 nats. '
+        'Erratum 1: the paper\'s "-4.79 bits" maximum is in nats (-ln 120). '
+        "Highest step entropy rate: log2 6 = 2.5850 bits.</p></aside>"
+    )
+
+
+def map_meta(row, job_kind: str | None) -> str:
+    origin = "uploaded"
+    if row.origin == "job" and row.job_id is not None:
+        kind = f" ({esc(job_kind)})" if job_kind else ""
+        origin = f"made by {link(f'/jobs/{row.job_id}', f'job {row.job_id}')}{kind}, role {esc(row.role)}"
+    site = link(f"/sites/{row.site_id}", f"site {row.site_id}") if row.site_id else "no site"
+    return (
+        '<p class="meta">'
+        f"{site}; {origin}; {row.n_hexes:,} hexagons of radius {row.hex_radius_m:g} m; "
+        f"prior alpha {row.alpha:g}; created {when(row.created_at)}</p>"
+    )
+
+
+def downloads(map_id: int, units: str, shade: str) -> str:
+    return (
+        '<p class="downloads">download: '
+        f"{link(href(f'/v1/maps/{map_id}/render.svg', units=units, shade=shade), 'SVG')} | "
+        f"{link(href(f'/v1/maps/{map_id}/render.png', units=units, shade=shade), 'PNG')} | "
+        f"{link(f'/v1/maps/{map_id}/file', 'map file (feetslam-hexmap)')} | "
+        f"{link(href(f'/v1/maps/{map_id}/entropy', units=units), 'entropy (JSON)')}</p>"
+    )
+
+
+def map_section(
+    map_id: int, layer: HexLayer, svg: str, overlay, figures, units, shade, switch="", caption=""
+):
+    """Viewer and entropy box side by side."""
+    return (
+        '<div class="map-layout">'
+        f"{map_viewer(layer, svg, overlay, shade, caption)}"
+        f"{entropy_box(map_id, figures, units, layer.n_hexes, switch)}</div>"
+    )
+
+
+def thumbnail(map_id: int, caption: str, units: str, query: str = "") -> str:
+    """A small map image loaded by the page script (so that it goes through the one fetch helper)."""
+    src = f"/v1/maps/{map_id}/render.svg?detail=0&units={units}{query}"
+    return (
+        f'<figure class="thumb"><a href="/maps/{map_id}?units={units}">'
+        f'<img data-src="{esc(src)}" alt="map {map_id}"></a><figcaption>{caption}</figcaption></figure>'
+    )
+
+
+# -- index and site pages -------------------------------------------------------------------------------
+def sites_table(sites, counts) -> str:
+    rows = [
+        (
+            link(f"/sites/{s.id}", s.name),
+            esc(s.description),
+            str(counts[s.id]["walks"]),
+            str(counts[s.id]["maps"]),
+            str(counts[s.id]["jobs"]),
+            when(s.created_at),
+        )
+        for s in sites
+    ]
+    return table(["site", "description", "walks", "maps", "jobs", "created"], rows, "sites")
+
+
+def create_site_form() -> str:
+    return (
+        '<form class="card" data-action="create-site"><h3>New site</h3>'
+        '<label>name <input name="name" required maxlength="200"></label>'
+        '<label>description <input name="description" maxlength="10000"></label>'
+        '<button type="submit">create site</button></form>'
+    )
+
+
+def upload_walk_form(site_id: int) -> str:
+    return (
+        f'<form class="card" data-action="upload-walk" data-site-id="{site_id}"><h3>Upload a walk</h3>'
+        "<label>walk file (CSV <code>dx_m,dy_m</code> or JSON) "
+        '<input type="file" name="file" accept=".csv,.json,text/csv,application/json" required></label>'
+        '<label>name <input name="name" maxlength="200"></label>'
+        '<button type="submit">upload walk</button></form>'
+    )
+
+
+def upload_map_form(site_id: int | None, sites=()) -> str:
+    if site_id is not None:
+        site_field = f'<input type="hidden" name="site_id" value="{site_id}">'
+    else:
+        opts = "".join(f'<option value="{s.id}">{esc(s.name)}</option>' for s in sites)
+        site_field = (
+            f'<label>site <select name="site_id"><option value="">(none)</option>{opts}</select></label>'
+        )
+    return (
+        '<form class="card" data-action="upload-map"><h3>Upload a map</h3>'
+        "<label>map file (feetslam-hexmap JSON) "
+        '<input type="file" name="file" accept=".json,application/json" required></label>'
+        f'{site_field}<label>name <input name="name" maxlength="200"></label>'
+        '<button type="submit">upload map</button></form>'
+    )
+
+
+def run_footslam_form(walk) -> str:
+    return (
+        f'<form class="inline" data-action="run-footslam" data-walk-id="{walk.id}">'
+        '<label>particles <input name="n_particles" type="number" min="1" max="200000" value="1000"></label>'
+        '<label>seed <input name="seed" type="number" min="0" value="0"></label>'
+        '<label>snapshots at steps <input name="snapshot_steps" placeholder="e.g. 50, 100" '
+        'pattern="[0-9 ,]*"></label>'
+        '<button type="submit">run FootSLAM</button></form>'
+    )
+
+
+def walks_table(walks) -> str:
+    rows = [
+        (
+            f'<span id="walk-{w.id}">{w.id}</span>',
+            esc(w.name),
+            f"{w.n_steps:,}",
+            f"{w.length_m:.1f}",
+            when(w.created_at),
+            run_footslam_form(w),
+        )
+        for w in walks
+    ]
+    return table(["walk", "name", "steps", "length (m)", "uploaded", "run"], rows, "walks")
+
+
+def maps_table(maps, units: str) -> str:
+    rows = []
+    for m in maps:
+        fig = (m.figures or {}).get(units)
+        origin = "uploaded" if m.origin == "uploaded" else link(f"/jobs/{m.job_id}", f"job {m.job_id}")
+        rows.append(
+            (
+                link(f"/maps/{m.id}?units={units}", f"map {m.id}"),
+                esc(m.name),
+                origin,
+                esc(m.role),
+                f"{m.n_hexes:,}",
+                entropy_value(fig["map_entropy"] if fig else None, units),
+                entropy_value(fig["step_entropy_rate"] if fig else None, units),
+                when(m.created_at),
+            )
+        )
+    return table(
+        ["map", "name", "origin", "role", "hexagons", "map entropy", "step entropy rate", "created"],
+        rows,
+        "maps",
+    )
+
+
+def jobs_table(jobs) -> str:
+    rows = [
+        (
+            link(f"/jobs/{j.id}", f"job {j.id}"),
+            esc(j.kind),
+            f'<span class="status status-{esc(j.status)}">{esc(j.status)}</span>',
+            progress_bar(j.progress, j.status),
+            esc(j.message),
+            when(j.created_at),
+        )
+        for j in jobs
+    ]
+    return table(["job", "kind", "status", "progress", "message", "created"], rows, "jobs")
+
+
+def more(shown: int, total: int, what: str) -> str:
+    return f'<p class="more">showing {shown} of {total} {what}</p>' if total > shown else ""
+
+
+# -- job pages ----------------------------------------------------------------------------------------
+def _input_links(job) -> str:
+    parts = []
+    for key, value in sorted(job.inputs.items()):
+        if key in ("map_id", "prior_map_id", "other_id") and isinstance(value, int):
+            parts.append(f"{esc(key)} {link(f'/maps/{value}', value)}")
+        elif key == "walk_id" and isinstance(value, int) and job.site_id:
+            parts.append(f"{esc(key)} {link(f'/sites/{job.site_id}#walk-{value}', value)}")
+        elif key in ("map_ids", "walk_ids") and isinstance(value, list):
+            parts.append(f"{esc(key)} {esc(', '.join(str(v) for v in value))}")
+        elif value is not None:
+            parts.append(f"{esc(key)} {esc(value)}")
+    return "; ".join(parts)
+
+
+def job_head(job) -> str:
+    """Status, live progress bar (the page script polls GET /v1/jobs/{id}), inputs and parameters."""
+    cancel = ""
+    if job.status in ACTIVE:
+        cancel = f'<button type="button" data-action="cancel-job" data-job-id="{job.id}">cancel</button>'
+    site = link(f"/sites/{job.site_id}", f"site {job.site_id}") if job.site_id else "no site"
+    return (
+        f'<section class="job-head" data-job-id="{job.id}" data-status="{esc(job.status)}">'
+        f'<div class="job-progress">{progress_bar(job.progress, job.status)}'
+        f'<span class="status status-{esc(job.status)}" data-role="status">{esc(job.status)}</span>'
+        f'<span class="message" data-role="message">{esc(job.message)}</span>{cancel}</div>'
+        f'<p class="meta">{esc(job.kind)} job on {site}; inputs: {_input_links(job)}; '
+        f"attempt {job.attempts} of {job.max_attempts}; created {when(job.created_at)}"
+        + (f", started {when(job.started_at)}" if job.started_at else "")
+        + (f", finished {when(job.finished_at)}" if job.finished_at else "")
+        + "</p>"
+        f"<details><summary>parameters</summary>{pretty_json(job.params)}</details></section>"
+    )
+
+
+def job_not_done(job) -> str:
+    if job.status in ACTIVE:
+        return '<p class="waiting">The results appear here when the job has finished.</p>'
+    if job.status == "failed":
+        return f'<div class="error-box"><h2>Failed</h2><pre>{esc(job.error or job.last_error)}</pre></div>'
+    return '<p class="cancelled">The job was cancelled; it has no results.</p>'
+
+
+def _scale(values, units: str, series_units: str) -> np.ndarray:
+    v = np.asarray(values, np.float64)
+    if series_units == units:
+        return v
+    return v * NATS_PER_BIT if units == "nats" else v / NATS_PER_BIT
+
+
+def entropy_series_plots(series: dict, units: str) -> str:
+    """Figures 9 and 10: map entropy and step entropy rate of the accumulated map against the step."""
+    step = np.asarray(series["step"], np.float64)
+    su = series.get("units", "bits")
+    h = _scale(series["map_entropy"], units, su)
+    rate = _scale(series["step_entropy_rate"], units, su)
+    return (
+        '<div class="plots">'
+        + line_plot(
+            [Series("map entropy", step, h)],
+            title="Map entropy of the accumulated map (eq. 26, Fig. 9)",
+            x_label="step k",
+            y_label=f"map entropy ({units})",
+            plot_id="plot-map-entropy",
+        )
+        + line_plot(
+            [Series("step entropy rate", step, rate, "#33a02c")],
+            title="Step entropy rate of the accumulated map (eq. 32, Fig. 10)",
+            x_label="step k",
+            y_label=f"step entropy rate ({units})",
+            plot_id="plot-step-entropy-rate",
+        )
+        + line_plot(
+            [Series("hexagons", step, np.asarray(series["hexes"], np.float64), "#6a3d9a")],
+            title="Hexagons visited",
+            x_label="step k",
+            y_label="hexagons",
+            plot_id="plot-hexes",
+        )
+        + "</div>"
+    )
+
+
+def ess_section(ess: dict | None, result: dict, n_particles: int | None) -> str:
+    """The effective sample size per step (after each weight update, before resampling)."""
+    if ess and ess.get("ess"):
+        values = np.asarray(ess["ess"], np.float64)
+        steps = np.asarray(ess.get("step") or np.arange(1, len(values) + 1), np.float64)
+        marks = [
+            VLine(float(s), f"resampled after step {s}", "#bbbbbb") for s in ess.get("resample_steps", [])
+        ]
+        plot = line_plot(
+            [Series("ESS", steps, values, "#e31a1c")],
+            title="Effective sample size",
+            x_label="step k",
+            y_label="effective sample size (particles)",
+            vlines=marks[:200],
+            plot_id="plot-ess",
+        )
+        return f'<div class="plots">{plot}</div>'
+    final = result.get("final_ess")
+    of = f" of {n_particles:,} particles" if n_particles else ""
+    text = "not recorded" if final is None else f"{final:,.1f}{of}"
+    return (
+        f'<p class="ess">Effective sample size after the last step: <span id="final-ess">{esc(text)}</span>; '
+        f"{int(result.get('resamples', 0))} resampling(s). The per-step series is shown when the job "
+        "stores its <code>ess</code> artifact.</p>"
+    )
+
+
+def snapshots_section(snaps: Sequence[tuple[int, object]], best_map_id: int | None, units: str) -> str:
+    """Figure 11: the accumulated map at each snapshot step with the best path so far and the current
+    position in red; then the best particle's final map."""
+    figs = []
+    for step, row in snaps:
+        fig = (row.figures or {}).get(units)
+        values = (
+            f"map entropy {entropy_value(fig['map_entropy'], units)}, "
+            f"step entropy rate {entropy_value(fig['step_entropy_rate'], units)}"
+            if fig
+            else ""
+        )
+        figs.append(thumbnail(row.id, f"step k = {step}: {row.n_hexes:,} hexagons; {values}", units))
+    if best_map_id is not None:
+        figs.append(thumbnail(best_map_id, "the best particle's map at the end", units))
+    note = (
+        ""
+        if snaps
+        else '<p class="note">No snapshots were recorded: set <code>snapshot_steps</code> when starting '
+        "the job (and the job stores them as maps with role <code>snapshot-&lt;step&gt;</code>).</p>"
+    )
+    return f'{note}<div class="thumbs">{"".join(figs)}</div>'
+
+
+def footslam_summary(result: dict) -> str:
+    return (
+        '<p class="summary">'
+        f"{int(result.get('steps_done', 0)):,} of {int(result.get('n_steps', 0)):,} steps; "
+        f"best particle {result.get('best_particle')}; {int(result.get('resamples', 0))} resampling(s).</p>"
+    )
+
+
+def _profile_axis(profile: dict) -> tuple[str, np.ndarray, str]:
+    axis = profile.get("axis", "")
+    if axis == "rotation_rad" or (not axis and len(set(profile["rotation_rad"])) > 1):
+        return "rotation", np.degrees(np.asarray(profile["rotation_rad"], np.float64)), "rotation (deg)"
+    if axis == "ty_m":
+        return "y", np.asarray(profile["ty_m"], np.float64), "shift along y (m)"
+    return "x", np.asarray(profile["tx_m"], np.float64), "shift along x (m)"
+
+
+def alignment_plots(al: dict, ident: str = "align") -> str:
+    """Figures 12-14: the score against x shift, y shift and rotation through the optimum."""
+    metric = al.get("metric", "relative_map_entropy")
+    units = al.get("units", "bits")
+    name = (
+        "relative map entropy (eq. 35/37)"
+        if metric == "relative_map_entropy"
+        else "relative step entropy rate (eq. 40)"
+    )
+    best = {
+        "x": al.get("tx_m", 0.0),
+        "y": al.get("ty_m", 0.0),
+        "rotation": math.degrees(al.get("rotation_rad", 0.0)),
+    }
+    figure = {"x": "Fig. 12", "y": "Fig. 13", "rotation": "Fig. 14"}
+    out = []
+    for key in ("profile_x", "profile_y", "profile_rotation"):
+        prof = al.get(key)
+        if not prof:
+            continue
+        which, xs, xlabel = _profile_axis({"axis": _AXES[key], **prof})
+        out.append(
+            line_plot(
+                [Series(name, xs, np.asarray(prof["score"], np.float64), "#1f78b4")],
+                title=f"{name} against {xlabel.split(' (')[0]} ({figure[which]})",
+                x_label=xlabel,
+                y_label=f"{metric.replace('_', ' ')} ({units})",
+                vlines=[VLine(float(best[which]), f"optimum {best[which]:.3f}")],
+                plot_id=f"{ident}-{which}",
+            )
+        )
+    return f'<div class="plots">{"".join(out)}</div>'
+
+
+_AXES = {"profile_x": "tx_m", "profile_y": "ty_m", "profile_rotation": "rotation_rad"}
+
+
+def alignment_summary(al: dict) -> str:
+    metric = al.get("metric", "relative_map_entropy")
+    score = al.get(metric)
+    units = al.get("units", "bits")
+    return (
+        '<p class="summary">Best transform: rotate by '
+        f"{math.degrees(al.get('rotation_rad', 0.0)):.1f} deg about "
+        f"({', '.join(f'{v:g}' for v in al.get('pivot_m', (0, 0)))}) m, then shift by "
+        f"({al.get('tx_m', 0.0):.3f}, {al.get('ty_m', 0.0):.3f}) m; {esc(metric.replace('_', ' '))} "
+        f"{entropy_value(score, units) if score is not None else 'n/a'}.</p>"
+    )
+
+
+def rounds_section(rounds: list[dict], units: str) -> str:
+    """The per-round figures of Turbo FeetSLAM: merged map entropy, step entropy rate, change."""
+    r = np.asarray([x["round"] for x in rounds], np.float64)
+    su = rounds[0].get("units", "bits") if rounds else "bits"
+    h = _scale([x["map_entropy"] for x in rounds], units, su)
+    rate = _scale([x["step_entropy_rate"] for x in rounds], units, su)
+    previous = [x.get("relative_map_entropy_to_previous") for x in rounds]
+    rel = _scale([np.nan if v is None else v for v in previous], units, su)
+    rows = [
+        (
+            str(x["round"]),
+            entropy_value(float(hh), units),
+            entropy_value(float(rr), units),
+            "" if np.isnan(dd) else entropy_value(float(dd), units),
+        )
+        for x, hh, rr, dd in zip(rounds, h, rate, rel, strict=True)
+    ]
+    plots = [
+        line_plot(
+            [Series("map entropy", r, h, "#1f78b4", markers=True)],
+            title="Merged map entropy per round (eq. 26)",
+            x_label="round",
+            y_label=f"map entropy ({units})",
+            plot_id="plot-round-map-entropy",
+        ),
+        line_plot(
+            [Series("step entropy rate", r, rate, "#33a02c", markers=True)],
+            title="Merged map step entropy rate per round (eq. 32)",
+            x_label="round",
+            y_label=f"step entropy rate ({units})",
+            plot_id="plot-round-step-entropy-rate",
+        ),
+    ]
+    if np.isfinite(rel).any():
+        plots.append(
+            line_plot(
+                [Series("relative map entropy", r, rel, "#e31a1c", markers=True)],
+                title="Change between rounds: d(merged_r || merged_r-1) (eq. 35/37)",
+                x_label="round",
+                y_label=f"relative map entropy ({units})",
+                plot_id="plot-round-relative",
+            )
+        )
+    tab = table(
+        ["round", "map entropy", "step entropy rate", "relative map entropy to previous"], rows, "rounds"
+    )
+    return f'{tab}<div class="plots">{"".join(plots)}</div>'
+
+
+def walk_transforms(walks: list[dict]) -> str:
+    rows = [
+        (
+            f'<span class="swatch-line" style="background:{colours.path_colour(i)}"></span>'
+            f"walk {esc(w.get('walk_id', w.get('walk', i + 1)))}",
+            f"{math.degrees(float(w.get('rotation_rad', 0.0))):.1f}",
+            f"{float(w.get('tx_m', 0.0)):.3f}",
+            f"{float(w.get('ty_m', 0.0)):.3f}",
+        )
+        for i, w in enumerate(walks)
+    ]
+    return table(["walk", "rotation (deg)", "shift x (m)", "shift y (m)"], rows, "transforms")
+
+
+def maps_made(maps, units: str) -> str:
+    return "<h3>Maps made by this job</h3>" + maps_table(maps, units)
+
+
+def generic_result(job) -> str:
+    return f"<h3>Result</h3>{pretty_json(job.result)}"
