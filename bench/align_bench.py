@@ -120,10 +120,13 @@ def main() -> None:
     best_s, median_s = min(times), statistics.median(times)
     print(f"FFT search: best {best_s:.3f} s, median {median_s:.3f} s over {args.repeats} runs")
     rotations = alignment.default_rotations_rad(1.0)
-    t0 = time.perf_counter()
-    for a in rotations:
-        p.transformed(float(a))
-    print(f"  of which {n_rot} x TransitionMap.transformed (the rotations): {time.perf_counter() - t0:.3f} s")
+    rot_times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        for a in rotations:
+            p.transformed(float(a))
+        rot_times.append(time.perf_counter() - t0)
+    print(f"  of which {n_rot} x TransitionMap.transformed (the rotations): best {min(rot_times):.3f} s")
     rot_err = (math.degrees(result.rotation_rad) - TRUE_ROTATION_DEG + 180) % 360 - 180
     t_err = math.hypot(result.tx_m - TRUE_START_M[0], result.ty_m - TRUE_START_M[1])
     print(
