@@ -118,9 +118,22 @@ def drawn_map(request: Request, session: Session, row, units: str, shade: str, d
     key = ("drawn", row.id, units, shade, detail)
     hit = cache.get(key)
     if hit is None:
-        layer = data.map_layer(session, row.id, units, request.app.state.map_cache)
-        overlay = data.map_overlay(session, row)
+        layer, overlay = layer_and_overlay(request, session, row, units)
         hit = (layer, overlay, views.map_svg(layer, overlay, shade, detail))
+        cache.put(key, hit)
+    return hit
+
+
+def layer_and_overlay(request: Request, session: Session, row, units: str):
+    """A map's drawable layer and the paths over it, cached per app (the SVG and PNG share them)."""
+    cache = data.web_cache(request.app.state)
+    key = ("layer", row.id, units)
+    hit = cache.get(key)
+    if hit is None:
+        hit = (
+            data.map_layer(session, row.id, units, request.app.state.map_cache),
+            data.map_overlay(session, row),
+        )
         cache.put(key, hit)
     return hit
 

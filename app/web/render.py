@@ -17,7 +17,7 @@ from app.api.deps import IdPath, problems
 from app.services import maps as map_service
 from app.services.errors import InvalidInputError
 from app.web import data, png
-from app.web.pages import send
+from app.web.pages import layer_and_overlay, send
 from app.web.svg_map import hex_map_svg
 
 #: The render endpoints are left out of openapi/openapi.json until that file is regenerated with them
@@ -38,9 +38,8 @@ _IMAGE = {200: {"content": {"image/svg+xml": {}, "image/png": {}}}}
 def _layer_and_overlay(request: Request, map_id: int, units: str, paths: bool):
     with request.app.state.session_factory() as session:
         row = map_service.get_map(session, map_id)
-        layer = data.map_layer(session, map_id, units, request.app.state.map_cache)
-        overlay = data.map_overlay(session, row) if paths else data.MapOverlay()
-    return layer, overlay
+        layer, overlay = layer_and_overlay(request, session, row, units)
+    return layer, overlay if paths else data.MapOverlay()
 
 
 def _svg_bytes(request: Request, map_id: int, units: str, shade: str, paths: bool, detail: bool) -> bytes:

@@ -121,8 +121,8 @@ def view_box_m(layer: HexLayer, paths: Sequence[MapPath] = (), pad_frac: float =
 def map_css() -> str:
     """The map's style sheet: bin colours per mode, outlines, start hexagon, paths."""
     rules = [
-        f".hexmap .hexes path{{fill:{colours.NEVER_CROSSED};stroke:#fff;stroke-width:.5px;"
-        "vector-effect:non-scaling-stroke}",
+        # outline width in hexagon units (about R/12): a non-scaling stroke costs twice the drawing time
+        f".hexmap .hexes path{{fill:{colours.NEVER_CROSSED};stroke:#fff;stroke-width:.16}}",
         f".hexmap .hexes path.start{{fill:{colours.START_RED};stroke:#67000d;pointer-events:none}}",
         ".hexmap .walk-path{fill:none;stroke-width:2.5px;vector-effect:non-scaling-stroke;"
         "stroke-linejoin:round;stroke-linecap:round;pointer-events:none;opacity:.9}",

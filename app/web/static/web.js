@@ -174,6 +174,10 @@ function hexTipText(path, units) {
   return lines.join("\n");
 }
 
+// During a gesture the drawn SVG is moved by a CSS transform (cheap, even for 20,000 hexagons); the
+// viewBox itself is set once the gesture pauses, which redraws the hexagons sharp at the new scale.
+const COMMIT_MS = 150;
+
 function initHexmap(viewer) {
   const svg = viewer.querySelector("svg.hexmap");
   if (!svg || svg.dataset.ready) return;
@@ -181,36 +185,68 @@ function initHexmap(viewer) {
   const canvas = viewer.querySelector(".map-canvas");
   const tip = viewer.querySelector(".hex-tip");
   const home = svg.getAttribute("viewBox").split(/[\s,]+/).map(Number);
+  let committed = home.slice();
   let view = home.slice();
-  const apply = () => svg.setAttribute("viewBox", view.map((v) => v.toFixed(3)).join(" "));
-  const toMap = (clientX, clientY) => new DOMPoint(clientX, clientY).matrixTransform(svg.getScreenCTM().inverse());
+  let timer = null;
+  // user units -> element pixels for viewBox vb (preserveAspectRatio xMidYMid meet)
+  const mapping = (vb) => {
+    const w = svg.clientWidth;
+    const h = svg.clientHeight;
+    const k = Math.min(w / vb[2], h / vb[3]);
+    return { k, ox: (w - vb[2] * k) / 2 - vb[0] * k, oy: (h - vb[3] * k) / 2 - vb[1] * k };
+  };
+  const commit = () => {
+    timer = null;
+    committed = view.slice();
+    svg.setAttribute("viewBox", view.map((v) => v.toFixed(3)).join(" "));
+    svg.style.transform = "";
+  };
+  const show = () => {
+    const c = mapping(committed);
+    const t = mapping(view);
+    const s = t.k / c.k;
+    svg.style.transform = `translate(${t.ox - c.ox * s}px, ${t.oy - c.oy * s}px) scale(${s})`;
+    if (timer) clearTimeout(timer);
+    timer = setTimeout(commit, COMMIT_MS);
+  };
+  const toMap = (clientX, clientY) => {
+    const box = canvas.getBoundingClientRect();
+    const t = mapping(view);
+    return {
+      x: (clientX - box.left - canvas.clientLeft - t.ox) / t.k,
+      y: (clientY - box.top - canvas.clientTop - t.oy) / t.k,
+    };
+  };
   const zoomAt = (point, factor) => {
     const w = Math.min(Math.max(view[2] * factor, home[2] * 0.002), home[2] * 8);
     const f = w / view[2];
     view = [point.x - (point.x - view[0]) * f, point.y - (point.y - view[1]) * f, view[2] * f, view[3] * f];
-    apply();
+    show();
+  };
+  const reset = () => {
+    view = home.slice();
+    show();
   };
   const centre = () => ({ x: view[0] + view[2] / 2, y: view[1] + view[3] / 2 });
 
-  svg.addEventListener("wheel", (event) => {
+  canvas.addEventListener("wheel", (event) => {
     event.preventDefault();
     zoomAt(toMap(event.clientX, event.clientY), Math.exp(event.deltaY * 0.0015));
   }, { passive: false });
 
   let drag = null;
-  svg.addEventListener("pointerdown", (event) => {
+  canvas.addEventListener("pointerdown", (event) => {
     if (event.button !== 0) return;
-    drag = { x: event.clientX, y: event.clientY, view: view.slice(), scale: svg.getScreenCTM().a, moved: false };
+    drag = { x: event.clientX, y: event.clientY, view: view.slice(), k: mapping(view).k };
     canvas.classList.add("dragging");
-    svg.setPointerCapture(event.pointerId);
+    canvas.setPointerCapture(event.pointerId);
   });
-  svg.addEventListener("pointermove", (event) => {
+  canvas.addEventListener("pointermove", (event) => {
     if (drag) {
       const dx = event.clientX - drag.x;
       const dy = event.clientY - drag.y;
-      if (Math.abs(dx) + Math.abs(dy) > 2) drag.moved = true;
-      view = [drag.view[0] - dx / drag.scale, drag.view[1] - dy / drag.scale, drag.view[2], drag.view[3]];
-      apply();
+      view = [drag.view[0] - dx / drag.k, drag.view[1] - dy / drag.k, drag.view[2], drag.view[3]];
+      show();
       tip.hidden = true;
       return;
     }
@@ -233,22 +269,18 @@ function initHexmap(viewer) {
     drag = null;
     canvas.classList.remove("dragging");
   };
-  svg.addEventListener("pointerup", endDrag);
-  svg.addEventListener("pointercancel", endDrag);
-  svg.addEventListener("pointerleave", () => {
+  canvas.addEventListener("pointerup", endDrag);
+  canvas.addEventListener("pointercancel", endDrag);
+  canvas.addEventListener("pointerleave", () => {
     if (!drag) tip.hidden = true;
   });
-  svg.addEventListener("dblclick", () => {
-    view = home.slice();
-    apply();
-  });
+  canvas.addEventListener("dblclick", reset);
 
   for (const button of viewer.querySelectorAll("button[data-zoom]")) {
     button.addEventListener("click", () => {
       const how = button.dataset.zoom;
       if (how === "reset") {
-        view = home.slice();
-        apply();
+        reset();
       } else {
         zoomAt(centre(), how === "in" ? 1 / 1.5 : 1.5);
       }
