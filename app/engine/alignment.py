@@ -326,25 +326,33 @@ class _SearchScores:
         return out
 
     def best(self, k: int) -> list[tuple[int, int, int]]:
-        """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value)."""
+        """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value).
+
+        Per rotation, on views of ``inner`` (whose off-disk cells hold +inf): no copy of the grid.
+        """
         n_i, n_j = self.inner.shape[1:]
-        box = (slice(self.i0, self.i0 + n_i), slice(self.j0, self.j0 + n_j))
-        values = np.where(self.mask[box], self.inner, np.inf).ravel()
+        found: list[tuple[float, int, int, int]] = []
+        if n_i * n_j:
+            kk = min(k, n_i * n_j)
+            for a in range(len(self.inner)):
+                flat = self.inner[a].reshape(-1)
+                for c in np.argpartition(flat, kk - 1)[:kk]:
+                    if np.isfinite(flat[c]):
+                        found.append((float(flat[c]), a, int(c) // n_j + self.i0, int(c) % n_j + self.j0))
         rest = self.mask.copy()
-        rest[box] = False
-        outside_cell = tuple(int(v) for v in np.argwhere(rest)[0]) if rest.any() else None
-        if outside_cell is not None:
-            values = np.concatenate([values, self.outside])
-        k = min(k, int(np.isfinite(values).sum()))
-        pick = np.argpartition(values, k - 1)[:k]
-        out = []
-        for c in pick[np.argsort(values[pick], kind="stable")]:
-            if c < self.inner.size:
-                a, i, j = np.unravel_index(c, self.inner.shape)
-                out.append((int(a), int(i) + self.i0, int(j) + self.j0))
-            else:
-                out.append((int(c - self.inner.size), *outside_cell))
-        return out
+        rest[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = False
+        if rest.any():
+            i, j = (int(v) for v in np.argwhere(rest)[0])
+            found.extend((float(v), a, i, j) for a, v in enumerate(self.outside) if np.isfinite(v))
+        found.sort(key=lambda t: t[0])
+        return [(a, i, j) for _, a, i, j in found[:k]]
+
+
+def _search_scores(inner, i0, j0, outside, mask) -> _SearchScores:
+    """Wrap search values; off-disk cells of ``inner`` are set to +inf in place (no candidates there)."""
+    n_i, n_j = inner.shape[1:]
+    inner[:, ~mask[i0 : i0 + n_i, j0 : j0 + n_j]] = np.inf
+    return _SearchScores(inner, int(i0), int(j0), outside, mask)
 
 
 def _fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str) -> _SearchScores:
@@ -360,7 +368,7 @@ def _fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric:
     i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
     j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
     inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric)
-    return _SearchScores(inner, int(i0), int(j0), outside, mask)
+    return _search_scores(inner, i0, j0, outside, mask)
 
 
 def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
@@ -509,7 +517,7 @@ def align_maps(
         scores = _fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
     else:
         grid = _brute_force_grid(rotated, q, dq, dr, mask, metric)
-        scores = _SearchScores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
+        scores = _search_scores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
     cand = scores.best(int(top_k))
