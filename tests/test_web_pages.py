@@ -1,0 +1,476 @@
+"""The browser pages and the render endpoints through the real app and database: every number a page
+shows is compared with what the JSON API returns for the same map or job, plot points are mapped back
+to the series, and alignment / Turbo FeetSLAM results come from real engine runs."""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from conftest import random_walk_steps, steps_csv
+from test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
+
+from app.engine import alignment, hexgrid
+from app.engine import transition_map as tm
+from app.engine.footslam import FootSlam, FootSlamParams
+from app.engine.transition_map import TransitionMap
+from app.engine.walk import parse_walk
+from app.services import maps as map_service
+from app.services import queue
+from app.services.artifacts import add_artifact
+from app.web import colours, png
+from app.web.svg_map import fmt_entropy, view_box_m
+
+SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
+
+
+# -- helpers ------------------------------------------------------------------------------------------
+def svg_elements(page: str, cls: str) -> list[ET.Element]:
+    """Every inline ``<svg class="cls ...">`` of an HTML page, parsed as XML."""
+    return [ET.fromstring(m) for m in re.findall(rf'<svg[^>]*class="{cls}[ "][^>]*>.*?</svg>', page, re.S)]
+
+
+def entropy_span(page: str, ident: str) -> tuple[float, str, str]:
+    """(data-value, units, shown text) of the entropy element with this id."""
+    m = re.search(
+        rf'<span class="entropy" id="{ident}" data-value="([^"]+)" data-units="(\w+)">([^<]+)</span>', page
+    )
+    assert m, ident
+    return float(m.group(1)), m.group(2), m.group(3)
+
+
+def upload_map(client, tmap: TransitionMap, site_id: int | None = None) -> int:
+    q = f"?site_id={site_id}" if site_id else ""
+    r = client.post(f"/v1/maps{q}", content=tm.dumps(tmap), headers={"content-type": "application/json"})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def walked_map(rng, n_steps: int = 120) -> tuple[TransitionMap, np.ndarray]:
+    xy = np.vstack([[0.0, 0.0], np.cumsum(random_walk_steps(rng, n_steps), axis=0)])
+    return TransitionMap.from_path(xy), xy
+
+
+def post_walk(client, site_id: int, rng, n_steps: int = 80) -> tuple[int, str]:
+    csv = steps_csv(random_walk_steps(rng, n_steps))
+    r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.csv", csv)})
+    assert r.status_code == 201, r.text
+    return r.json()["id"], csv
+
+
+def finished_job(session_factory, kind: str, site_id, artifacts: dict, result: dict, maps=()) -> int:
+    """A job of ``kind`` that went through the real queue: enqueued, claimed and finished with
+    ``artifacts`` and ``maps`` [(role, TransitionMap)] written in its success transaction."""
+    with session_factory() as s:
+        job = queue.enqueue(s, kind, site_id=site_id, inputs={}, params={}, max_attempts=1)
+        s.commit()
+        job_id = job.id
+        claimed = queue.claim_next(s, "web-test", 30.0)
+        assert claimed is not None and claimed[0] == job_id
+
+        def write(session):
+            made = {}
+            for role, tmap in maps:
+                row = map_service.add_map(
+                    session, tmap, site_id=site_id, name=role, origin="job", job_id=job_id, role=role
+                )
+                made[role] = row.id
+            for name, value in artifacts.items():
+                add_artifact(session, job_id, name, value)
+            return {**result, "maps": made}
+
+        assert queue.finish_succeeded(s, job_id, claimed[1], write)
+    return job_id
+
+
+def polyline_points(line: ET.Element) -> np.ndarray:
+    return np.array([tuple(map(float, p.split(","))) for p in line.attrib["points"].split()])
+
+
+# -- the map page -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("units", ["bits", "nats"])
+def test_map_page_shows_the_api_figures_and_every_hexagon(client, site_id, rng, units):
+    tmap, _ = walked_map(rng)
+    map_id = upload_map(client, tmap, site_id)
+    r = client.get(f"/maps/{map_id}?units={units}")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "script-src 'self'" in r.headers["content-security-policy"]
+    page = r.text
+    api = client.get(f"/v1/maps/{map_id}/entropy?units={units}").json()
+    for ident, key in (
+        (f"map-entropy-{map_id}", "map_entropy"),
+        (f"step-entropy-rate-{map_id}", "step_entropy_rate"),
+    ):
+        value, shown_units, text = entropy_span(page, ident)
+        assert value == api[key] and shown_units == units  # exact: the raw value round-trips
+        assert text == f"{api[key]:.4f} {units}"
+    (svg,) = svg_elements(page, "hexmap")
+    paths = hex_paths(svg)
+    assert len(paths) == api["hexes"] == tmap.n_hexes
+    per_hex = {
+        (h["q"], h["r"]): h
+        for h in client.get(f"/v1/maps/{map_id}/hex-entropies?units={units}").json()["hexes"]
+    }
+    file_counts = {
+        (h["q"], h["r"]): h["counts"] for h in client.get(f"/v1/maps/{map_id}/file").json()["hexes"]
+    }
+    for p in paths:
+        qr = (int(p.attrib["data-q"]), int(p.attrib["data-r"]))
+        assert p.attrib["data-h"] == fmt_entropy(per_hex[qr]["map_entropy"])
+        assert p.attrib["data-s"] == fmt_entropy(per_hex[qr]["step_entropy"])
+        np.testing.assert_allclose(np.array(p.attrib["data-c"].split(), float), file_counts[qr], rtol=5e-6)
+    # the legend's map-entropy range is the map's own
+    lo = min(h["map_entropy"] for h in per_hex.values())
+    hi = max(h["map_entropy"] for h in per_hex.values())
+    assert f"<span>{fmt_entropy(lo)} {units}</span><span>{fmt_entropy(hi)} {units}</span>" in page
+    assert svg.find(f".//{SVG_NS}path[@class='start']") is not None
+    other = "nats" if units == "bits" else "bits"
+    assert f'href="/maps/{map_id}?units={other}&amp;shade=visits"' in page
+
+
+def test_map_page_of_an_empty_map_says_the_entropy_is_undefined(client):
+    map_id = upload_map(client, TransitionMap.empty())
+    page = client.get(f"/maps/{map_id}").text
+    assert "entropy is undefined (eq. 26)" in page
+    (svg,) = svg_elements(page, "hexmap")
+    assert hex_paths(svg) == []
+
+
+def test_map_page_shade_parameter_selects_the_mode(client, rng):
+    map_id = upload_map(client, walked_map(rng)[0])
+    page = client.get(f"/maps/{map_id}?shade=map_entropy").text
+    (svg,) = svg_elements(page, "hexmap")
+    assert svg.attrib["class"] == "hexmap shade-map_entropy"
+    assert '<option value="map_entropy" selected>' in page
+    assert client.get(f"/maps/{map_id}?shade=purple").status_code == 422
+
+
+# -- render endpoints ---------------------------------------------------------------------------------
+def test_render_svg_is_a_standalone_document(client, rng):
+    tmap, _ = walked_map(rng)
+    map_id = upload_map(client, tmap)
+    r = client.get(f"/v1/maps/{map_id}/render.svg?shade=step_entropy", headers={"accept-encoding": "gzip"})
+    assert r.status_code == 200 and r.headers["content-type"] == "image/svg+xml"
+    assert r.headers["content-encoding"] == "gzip"  # decoded by the client
+    assert r.text.startswith('<?xml version="1.0" encoding="UTF-8"?>')
+    root = ET.fromstring(r.text.split("\n", 1)[1])
+    assert root.tag == f"{SVG_NS}svg" and root.attrib["class"] == "hexmap shade-step_entropy"
+    assert len(hex_paths(root)) == tmap.n_hexes
+    from test_web_svg import layer_of
+
+    layer = layer_of(tmap)
+    w, h = png.image_size_px(layer, (), png.default_px_per_m(layer))
+    assert (int(root.attrib["width"]), int(root.attrib["height"])) == (w, h)
+    lean = ET.fromstring(client.get(f"/v1/maps/{map_id}/render.svg?detail=false").text.split("\n", 1)[1])
+    assert len(hex_paths(lean)) == tmap.n_hexes and all("data-c" not in p.attrib for p in hex_paths(lean))
+
+
+def test_render_endpoints_answer_problems_for_bad_requests(client, rng):
+    map_id = upload_map(client, walked_map(rng)[0])
+    for path in ("/v1/maps/9999/render.svg", "/v1/maps/9999/render.png"):
+        r = client.get(path)
+        assert r.status_code == 404 and r.headers["content-type"] == "application/problem+json"
+        assert r.json()["detail"] == "map 9999 does not exist"
+    assert client.get(f"/v1/maps/{map_id}/render.svg?shade=nope").status_code == 422
+    assert client.get(f"/v1/maps/{map_id}/render.svg?units=dB").status_code == 422
+    r = client.get(f"/v1/maps/{map_id}/render.png?px_per_m=1000")
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "px_per_m"
+    assert "at most 4096 px a side" in r.json()["detail"]
+    assert client.get(f"/v1/maps/{map_id}/render.png?px_per_m=0").status_code == 422
+
+
+def test_render_png_draws_the_map_with_the_start_hexagon_red(client, rng):
+    tmap, _ = walked_map(rng)
+    map_id = upload_map(client, tmap)
+    r = client.get(f"/v1/maps/{map_id}/render.png?px_per_m=30")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    img = decode_png(r.content)
+    from test_web_svg import layer_of
+
+    layer = layer_of(tmap)
+    x0, y0, w, h = view_box_m(layer)
+    assert img.shape == (math.ceil(h * 30), math.ceil(w * 30), 3)
+    col, row = int((0.0 - x0) * 30), int((0.0 - y0) * 30)  # pixel of the start hexagon's centre
+    assert tuple(img[row, col]) == colours._rgb(colours.START_RED)
+    # a hexagon centre far from the start: its visits colour
+    i = int(np.argmax(np.hypot(*hexgrid.hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1]))))
+    cx, cy = hexgrid.hex_to_point(*tmap.qr[i])
+    b = layer.shading()["visits"].bins[i]
+    assert tuple(img[int((-cy - y0) * 30), int((cx - x0) * 30)]) == tuple(colours.PALETTES["visits"][b])
+
+
+# -- FootSLAM job pages ---------------------------------------------------------------------------------
+def test_footslam_job_page_before_and_after_the_run(client, worker, site_id, rng):
+    walk_id, csv = post_walk(client, site_id, rng)
+    job = client.post(
+        "/v1/jobs", json={"kind": "footslam", "walk_id": walk_id, "params": SMALL, "seed": 3}
+    ).json()
+    page = client.get(f"/jobs/{job['id']}").text
+    assert 'aria-valuenow="0"' in page and 'data-status="queued"' in page
+    assert f'data-action="cancel-job" data-job-id="{job["id"]}"' in page
+    assert (
+        "The results appear here when the job has finished." in client.get(f"/jobs/{job['id']}/results").text
+    )
+
+    assert worker.run_once() == job["id"]
+    done = client.get(f"/v1/jobs/{job['id']}").json()
+    page = client.get(f"/jobs/{job['id']}").text
+    assert 'aria-valuenow="100"' in page and 'data-status="succeeded"' in page and "cancel-job" not in page
+    fragment = client.get(f"/jobs/{job['id']}/results").text
+    assert fragment in page  # what the progress bar's page fetches when the job ends
+
+    acc_id, best_id = done["result"]["maps"]["accumulated"], done["result"]["maps"]["best"]
+    api = client.get(f"/v1/maps/{acc_id}/entropy").json()
+    assert entropy_span(page, f"map-entropy-{acc_id}")[0] == api["map_entropy"]
+    assert entropy_span(page, f"step-entropy-rate-{acc_id}")[0] == api["step_entropy_rate"]
+    (svg,) = svg_elements(page, "hexmap")
+    assert len(hex_paths(svg)) == api["hexes"]
+    path = client.get(f"/v1/jobs/{job['id']}/path").json()
+    (line,) = svg.iter(f"{SVG_NS}polyline")
+    np.testing.assert_allclose(
+        polyline_points(line), np.column_stack([path["x_m"], -np.array(path["y_m"])]), atol=0.005 + 1e-12
+    )
+    assert line.attrib["stroke"] == colours.BEST_PATH
+
+    # Figures 9-10 from the stored entropy series
+    series = client.get(f"/v1/jobs/{job['id']}/entropy-series").json()
+    plots = {p.attrib["id"]: p for p in svg_elements(page, "plot")}
+    for plot_id, key in (
+        ("plot-map-entropy", "map_entropy"),
+        ("plot-step-entropy-rate", "step_entropy_rate"),
+        ("plot-hexes", "hexes"),
+    ):
+        (pts,) = next(iter(_plot_points(ET.tostring(plots[plot_id], encoding="unicode")).values()))
+        np.testing.assert_allclose(pts[:, 0], series["step"], atol=0.01)
+        span = float(plots[plot_id].attrib["data-y1"]) - float(plots[plot_id].attrib["data-y0"])
+        np.testing.assert_allclose(pts[:, 1], series[key], atol=span * 1e-4)
+    assert f'<span id="final-ess">{done["result"]["final_ess"]:,.1f} of 40 particles</span>' in page
+    assert f'data-src="/v1/maps/{best_id}/render.svg?detail=0&amp;units=bits' in page
+    assert "No snapshots were recorded" in page
+
+    nats = client.get(f"/jobs/{job['id']}?units=nats").text
+    plot = next(p for p in svg_elements(nats, "plot") if p.attrib["id"] == "plot-map-entropy")
+    (pts,) = next(iter(_plot_points(ET.tostring(plot, encoding="unicode")).values()))
+    span = float(plot.attrib["data-y1"]) - float(plot.attrib["data-y0"])
+    np.testing.assert_allclose(pts[:, 1], np.array(series["map_entropy"]) * math.log(2), atol=span * 1e-4)
+    assert (
+        entropy_span(nats, f"map-entropy-{acc_id}")[0]
+        == client.get(f"/v1/maps/{acc_id}/entropy?units=nats").json()["map_entropy"]
+    )
+
+
+def test_snapshot_maps_show_the_best_path_up_to_their_step(client, worker, site_id, rng, session_factory):
+    """Fig. 11: maps with role snapshot-<k> of a FootSLAM job, drawn with the best path cut at step k."""
+    walk_id, csv = post_walk(client, site_id, rng, 60)
+    job = client.post(
+        "/v1/jobs", json={"kind": "footslam", "walk_id": walk_id, "params": SMALL, "seed": 5}
+    ).json()
+    worker.run_once()
+    direct = FootSlam(parse_walk(csv), FootSlamParams.from_dict({**SMALL, "snapshot_steps": [20, 40]}), 5)
+    for _ in direct:
+        pass
+    snaps = direct.result().snapshots
+    assert sorted(snaps) == [20, 40]
+    with session_factory() as s:
+        ids = {
+            k: map_service.add_map(
+                s, m, site_id=site_id, origin="job", job_id=job["id"], role=f"snapshot-{k}", name=f"step {k}"
+            ).id
+            for k, m in snaps.items()
+        }
+        s.commit()
+    page = client.get(f"/jobs/{job['id']}").text
+    assert "No snapshots were recorded" not in page
+    figures = {k: client.get(f"/v1/maps/{i}/entropy").json() for k, i in ids.items()}
+    for k, map_id in ids.items():
+        caption = re.search(
+            rf'<img data-src="/v1/maps/{map_id}/render.svg[^"]*" alt="map {map_id}"></a>'
+            r"<figcaption>(.*?)</figcaption>",
+            page,
+        )
+        assert caption and caption.group(1).startswith(f"step k = {k}: {snaps[k].n_hexes:,} hexagons")
+        assert f'data-value="{figures[k]["map_entropy"]!r}"' in caption.group(1)
+    path = client.get(f"/v1/jobs/{job['id']}/path").json()
+    root = ET.fromstring(client.get(f"/v1/maps/{ids[20]}/render.svg").text.split("\n", 1)[1])
+    (line,) = root.iter(f"{SVG_NS}polyline")
+    pts = polyline_points(line)
+    assert len(pts) == 21
+    np.testing.assert_allclose(
+        pts, np.column_stack([path["x_m"][:21], -np.array(path["y_m"][:21])]), atol=0.005 + 1e-12
+    )
+    here = root.find(f".//{SVG_NS}circle[@class='here']")
+    assert float(here.attrib["cx"]) == round(path["x_m"][20], 2) and float(here.attrib["cy"]) == round(
+        -path["y_m"][20], 2
+    )
+
+
+def test_failed_and_cancelled_jobs_show_why(client, session_factory, site_id, rng):
+    walk_id, _ = post_walk(client, site_id, rng, 20)
+    with session_factory() as s:
+        job = queue.enqueue(
+            s, "footslam", site_id=site_id, inputs={"walk_id": walk_id}, params={}, max_attempts=1
+        )
+        s.commit()
+        job_id = job.id
+        _, token = queue.claim_next(s, "web-test", 30.0)
+        assert queue.finish_failed(s, job_id, token, "ValueError: <bad> step", retry=False) == "failed"
+    page = client.get(f"/jobs/{job_id}").text
+    assert 'data-status="failed"' in page and "ValueError: &lt;bad&gt; step" in page and "<bad>" not in page
+    assert f'href="/sites/{site_id}#walk-{walk_id}"' in page
+    queued = client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk_id}).json()
+    client.post(f"/v1/jobs/{queued['id']}/cancel")
+    assert "The job was cancelled" in client.get(f"/jobs/{queued['id']}").text
+
+
+# -- alignment and Turbo FeetSLAM pages -------------------------------------------------------------------
+def test_alignment_job_page_plots_the_three_profiles(client, session_factory, rng):
+    """Figs. 12-14 from a real KL grid search: each profile's polyline maps back to its scores."""
+    q, xy = walked_map(rng, 160)
+    p = q.transformed(0.35, 1.2, -0.8)
+    res = alignment.align_maps(p, q, rotation_step_deg=5.0, max_shift_m=4.0)
+    doc = res.to_json_dict()
+    job_id = finished_job(session_factory, "align_maps", None, {"alignment": doc}, {"units": "bits"})
+    page = client.get(f"/jobs/{job_id}").text
+    plots = {e.attrib["id"]: e for e in svg_elements(page, "plot")}
+    assert set(plots) == {"align-x", "align-y", "align-rotation"}
+    for key, plot_id, axis in (
+        ("profile_x", "align-x", np.array(doc["profile_x"]["tx_m"])),
+        ("profile_y", "align-y", np.array(doc["profile_y"]["ty_m"])),
+        ("profile_rotation", "align-rotation", np.degrees(doc["profile_rotation"]["rotation_rad"])),
+    ):
+        score = np.array(doc[key]["score"], float)
+        ok = np.isfinite(score)
+        got = np.vstack(next(iter(_plot_points(ET.tostring(plots[plot_id], encoding="unicode")).values())))
+        span = float(plots[plot_id].attrib["data-y1"]) - float(plots[plot_id].attrib["data-y0"])
+        np.testing.assert_allclose(got[:, 0], axis[ok], atol=1e-2 * max(1.0, np.ptp(axis[ok])) / 100)
+        np.testing.assert_allclose(got[:, 1], score[ok], atol=span * 1e-4)
+        vline = plots[plot_id].find(f"{SVG_NS}line[@class='vline']")
+        best = {"align-x": res.tx_m, "align-y": res.ty_m, "align-rotation": math.degrees(res.rotation_rad)}[
+            plot_id
+        ]
+        assert float(vline.attrib["data-x"]) == pytest.approx(best, abs=1e-12)
+    assert f"rotate by {math.degrees(res.rotation_rad):.1f} deg" in page
+    assert f'data-value="{res.score!r}"' in page
+
+
+def test_turbo_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, session_factory, site_id):
+    feetslam = pytest.importorskip("app.engine.feetslam", reason="Turbo FeetSLAM engine not in this tree yet")
+    from app.engine.simulate import InsErrorModel, simulate_office
+
+    sim = simulate_office(70, 11, n_walkers=2, ins=InsErrorModel.perfect())
+    params = feetslam.TurboParams(
+        rounds=1,
+        rotation_step_deg=10.0,
+        max_shift_m=6.0,
+        processes=1,
+        footslam=FootSlamParams(n_particles=20, entropy_stride_steps=10),
+    )
+    res = feetslam.run_turbo([w.walk for w in sim.walkers], params, seed=2)
+    paths = [o.path_common() for o in res.walks]
+    rounds = [
+        {
+            "round": f.round,
+            "map_entropy": f.map_entropy_bits,
+            "step_entropy_rate": f.step_entropy_rate_bits,
+            "relative_map_entropy_to_previous": f.relative_map_entropy_bits,
+            "units": "bits",
+        }
+        for f in res.rounds
+    ]
+    artifacts = {
+        "paths": {
+            "walks": [
+                {"walk_id": i + 1, "x_m": p[:, 0].tolist(), "y_m": p[:, 1].tolist()}
+                for i, p in enumerate(paths)
+            ]
+        },
+        "rounds": rounds,
+    }
+    walks = [{"walk_id": i + 1, **w.transform.as_dict()} for i, w in enumerate(res.walks)]
+    job_id = finished_job(
+        session_factory, "turbo", site_id, artifacts, {"walks": walks}, maps=[("merged", res.merged_map)]
+    )
+    page = client.get(f"/jobs/{job_id}").text
+    (svg,) = svg_elements(page, "hexmap")
+    assert len(hex_paths(svg)) == res.merged_map.n_hexes
+    lines = list(svg.iter(f"{SVG_NS}polyline"))
+    assert [ln.attrib["data-label"] for ln in lines] == ["walk 1", "walk 2"]
+    assert [ln.attrib["stroke"] for ln in lines] == [colours.path_colour(0), colours.path_colour(1)]
+    for ln, p in zip(lines, paths, strict=True):
+        np.testing.assert_allclose(
+            polyline_points(ln), np.column_stack([p[:, 0], -p[:, 1]]), atol=0.005 + 1e-12
+        )
+    for f in rounds:
+        assert (
+            f'data-value="{f["map_entropy"]!r}"' in page
+            and f'data-value="{f["step_entropy_rate"]!r}"' in page
+        )
+    plot = next(p for p in svg_elements(page, "plot") if p.attrib["id"] == "plot-round-map-entropy")
+    (pts,) = next(iter(_plot_points(ET.tostring(plot, encoding="unicode")).values()))
+    span = float(plot.attrib["data-y1"]) - float(plot.attrib["data-y0"])
+    np.testing.assert_allclose(pts[:, 1], [f["map_entropy"] for f in rounds], atol=span * 1e-4)
+    for w in walks:
+        assert f"<td>{math.degrees(w['rotation_rad']):.1f}</td><td>{w['tx_m']:.3f}</td>" in page
+    merged_id = re.search(r'<aside class="entropy-box" data-map-id="(\d+)"', page).group(1)
+    assert (
+        entropy_span(page, f"map-entropy-{merged_id}")[0]
+        == client.get(f"/v1/maps/{merged_id}/entropy").json()["map_entropy"]
+    )
+
+
+# -- index, sites, errors, static ----------------------------------------------------------------------
+def test_index_and_site_pages_list_sites_walks_maps_and_jobs(client, rng):
+    site = client.post("/v1/sites", json={"name": '<b>"Lab" & co</b>', "description": "2nd floor"}).json()
+    walk_id, _ = post_walk(client, site["id"], rng, 30)
+    map_id = upload_map(client, walked_map(rng)[0], site["id"])
+    loose_id = upload_map(client, walked_map(rng)[0])
+    job = client.post("/v1/jobs", json={"kind": "transform_map", "map_id": map_id}).json()
+    index = client.get("/").text
+    assert "&lt;b&gt;&quot;Lab&quot; &amp; co&lt;/b&gt;" in index and '<b>"Lab"' not in index
+    assert (
+        f'<a href="/sites/{site["id"]}">' in index
+        and f'<a href="/jobs/{job["id"]}">job {job["id"]}</a>' in index
+    )
+    assert f'<a href="/maps/{loose_id}?units=bits">map {loose_id}</a>' in index  # maps without a site
+    assert 'data-action="create-site"' in index and 'data-action="upload-map"' in index
+    row = re.search(rf'<a href="/sites/{site["id"]}">.*?</tr>', index).group(0)
+    assert re.findall(r"<td>(\d+)</td>", row) == ["1", "1", "1"]  # walks, maps, jobs
+
+    page = client.get(f"/sites/{site['id']}?units=nats").text
+    assert f'data-action="upload-walk" data-site-id="{site["id"]}"' in page
+    assert f'data-action="run-footslam" data-walk-id="{walk_id}"' in page
+    fig = client.get(f"/v1/maps/{map_id}/entropy?units=nats").json()
+    assert f'data-value="{fig["map_entropy"]!r}" data-units="nats">{fig["map_entropy"]:.4f} nats' in page
+    assert f'<a href="/maps/{loose_id}' not in page
+
+
+def test_unknown_ids_give_html_error_pages_and_static_files_are_served(client):
+    r = client.get("/maps/4242")
+    assert r.status_code == 404 and r.headers["content-type"].startswith("text/html")
+    assert "map 4242 does not exist" in r.text
+    assert client.get("/sites/77").status_code == 404 and client.get("/jobs/5").status_code == 404
+    assert client.get("/jobs/5/results").status_code == 404
+    assert client.get("/maps/abc").status_code == 422
+    js = client.get("/static/web.js")
+    assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
+    # every request of the page script goes through its one helper (an API key is one change later)
+    assert len(re.findall(r"\bfetch\(", js.text)) == 1 and "async function request(" in js.text
+    assert client.get("/static/web.css").headers["content-type"].startswith("text/css")
+    assert (
+        client.get("/static/../main.py").status_code == 404
+        and client.get("/static/nope.js").status_code == 404
+    )
+    version = re.search(r'/static/web.js\?v=(\w+)"', client.get("/").text).group(1)
+    assert len(version) == 10
+
+
+def test_large_pages_are_compressed(client):
+    tmap = TransitionMap.from_path(np.cumsum(random_walk_steps(np.random.default_rng(1), 400), axis=0))
+    map_id = upload_map(client, tmap)
+    plain = client.get(f"/maps/{map_id}", headers={"accept-encoding": "identity"})
+    zipped = client.get(f"/maps/{map_id}", headers={"accept-encoding": "gzip"})
+    assert "content-encoding" not in plain.headers and zipped.headers["content-encoding"] == "gzip"
+    assert zipped.text == plain.text and int(zipped.headers["content-length"]) < len(plain.content) / 3
