@@ -80,6 +80,23 @@ def residual(W, m: int, rng: np.random.Generator) -> np.ndarray:
     return np.repeat(np.arange(len(W), dtype=np.int64), counts)
 
 
+def survivors_in_place(ancestors) -> np.ndarray:
+    """The same draw as ``ancestors`` rearranged so that every drawn particle keeps its own slot.
+
+    Slot i gets ancestor i when i was drawn; the extra copies fill the slots of the particles that
+    were not drawn, in increasing order. The multiset of ancestors is unchanged, so the resampled
+    population is the same; a filter then only has to overwrite the slots of dropped particles.
+    """
+    anc = np.asarray(ancestors, np.int64)
+    n = len(anc)
+    if n and (anc.min() < 0 or anc.max() >= n):
+        raise ValueError("ancestor indices must be in 0..n-1")
+    offspring = np.bincount(anc, minlength=n)
+    out = np.arange(n, dtype=np.int64)
+    out[offspring == 0] = np.repeat(np.arange(n, dtype=np.int64), np.maximum(offspring - 1, 0))
+    return out
+
+
 SCHEMES = {
     "systematic": systematic,
     "stratified": stratified,

@@ -1,0 +1,176 @@
+"""`feetslam run WALK.csv --map-out MAP.json`: run FootSLAM on one walk and write its outputs.
+
+Outputs: the accumulated posterior map (eq. 9), optionally the best particle's map, its path
+(``step,x_m,y_m,heading_rad``, one row per pose including the start) and the entropy time series
+(``step,map_entropy_bits,step_entropy_rate_bits,hexes``). Every input is read and checked before the
+filter starts and the files are written only when it has finished, each atomically, so a bad walk,
+prior or parameter file leaves nothing behind (exit code 2). A progress bar goes to stderr when it
+is a terminal.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+
+from app.cli import UsageError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run FootSLAM on a walk: accumulated map, best map and path, entropy")
+    p.add_argument("walk", metavar="WALK.csv", help="walk file (CSV or JSON, see app.engine.walk)")
+    p.add_argument("--particles", type=int, default=None, help="number of particles (default 10000)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1): same seed, same result")
+    p.add_argument("--map-out", required=True, metavar="MAP.json", help="accumulated posterior map")
+    p.add_argument("--best-map-out", metavar="B.json", help="the best particle's map")
+    p.add_argument("--path-out", metavar="PATH.csv", help="the best particle's path")
+    p.add_argument("--entropy-out", metavar="SERIES.csv", help="map entropy / step entropy rate series")
+    p.add_argument("--prior", metavar="PRIOR.json", help="prior map (Turbo FeetSLAM) added in eq. 18")
+    p.add_argument(
+        "--prior-weight", type=float, default=None, help="weight of the prior's counts (default 1)"
+    )
+    p.add_argument("--params", metavar="PARAMS.json", help="FootSLAM parameters as a JSON object")
+    p.add_argument("--entropy-stride", type=int, default=None, help="steps between entropy points")
+    p.set_defaults(func=run)
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split())
+
+
+def _load_inputs(args):
+    from app.engine import transition_map as tm
+    from app.engine.footslam import FootSlamParams
+    from app.engine.walk import WalkFormatError, load_walk
+
+    try:
+        walk = load_walk(args.walk)
+    except WalkFormatError as exc:
+        raise UsageError(_one_line(exc)) from None
+    except OSError as exc:
+        raise UsageError(f"{args.walk}: cannot read the walk: {_one_line(exc.strerror or exc)}") from None
+    params = {}
+    if args.params:
+        try:
+            with open(args.params, encoding="utf-8") as fh:
+                params = json.load(fh)
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise UsageError(f"{args.params}: cannot read the parameters: {_one_line(exc)}") from None
+        if not isinstance(params, dict):
+            raise UsageError(f"{args.params}: the parameters must be a JSON object")
+    if args.particles is not None:
+        params["n_particles"] = args.particles
+    if args.entropy_stride is not None:
+        params["entropy_stride_steps"] = args.entropy_stride
+    try:
+        fs_params = FootSlamParams.from_dict(params)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"bad FootSLAM parameters: {_one_line(exc)}") from None
+    prior = None
+    if args.prior:
+        try:
+            prior = tm.load(args.prior)
+        except tm.MapFormatError as exc:
+            raise UsageError(f"{args.prior}: {_one_line(exc)}") from None
+        except OSError as exc:
+            raise UsageError(f"{args.prior}: cannot read the map: {_one_line(exc.strerror or exc)}") from None
+        if prior.hex_radius_m != fs_params.hex_radius_m:
+            raise UsageError(
+                f"{args.prior}: hexagon radius {prior.hex_radius_m} m differs from the filter's "
+                f"{fs_params.hex_radius_m} m"
+            )
+    elif args.prior_weight is not None:
+        raise UsageError("--prior-weight needs --prior")
+    weight = 1.0 if args.prior_weight is None else args.prior_weight
+    if not (weight >= 0 and weight < float("inf")):
+        raise UsageError(f"--prior-weight must be a finite number >= 0, got {weight}")
+    return walk, fs_params, prior, weight
+
+
+def _check_outputs(paths: list[str]) -> None:
+    for path in paths:
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise UsageError(f"{path}: the folder {folder} does not exist")
+        if os.path.isdir(path):
+            raise UsageError(f"{path}: is a folder, not a file")
+
+
+def _write_atomic(path: str, text: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".feetslam-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def path_csv(path) -> str:
+    """CSV of poses (n+1, 3): step,x_m,y_m,heading_rad (full precision)."""
+    rows = ["step,x_m,y_m,heading_rad"]
+    rows += [f"{i},{x!r},{y!r},{h!r}" for i, (x, y, h) in enumerate(path.tolist())]
+    return "\n".join(rows) + "\n"
+
+
+def series_csv(series) -> str:
+    rows = ["step,map_entropy_bits,step_entropy_rate_bits,hexes"]
+    rows += [f"{int(s)},{float(h)!r},{float(r)!r},{int(n)}" for s, h, r, n in series.tolist()]
+    return "\n".join(rows) + "\n"
+
+
+class _Progress:
+    """A one-line progress bar on a terminal, redrawn at most 10 times a second."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.last = 0.0
+        self.t0 = time.monotonic()
+
+    def __call__(self, status) -> None:
+        now = time.monotonic()
+        if now - self.last < 0.1 and status.step < status.n_steps:
+            return
+        self.last = now
+        frac = status.step / status.n_steps
+        bar = "#" * int(30 * frac)
+        self.stream.write(
+            f"\r[{bar:<30}] {100 * frac:5.1f}% step {status.step}/{status.n_steps} "
+            f"ESS {status.ess:8.0f} {now - self.t0:6.1f} s"
+        )
+        if status.step == status.n_steps:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def run(args) -> int:
+    from app.engine import transition_map as tm
+    from app.engine.footslam import FootSlam
+
+    walk, params, prior, weight = _load_inputs(args)
+    outputs = [args.map_out, args.best_map_out, args.path_out, args.entropy_out]
+    _check_outputs([p for p in outputs if p])
+    fs = FootSlam(walk, params, seed=args.seed, prior_map=prior, prior_weight=weight)
+    progress = _Progress(sys.stderr) if sys.stderr.isatty() else None
+    try:
+        for status in fs:
+            if progress is not None:
+                progress(status)
+    except KeyboardInterrupt:
+        print("\nfeetslam run: interrupted; nothing written", file=sys.stderr)
+        return 130
+    res = fs.result()
+    _write_atomic(args.map_out, tm.dumps(res.accumulated_map))
+    if args.best_map_out:
+        _write_atomic(args.best_map_out, tm.dumps(res.best_map))
+    if args.path_out:
+        _write_atomic(args.path_out, path_csv(res.best_path))
+    if args.entropy_out:
+        _write_atomic(args.entropy_out, series_csv(res.entropy_series))
+    return 0
