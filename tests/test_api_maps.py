@@ -181,3 +181,11 @@ def test_map_over_the_limit_is_413_and_not_stored(client, settings, rng):
     r = client.post("/v1/maps", content=text, headers={"content-type": "application/json"})
     assert r.status_code == 413
     assert client.get("/v1/maps").json()["total"] == 0
+
+
+def test_map_whose_entropy_overflows_is_rejected(client):
+    doc = {"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 1.0, "alpha": 1e308}
+    doc["hexes"] = [{"q": 0, "r": 0, "counts": [0, 0, 0, 0, 0, 0]}]
+    r = client.post("/v1/maps", content=json.dumps(doc), headers={"content-type": "application/json"})
+    assert r.status_code == 422 and "not a finite number" in r.json()["detail"]
+    assert client.get("/v1/maps").json()["total"] == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,10 @@ from app.cli import main as cli_main
 from app.cli.openapi import DEFAULT_PATH, render
 from app.engine import transition_map as tm
 from app.engine.transition_map import TransitionMap
+
+#: Examples per operation and mode; FEETSLAM_FUZZ_EXAMPLES=200 FEETSLAM_FUZZ_RANDOM=1: deeper, random run.
+EXAMPLES = int(os.environ.get("FEETSLAM_FUZZ_EXAMPLES", "15"))
+DERANDOMIZE = not os.environ.get("FEETSLAM_FUZZ_RANDOM")
 
 
 def test_openapi_json_is_current():
@@ -77,7 +82,13 @@ def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, mo
     for operation in operations:
 
         @given(case=operation.as_strategy(generation_mode=mode))
-        @settings(max_examples=12, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+        @settings(
+            max_examples=EXAMPLES,
+            deadline=None,
+            suppress_health_check=list(HealthCheck),
+            database=None,
+            derandomize=DERANDOMIZE,
+        )
         def fuzz(case):
             case.call_and_validate(checks=[not_a_server_error])
 

@@ -29,6 +29,8 @@ def test_sites_create_list_get_and_errors(client):
     bad = _is_problem(client.post("/v1/sites", json={"name": ""}), 422)
     assert bad["errors"][0]["field"] == "body.name"
     _is_problem(client.get("/v1/sites/0"), 422)
+    # PostgreSQL text cannot hold NUL characters: refused on every database
+    _is_problem(client.post("/v1/sites", json={"name": "nul\x00byte"}), 422)
     _is_problem(client.get("/v1/nowhere"), 404)
     _is_problem(client.delete("/v1/sites"), 405)
 

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Query, Response
 
 from app.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, problems
-from app.api.schemas import EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
+from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
 from app.jobs import REGISTRY
 from app.services import jobs as service
 
@@ -36,7 +36,7 @@ def list_jobs(
     limit: Limit = 50,
     offset: Offset = 0,
     status: Annotated[JobStatus | None, Query(description="only jobs in this state")] = None,
-    kind: Annotated[str | None, Query(max_length=40)] = None,
+    kind: Annotated[str | None, Query(max_length=40, pattern=TEXT_PATTERN)] = None,
 ) -> JobPage:
     items, total = service.list_jobs(session, limit, offset, status, kind)
     return JobPage(items=[JobOut.model_validate(j) for j in items], total=total, limit=limit, offset=offset)

@@ -15,6 +15,7 @@ from starlette.datastructures import UploadFile
 
 from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, MapCacheDep, Offset, SessionDep, problems
 from app.api.schemas import (
+    TEXT_PATTERN,
     CommonEntropy,
     CommonEntropyRequest,
     HexEntropies,
@@ -75,7 +76,9 @@ async def upload_map(
     request: Request,
     session: SessionDep,
     site_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="site (JSON body form)")] = None,
-    name: Annotated[str, Query(max_length=200, description="name (JSON body form)")] = "",
+    name: Annotated[
+        str, Query(max_length=200, pattern=TEXT_PATTERN, description="name (JSON body form)")
+    ] = "",
 ) -> MapOut:
     """Store a finished map: the map file as the JSON body, or as multipart field ``file``."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
@@ -88,7 +91,7 @@ async def upload_map(
                 raise InvalidInputError("multipart upload needs the map file in field 'file'", field="file")
             data = await upload.read()
             site_id = _form_int(form.get("site_id"), "site_id") if "site_id" in form else site_id
-            name = str(form.get("name") or name)[:200]
+            name = str(form.get("name") or name).replace("\x00", "")[:200]
     else:
         raise HTTPException(
             415, f"send the map file as application/json or multipart/form-data, not {ctype or 'nothing'!r}"

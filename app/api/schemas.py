@@ -11,6 +11,9 @@ from app.jobs import REGISTRY
 from app.jobs.base import DbId
 
 Units = Literal["bits", "nats"]
+#: Text without NUL characters (PostgreSQL text cannot hold them); a name also needs a visible character.
+TEXT_PATTERN = r"^[^\x00]*$"
+NAME_PATTERN = r"^[^\x00]*[^\x00\s][^\x00]*$"
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -27,8 +30,8 @@ class Health(BaseModel):
 class SiteCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(min_length=1, max_length=200, pattern=r"\S")
-    description: str = Field("", max_length=10_000)
+    name: str = Field(min_length=1, max_length=200, pattern=NAME_PATTERN)
+    description: str = Field("", max_length=10_000, pattern=TEXT_PATTERN)
 
 
 class SiteOut(_Out):

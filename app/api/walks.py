@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, Offset, SessionDep, problems
-from app.api.schemas import WalkOut, WalkPage, WalkSteps
+from app.api.schemas import TEXT_PATTERN, WalkOut, WalkPage, WalkSteps
 from app.services import walks as service
 
 router = APIRouter(prefix="/v1/walks", tags=["walks"])
@@ -18,7 +18,7 @@ def upload_walk(
     session: SessionDep,
     file: Annotated[UploadFile, File(description="walk CSV or JSON (see app/engine/walk.py)")],
     site_id: Annotated[int, Form(ge=1, le=MAX_ID)],
-    name: Annotated[str | None, Form(max_length=200)] = None,
+    name: Annotated[str | None, Form(max_length=200, pattern=TEXT_PATTERN)] = None,
 ) -> WalkOut:
     data = file.file.read()
     return WalkOut.model_validate(service.create_walk(session, site_id, data, file.filename, name))

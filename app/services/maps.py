@@ -6,6 +6,7 @@ insert (both units) and parsed maps are kept in a small per-process LRU cache (:
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -50,15 +51,30 @@ class MapCache:
                 self._items.popitem(last=False)
 
 
+def _finite(values: dict, what: str, field: str | None = "file") -> dict:
+    """``values`` unchanged if every number is finite, else a 422 (alpha or counts beyond float range)."""
+    bad = [k for k, v in values.items() if isinstance(v, float) and not math.isfinite(v)]
+    if bad:
+        raise InvalidInputError(
+            f"{what}: {', '.join(bad)} is not a finite number; alpha or the counts are too large or too "
+            "small for double precision",
+            field=field,
+        )
+    return values
+
+
 def compute_figures(tmap: TransitionMap) -> dict | None:
     """Map entropy (eq. 26) and step entropy rate (eq. 32) in bits and nats; None for an empty map."""
     if tmap.n_hexes == 0:
         return None
     return {
-        units: {
-            "map_entropy": float(entropy.map_entropy(tmap, units)),
-            "step_entropy_rate": float(entropy.step_entropy_rate(tmap, units)),
-        }
+        units: _finite(
+            {
+                "map_entropy": float(entropy.map_entropy(tmap, units)),
+                "step_entropy_rate": float(entropy.step_entropy_rate(tmap, units)),
+            },
+            "the map's entropy",
+        )
         for units in UNITS
     }
 
@@ -135,11 +151,6 @@ def load_map(session: Session, map_id: int, cache: MapCache | None = None, field
     return tmap
 
 
-def _require_hexes(tmap: TransitionMap, map_id: int) -> None:
-    if tmap.n_hexes == 0:
-        raise InvalidInputError(f"map {map_id} has no hexagons; its entropy is undefined (eq. 26)")
-
-
 def map_entropy_figures(session: Session, map_id: int, units: str) -> dict:
     """``{"hexes", "map_entropy", "step_entropy_rate", "units"}`` of one map, from the stored figures."""
     row = get_map(session, map_id)
@@ -186,11 +197,15 @@ def common_entropies(
         "units": units,
         "hexes": n,
         "maps": [
-            {
-                "map_id": mid,
-                "map_entropy": float(entropy.map_entropy(m, units)),
-                "step_entropy_rate": float(entropy.step_entropy_rate(m, units)),
-            }
+            _finite(
+                {
+                    "map_id": mid,
+                    "map_entropy": float(entropy.map_entropy(m, units)),
+                    "step_entropy_rate": float(entropy.step_entropy_rate(m, units)),
+                },
+                f"map {mid} over the common hexagons",
+                "map_ids",
+            )
             for mid, m in zip(map_ids, padded, strict=True)
         ],
     }
@@ -208,11 +223,6 @@ def compare_maps(
         rel_step = entropy.relative_step_entropy_rate(p, q, units)
     except MapMismatchError as exc:
         raise InvalidInputError(str(exc), field="other_id") from None
-    return {
-        "map_id": map_id,
-        "other_id": other_id,
-        "hexes": int(len(keys)),
-        "relative_map_entropy": float(rel_map),
-        "relative_step_entropy_rate": float(rel_step),
-        "units": units,
-    }
+    figures = {"relative_map_entropy": float(rel_map), "relative_step_entropy_rate": float(rel_step)}
+    _finite(figures, f"map {map_id} against map {other_id}", "other_id")
+    return {"map_id": map_id, "other_id": other_id, "hexes": int(len(keys)), **figures, "units": units}

@@ -30,11 +30,12 @@ def parse_upload(data: bytes, filename: str | None) -> walk_io.Walk:
 def create_walk(session: Session, site_id: int, data: bytes, filename: str | None, name: str | None) -> Walk:
     """Validate and store an uploaded walk in its JSON form; commits."""
     get_site(session, site_id, field="site_id")
+    filename = (filename or "").replace("\x00", "")[:255]
     walk = parse_upload(data, filename)
     row = Walk(
         site_id=site_id,
-        name=name or filename or "",
-        filename=filename or "",
+        name=(name or filename)[:200],
+        filename=filename,
         n_steps=walk.n_steps,
         length_m=walk.length_m,
         walk_json=json.dumps(walk_io.walk_to_json_dict(walk), separators=(",", ":")),
