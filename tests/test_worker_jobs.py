@@ -129,7 +129,8 @@ def test_transform_map_job(client, worker, rng):
         ),
         ({"kind": "footslam", "walk_id": "WALK", "prior_map_id": 555}, 404, "prior_map_id"),
         ({"kind": "footslam"}, 422, "body.footslam.walk_id"),
-        ({"kind": "teleport", "walk_id": 1}, 422, "body"),
+        ({"kind": "teleport", "walk_id": 1}, 422, "body.kind"),
+        ({"walk_id": 1}, 422, "body.kind"),
         ({"kind": "transform_map", "map_id": 1, "params": {"rotation_rad": "x"}}, 404, "map_id"),
     ],
 )

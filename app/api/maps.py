@@ -87,9 +87,12 @@ async def upload_map(
     elif ctype == "multipart/form-data":
         async with request.form(max_files=1, max_fields=10) as form:
             upload = form.get("file")
-            if not isinstance(upload, UploadFile):
+            if isinstance(upload, UploadFile):
+                data = await upload.read()
+            elif isinstance(upload, str):  # a part sent without a filename
+                data = upload.encode()
+            else:
                 raise InvalidInputError("multipart upload needs the map file in field 'file'", field="file")
-            data = await upload.read()
             site_id = _form_int(form.get("site_id"), "site_id") if "site_id" in form else site_id
             name = str(form.get("name") or name).replace("\x00", "")[:200]
     else:

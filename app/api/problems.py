@@ -109,7 +109,9 @@ def install(app: FastAPI) -> None:
     async def _validation_error(request: Request, exc: RequestValidationError):
         errors = []
         for err in exc.errors():
-            loc = err.get("loc", ())
+            loc = tuple(err.get("loc", ()))
+            if err.get("type") in ("union_tag_invalid", "union_tag_not_found"):  # name the discriminator
+                loc += (str((err.get("ctx") or {}).get("discriminator", "kind")).strip("'"),)
             errors.append({"field": _field_of(loc), "message": err.get("msg", "invalid")})
         first = errors[0] if errors else {"field": "", "message": "invalid request"}
         detail = f"{first['field']}: {first['message']}" if first["field"] else first["message"]
