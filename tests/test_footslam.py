@@ -87,7 +87,7 @@ def test_prior_map_counts_times_weight_enter_eq18():
         pass
     for m in (0, 29):
         path = fs.particle_path(m)[:, :2]
-        expected = _brute_force_logw(path, p.hex_radius_m, p.alpha, prior, 2.5)
+        expected = _brute_force_logw(path, p.hex_radius_m, p.alpha, prior, 2.5, p.crossing_reference_prob)
         assert fs._logw[m] == pytest.approx(expected, rel=1e-12, abs=1e-9)
     # the prior is not part of the output maps
     res = fs.result()

@@ -7,7 +7,14 @@ particle (``scale_sigma_frac``) and additive white 2-D noise per step (``step_no
 particle's own step is ``(1 + s) R(theta) z_k + n_k`` for the measured step ``z_k``; it moves by it
 and counts every hexagon edge the step crosses, symmetrically (C_ij = C_ji). The weight update is
 eq. (18): the product over the crossed edges of (C_ij + alpha) / (C_i + 6 alpha) from the particle's
-counts *before* this step (a step inside one hexagon multiplies by 1). An optional prior map (Turbo
+counts *before* this step (a step inside one hexagon multiplies by 1), each factor divided by
+``crossing_reference_prob``. With 1 that is eq. 18 as printed; it favours particles that cross
+fewer edges in new territory (every crossing there costs about 1/6 against 1 for not crossing),
+so static scale factors collapse onto the smallest drawn and headings turn towards grid axes
+(measured on the office simulator: best-path errors 2-6 m at 10 000 particles). The default 1/6
+(the map-free uniform transition probability) turns the weight into a likelihood ratio against a
+uniform random walk, which is the same for every particle on a revisit-free path and restores
+accuracy; the factors between revisits are unchanged. An optional prior map (Turbo
 FeetSLAM) adds ``prior_weight`` times its counts to C_ij and C_i in that formula; it is not part of
 the maps the filter outputs. Log-weights; systematic resampling when the effective sample size
 drops below ``ess_threshold_frac * n_particles``. All randomness comes from one seeded
@@ -100,15 +107,18 @@ class FootSlamParams:
     #: Dirichlet prior count per edge, alpha_ij of eq. 18 (paper: 0.8)
     alpha: float = DEFAULT_ALPHA
     #: standard deviation of the per-step increment of the heading-offset random walk
-    heading_rw_sigma_rad: float = math.radians(0.75)
+    heading_rw_sigma_rad: float = math.radians(0.3)
     #: standard deviation of the initial heading offset (0: the start heading is known)
     initial_heading_sigma_rad: float = 0.0
     #: standard deviation of the stride scale-factor error, drawn once per particle (fraction of a step)
     scale_sigma_frac: float = 0.02
     #: standard deviation of the additive white noise on each step, per axis
-    step_noise_sigma_m: float = 0.07
-    #: each crossing's eq. 18 factor is divided by this reference probability (1: eq. 18 as printed)
-    crossing_reference_prob: float = 1.0
+    step_noise_sigma_m: float = 0.02
+    #: each crossing's eq. 18 factor is divided by this reference probability; 1 gives eq. 18 exactly.
+    #: The default 1/6 (the uniform, map-free transition probability) makes the weight a likelihood
+    #: ratio against a uniform random walk, which removes the bias of eq. 18 towards particles that
+    #: cross fewer edges (shrunk scale, grid-aligned headings); see the module docstring.
+    crossing_reference_prob: float = 1.0 / 6.0
     #: resample when the effective sample size falls below this fraction of n_particles
     ess_threshold_frac: float = 0.5
     #: resampling scheme (see app.engine.resampling.SCHEMES)
@@ -297,7 +307,7 @@ def _step_kernel(
     x, y, th, sc, q, r, logw, tok, root_keys, root_vals, root_n,
     node_child, node_owner, node_free, node_top, leaf_counts, leaf_owner, leaf_key, leaf_free, leaf_top,
     prior_keys, prior_rows, prior_counts, prior_tot, off_q, off_r,
-    pose_xyt, pose_link, pose_free, pose_top, cur, stats,
+    pose_xyt, pose_parent, pose_free, pose_top, cur, stats,
 ):  # fmt: skip
     """One filter step for every particle, in parallel over fixed chunks of particles.
 
@@ -447,8 +457,7 @@ def _step_kernel(
                 pose_xyt[p, 0] = x1
                 pose_xyt[p, 1] = y1
                 pose_xyt[p, 2] = t
-                pose_link[p, 0] = cur[m]  # parent: the particle's reference to its old pose moves here
-                pose_link[p, 1] = 1  # reference count
+                pose_parent[p] = cur[m]
                 cur[m] = p
                 m += 1
             resume[c] = m
@@ -487,7 +496,7 @@ def _normalise_kernel(logw, x, y, th, w_out):
 
 
 @njit(cache=True)
-def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur, pose_link, pose_free, pose_top):
+def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur):
     """In-place resampling of roots, tokens and path heads for ancestors that keep survivors in place.
 
     ``anc[m] == m`` for every surviving particle (``resampling.survivors_in_place``), so only the
@@ -503,24 +512,15 @@ def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur, po
     for m in range(n_part):
         a = anc[m]
         if a != m:
-            p = cur[m]  # release the dropped particle's path, freeing poses nobody holds any more
-            while p >= 0:
-                pose_link[p, 1] -= 1
-                if pose_link[p, 1] > 0:
-                    break
-                pose_free[pose_top] = p
-                pose_top += 1
-                p = pose_link[p, 0]
             root_n[m] = root_n[a]
             for s in range(cap):
                 root_keys[m, s] = root_keys[a, s]
                 root_vals[m, s] = root_vals[a, s]
             cur[m] = cur[a]
-            pose_link[cur[a], 1] += 1
         if offspring[a] > 1:
             tok[m] = next_token
             next_token += 1
-    return next_token, pose_top
+    return next_token
 
 
 @njit(cache=True)
@@ -539,6 +539,19 @@ def _mark_kernel(root_keys, root_vals, node_child, node_live, leaf_live):
                         leaf = node_child[nd, c]
                         if leaf >= 0:
                             leaf_live[leaf] = True
+
+
+@njit(cache=True)
+def _mark_poses_kernel(cur, pose_parent, live):
+    """Mark every pose on some particle's path back to the start; returns how many are live."""
+    n_live = 0
+    for m in range(cur.shape[0]):
+        p = cur[m]
+        while p >= 0 and not live[p]:
+            live[p] = True
+            n_live += 1
+            p = pose_parent[p]
+    return n_live
 
 
 @njit(cache=True)
@@ -724,14 +737,15 @@ class FootSlam:
         self._collect(nodes_wanted=max(256, n), leaves_wanted=max(1024, 3 * n))
         # pose tree (reference counted): one shared start pose
         self._pose_xyt = np.empty((0, 3))  # x_m, y_m, heading offset_rad
-        self._pose_link = np.empty((0, 2), np.int32)  # parent, reference count
+        self._pose_parent = np.empty(0, np.int32)
         self._pose_free = np.empty(0, np.int32)
         self._pose_top = 0
-        self._grow_poses(4 * n + 16)
+        self._n_pose_collections = 0
+        self._grow_poses(8 * n + 16)
         self._pose_top -= 1
         p0 = self._pose_free[self._pose_top]
         self._pose_xyt[p0] = (start[0], start[1], 0.0)
-        self._pose_link[p0] = (-1, n)
+        self._pose_parent[p0] = -1
         self._cur = np.full(n, p0, np.int32)
 
         # outputs so far
@@ -799,9 +813,21 @@ class FootSlam:
         self._leaf_free, self._leaf_top = _deal(np.flatnonzero(~leaf_live), n_chunks)
         self._n_collections += 1
 
+    def _collect_poses(self) -> None:
+        """Mark the poses on the particles' paths, free the rest; grow the pool when over half is live."""
+        live = np.zeros(len(self._pose_parent), np.bool_)
+        n_live = _mark_poses_kernel(self._cur, self._pose_parent, live)
+        free = np.flatnonzero(~live).astype(np.int32)
+        self._pose_free[: len(free)] = free[::-1]  # lowest index popped first
+        self._pose_top = len(free)
+        self._n_pose_collections += 1
+        n = self.params.n_particles
+        if len(free) < max(n, n_live):
+            self._grow_poses(max(n, 2 * n_live + n - len(free)))
+
     def _grow_poses(self, extra: int) -> None:
-        old = len(self._pose_link)
-        for name in ("_pose_xyt", "_pose_link"):
+        old = len(self._pose_parent)
+        for name in ("_pose_xyt", "_pose_parent"):
             setattr(self, name, _grown(getattr(self, name), old + extra))
         free = np.empty(old + extra, np.int32)
         free[:extra] = np.arange(old + extra - 1, old - 1, -1, dtype=np.int32)
@@ -836,7 +862,7 @@ class FootSlam:
         t0 = time.perf_counter()
         z = self._rng.standard_normal((3, n))
         if self._pose_top < n:
-            self._grow_poses(max(n, len(self._pose_link)))
+            self._collect_poses()
         self._resume[:] = self._bounds[:-1]
         self._status[:] = -1
         while True:
@@ -849,7 +875,7 @@ class FootSlam:
                 self._leaf_counts, self._leaf_owner, self._leaf_key, self._leaf_free, self._leaf_top,
                 self._prior_keys, self._prior_rows, self._prior_counts, self._prior_tot,
                 hexgrid._OFF_Q, hexgrid._OFF_R,
-                self._pose_xyt, self._pose_link,
+                self._pose_xyt, self._pose_parent,
                 self._pose_free, self._pose_top, self._cur, self._stats,
             )  # fmt: skip
             if not self._status.any():
@@ -884,9 +910,9 @@ class FootSlam:
     def _resample(self) -> None:
         drawn = rs.resample(self.params.resampling, self._W, self.params.n_particles, self._rng)
         anc = rs.survivors_in_place(drawn)
-        self._next_token, self._pose_top = _resample_kernel(
+        self._next_token = _resample_kernel(
             anc, self._root_keys, self._root_vals, self._root_n, self._tok, self._next_token,
-            self._cur, self._pose_link, self._pose_free, self._pose_top,
+            self._cur,
         )  # fmt: skip
         for name in ("_x", "_y", "_th", "_sc", "_q", "_r"):
             setattr(self, name, getattr(self, name)[anc])
@@ -939,7 +965,7 @@ class FootSlam:
         i = self.steps_done
         while p >= 0:
             out[i] = self._pose_xyt[p]
-            p = int(self._pose_link[p, 0])
+            p = int(self._pose_parent[p])
             i -= 1
         out[:, 2] = _wrap_rad(out[:, 2] + self._headings[: self.steps_done + 1])
         return out
@@ -958,8 +984,8 @@ class FootSlam:
             "leaves_live_at_last_collection": self._live[1],
             "nodes_live_at_last_collection": self._live[0],
             "collections": self._n_collections,
-            "poses_allocated": len(self._pose_link),
-            "poses_live": len(self._pose_link) - self._pose_top,
+            "poses_allocated": len(self._pose_parent),
+            "pose_collections": self._n_pose_collections,
             "root_capacity": int(self._root_keys.shape[1]),
             "nodes_created": int(st[0]),
             "nodes_copied": int(st[1]),
@@ -968,7 +994,7 @@ class FootSlam:
             "pool_bytes": int(
                 self._leaf_counts.nbytes + self._leaf_owner.nbytes + self._leaf_key.nbytes
                 + self._node_child.nbytes + self._node_owner.nbytes + self._root_keys.nbytes
-                + self._root_vals.nbytes + self._pose_xyt.nbytes + self._pose_link.nbytes
+                + self._root_vals.nbytes + self._pose_xyt.nbytes + self._pose_parent.nbytes
             ),
         }  # fmt: skip
 
