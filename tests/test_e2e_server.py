@@ -185,3 +185,33 @@ def test_sigkilled_worker_is_replaced_and_the_job_finishes_once_and_restart_lose
     with httpx.Client(base_url=procs.base_url, timeout=30) as client:
         after = {p: client.get(p).json() for p in before}
     assert after == before
+
+
+def _children_of(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def test_embedded_worker_stops_with_the_server_even_when_it_is_killed(procs):
+    server = procs.serve(workers=2)
+    workers = _children_of(server.pid)
+    assert len(workers) == 2
+    server.send_signal(signal.SIGKILL)
+    server.wait(10)
+    deadline = time.monotonic() + 15
+    alive = workers
+    try:
+        while alive and time.monotonic() < deadline:  # orphans notice their parent is gone (--parent-pid)
+            time.sleep(0.2)
+            alive = [w for w in workers if _state(w) != "gone" and "zombie" not in _state(w)]
+        assert alive == []
+    finally:
+        for w in alive:  # only if the test failed: do not leave our own workers behind
+            os.kill(w, signal.SIGKILL)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/status").read_text().split("State:")[1].splitlines()[0].lower()
+    except (FileNotFoundError, IndexError):
+        return "gone"
