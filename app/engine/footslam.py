@@ -10,40 +10,44 @@ eq. (18): the product over the crossed edges of (C_ij + alpha) / (C_i + 6 alpha)
 counts *before* this step (a step inside one hexagon multiplies by 1), each factor divided by
 ``crossing_reference_prob``. With 1 that is eq. 18 as printed; it favours particles that cross
 fewer edges in new territory (every crossing there costs about 1/6 against 1 for not crossing),
-so static scale factors collapse onto the smallest drawn and headings turn towards grid axes
-(measured on the office simulator: best-path errors 2-6 m at 10 000 particles). The default 1/6
-(the map-free uniform transition probability) turns the weight into a likelihood ratio against a
-uniform random walk, which is the same for every particle on a revisit-free path and restores
-accuracy; the factors between revisits are unchanged. An optional prior map (Turbo
+so the static scale factors collapse onto the smallest drawn and maps shrink (measured on the
+office simulator: best-path errors of 2-6 m at 10 000 particles). The default 1/6 (the map-free
+uniform transition probability) makes each factor a likelihood ratio against a uniform random
+walk: particles whose step counts differ only in the number of unmapped crossings are no longer
+told apart, and revisits still reward matching transitions. An optional prior map (Turbo
 FeetSLAM) adds ``prior_weight`` times its counts to C_ij and C_i in that formula; it is not part of
 the maps the filter outputs. Log-weights; systematic resampling when the effective sample size
 drops below ``ess_threshold_frac * n_particles``. All randomness comes from one seeded
 ``numpy.random.Generator``, drawn vectorised per step outside the kernels, so a seed gives the same
 map and path whatever the number of numba threads.
 
-Map sharing (gmapping's ``harray2d`` made a three-level persistent tree). A particle's map is:
+Map sharing (gmapping's ``harray2d`` as a three-level persistent tree, copy-on-write):
 
-- a *root*: a small open-addressing hash (capacity ``root_cap``, load <= 1/2, grown for all
-  particles at once when needed) from a *block* coordinate (64 x 64 hexagons, ``q >> 6, r >> 6``)
-  to a *node*;
-- *nodes* (one global pool): 8 x 8 indices of *leaves*, each leaf ("patch") holding 8 x 8
-  hexagons x 6 edge counts as int32 (particle counts are integers);
-- a reference count on every node (references from roots) and every leaf (references from nodes),
-  and a free list per pool.
+- a particle's *root*: a small open-addressing hash (16 slots, load <= 1/2, grown for all
+  particles at once when one needs more) from a *block* coordinate (32 x 32 hexagons,
+  ``q >> 5, r >> 5``) to a *node*;
+- *nodes* (one global pool): 8 x 8 indices of *leaves*; a leaf ("patch", global pool) holds
+  4 x 4 hexagons x 6 edge counts as int32 (particle counts are integers).
 
-Resampling copies only roots (``root_cap`` slots, a fixed small cost per particle) and increments
-the reference counts of the nodes they name. Writing a count is copy-on-write: a node or leaf
-referenced more than once is first copied (the copy increments its children's counts). Releasing a
-root decrements its nodes; a node reaching zero releases its leaves. So copies of a particle share
-their whole map, a step costs O(crossings) whatever the length of the walk, and memory is the
-union of distinct versions of patches (about particles x patches written since lineages split),
-not particles x full map. Particle paths are shared the same way: a pool of pose nodes, each with
-a parent and a reference count, the particle holding its newest node.
+Resampling overwrites the roots of the dropped particles with their ancestors' (a fixed cost of
+16 slots per dropped particle; survivors keep their slot). Nothing is copied until a particle
+writes: every node and leaf carries an owner *token*, a particle writes in place only what
+carries its own token and copies anything else first. A particle that is its ancestor's only copy
+keeps the token; copies of an ancestor drawn twice or more get fresh tokens. So copies share their
+whole map, a step costs O(crossings) whatever the walk's length, and memory is the union of the
+distinct versions of patches (about particles x patches written since lineages split), not
+particles x full map. Unreachable nodes and leaves are reclaimed by mark-and-sweep from the roots
+when a free stack runs dry (a pool grows when more than half of it is live). Paths are shared the
+same way: a pool of poses with parent links, the particle holding its newest pose; the poses on
+no particle's path are swept when the pool runs out.
 
-Parallelism: propagation, edge crossings (``hexgrid.crossings_kernel`` from the hexagon the
-previous step ended in, never re-rounding a pose) and weights run in a ``prange`` over particles
-(they only read maps); count updates with copy-on-write, pose appends and resampling run
-sequentially, because they allocate from the shared pools.
+Parallelism: one numba ``prange`` over fixed chunks of 128 particles does the whole step
+(propagation, exact edge crossings with ``hexgrid.crossings_kernel`` from the hexagon the previous
+step ended in, never re-rounding a pose, eq. 18 from the counts before the step, the count
+updates and the pose append). Ownership makes writes race-free: a particle only writes what it
+owns or allocates from its chunk's own free stacks, and shared structures are read-only. The
+chunks do not depend on the thread count, so neither does the result. Resampling, weight
+normalisation and collection are sequential.
 
 Accumulated map (eq. 9) without touching particles x map: the weight of a node is the sum of the
 normalised weights of the particles whose root names it, the weight of a leaf the sum over the
@@ -51,7 +55,8 @@ nodes naming it, and the accumulated counts the sum over live leaves of weight x
 patch coordinate. Its hexagons are those with positive accumulated counts plus the start hexagon
 (the hexagons visited up to that step, Figs. 9-10). The entropy time series (map entropy eq. 26/28
 and step entropy rate eq. 32, in bits, see erratum 1 of the reference README) is computed this way
-every ``entropy_stride_steps`` steps (default 10), at step 0 (the unvisited start hexagon:
+every ``entropy_stride_steps`` steps (default 10, measured at about 10-15 % of the filter's time
+at 10 000 particles), at step 0 (the unvisited start hexagon:
 -7.0403 bits and log2 6 bits) and at the last step; snapshots (Fig. 11) likewise at the requested
 steps. Weights used: the normalised weights after the step's update, before resampling.
 
@@ -84,7 +89,7 @@ LEAF_LEN = LEAF_HEXES * 6
 NODE_SHIFT = 3  #: a node holds 2**3 x 2**3 leaves
 NODE_SIDE = 1 << NODE_SHIFT
 NODE_CHILDREN = NODE_SIDE * NODE_SIDE
-BLOCK_SHIFT = LEAF_SHIFT + NODE_SHIFT  #: a root entry (block) covers 64 x 64 hexagons
+BLOCK_SHIFT = LEAF_SHIFT + NODE_SHIFT  #: a root entry (block) covers 32 x 32 hexagons
 EMPTY_KEY = np.iinfo(np.int64).min
 _HASH_MUL = np.int64(-7046029254386353131)  # 0x9E3779B97F4A7C15 (Fibonacci hashing) as int64
 _KEY_SCALE = np.int64(2**32)
@@ -503,7 +508,7 @@ def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur):
     slots of dropped particles are overwritten with a copy of their ancestor's root (the sources
     are survivors, never overwritten). A particle that is its ancestor's only copy keeps the token
     (it still owns that lineage's patches); all copies of an ancestor drawn twice or more get fresh
-    tokens, so each of them copies a patch before writing to it. Returns (next token, pose top).
+    tokens, so each of them copies a patch before writing to it. Returns the next free token.
     """
     n_part, cap = root_keys.shape
     offspring = np.zeros(n_part, np.int64)
