@@ -67,16 +67,15 @@ def compute_figures(tmap: TransitionMap) -> dict | None:
     """Map entropy (eq. 26) and step entropy rate (eq. 32) in bits and nats; None for an empty map."""
     if tmap.n_hexes == 0:
         return None
-    return {
-        units: _finite(
-            {
+    with np.errstate(all="ignore"):  # overflow shows as inf/nan, refused by _finite
+        figures = {
+            units: {
                 "map_entropy": float(entropy.map_entropy(tmap, units)),
                 "step_entropy_rate": float(entropy.step_entropy_rate(tmap, units)),
-            },
-            "the map's entropy",
-        )
-        for units in UNITS
-    }
+            }
+            for units in UNITS
+        }
+    return {units: _finite(values, "the map's entropy") for units, values in figures.items()}
 
 
 def parse_map(data: bytes | str) -> TransitionMap:
