@@ -74,6 +74,7 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -871,18 +872,19 @@ class FootSlam:
         self._resume[:] = self._bounds[:-1]
         self._status[:] = -1
         while True:
-            _step_kernel(
-                self._bounds, self._resume, self._status, self._cap, dx, dy, z[0], z[1], z[2],
-                p.heading_rw_sigma_rad, p.step_noise_sigma_m, self._radius, self._alpha, self._log_ref,
-                self._x, self._y, self._th, self._sc, self._q, self._r, self._logw, self._tok,
-                self._root_keys, self._root_vals, self._root_n,
-                self._node_child, self._node_owner, self._node_free, self._node_top,
-                self._leaf_counts, self._leaf_owner, self._leaf_key, self._leaf_free, self._leaf_top,
-                self._prior_keys, self._prior_rows, self._prior_counts, self._prior_tot,
-                hexgrid._OFF_Q, hexgrid._OFF_R,
-                self._pose_xyt, self._pose_parent,
-                self._pose_free, self._pose_top, self._cur, self._stats,
-            )  # fmt: skip
+            with numba.parallel_chunksize(2):  # dynamic: a descheduled thread holds 2 chunks only
+                _step_kernel(
+                    self._bounds, self._resume, self._status, self._cap, dx, dy, z[0], z[1], z[2],
+                    p.heading_rw_sigma_rad, p.step_noise_sigma_m, self._radius, self._alpha, self._log_ref,
+                    self._x, self._y, self._th, self._sc, self._q, self._r, self._logw, self._tok,
+                    self._root_keys, self._root_vals, self._root_n,
+                    self._node_child, self._node_owner, self._node_free, self._node_top,
+                    self._leaf_counts, self._leaf_owner, self._leaf_key, self._leaf_free, self._leaf_top,
+                    self._prior_keys, self._prior_rows, self._prior_counts, self._prior_tot,
+                    hexgrid._OFF_Q, hexgrid._OFF_R,
+                    self._pose_xyt, self._pose_parent,
+                    self._pose_free, self._pose_top, self._cur, self._stats,
+                )  # fmt: skip
             if not self._status.any():
                 break
             if np.any(self._status == 3):
