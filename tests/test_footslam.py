@@ -113,6 +113,26 @@ def test_shared_maps_stay_correct_through_resampling_copy_on_write():
     assert stats["leaves_live_at_last_collection"] < 0.5 * 300 * one_map_leaves
 
 
+def test_pools_roots_and_crossing_buffers_grow_without_changing_the_maps():
+    """A 300 m straight walk crosses many blocks (root growth) and fills the pools (collections);
+    huge step noise overflows the crossing buffer sized from the measured steps (retry)."""
+    meas = np.tile([[0.9, 0.05]], (330, 1))
+    fs = FootSlam(meas, _params(n_particles=64, ess_threshold_frac=1.0, step_noise_sigma_m=0.0), seed=1)
+    for _ in fs:
+        pass
+    stats = fs.pool_stats()
+    assert stats["root_capacity"] > 16 and stats["collections"] > 1
+    for m in (0, 63):
+        assert fs.particle_map(m).equals(TransitionMap.from_path(fs.particle_path(m)[:, :2]))
+    noisy = FootSlam(meas[:20], _params(n_particles=32, step_noise_sigma_m=3.0), seed=2)
+    cap0 = noisy._cap
+    for _ in noisy:
+        pass
+    assert noisy._cap > cap0
+    for m in (0, 31):
+        assert noisy.particle_map(m).equals(TransitionMap.from_path(noisy.particle_path(m)[:, :2]))
+
+
 def test_accumulated_map_is_eq9_weighted_sum_of_particle_maps():
     meas, _ = _loop_walk(laps=1, seed=4)
     fs = FootSlam(meas, _params(n_particles=120), seed=2)

@@ -55,7 +55,7 @@ nodes naming it, and the accumulated counts the sum over live leaves of weight x
 patch coordinate. Its hexagons are those with positive accumulated counts plus the start hexagon
 (the hexagons visited up to that step, Figs. 9-10). The entropy time series (map entropy eq. 26/28
 and step entropy rate eq. 32, in bits, see erratum 1 of the reference README) is computed this way
-every ``entropy_stride_steps`` steps (default 10, measured at about 10-15 % of the filter's time
+every ``entropy_stride_steps`` steps (default 10, measured at 14-16 % of the filter's time
 at 10 000 particles), at step 0 (the unvisited start hexagon:
 -7.0403 bits and log2 6 bits) and at the last step; snapshots (Fig. 11) likewise at the requested
 steps. Weights used: the normalised weights after the step's update, before resampling.
