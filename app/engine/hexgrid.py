@@ -190,13 +190,34 @@ def step_crossings(
     return [tuple(int(v) for v in out[:, i]) for i in range(n)], (int(qe), int(re))
 
 
+@njit(cache=True)
+def _path_kernel(x, y, radius, out_q, out_r, out_k):
+    q, r = _point_to_hex_scalar(x[0], y[0], radius)
+    n = 0
+    for i in range(len(x) - 1):
+        m, q, r = crossings_kernel(
+            q, r, x[i], y[i], x[i + 1], y[i + 1], radius, out_q[n:], out_r[n:], out_k[n:]
+        )
+        if m < 0:
+            return -1
+        n += m
+    return n
+
+
 def path_crossings(xy_m: np.ndarray, hex_radius_m: float = DEFAULT_HEX_RADIUS_M):
-    """All crossings of a polyline of positions (n, 2): arrays q, r, k in walking order."""
-    xy = np.asarray(xy_m, dtype=np.float64)
-    rows: list[tuple[int, int, int]] = []
-    hex_now = None
-    for i in range(len(xy) - 1):
-        crossed, hex_now = step_crossings(xy[i], xy[i + 1], hex_radius_m, hex_now)
-        rows.extend(crossed)
-    arr = np.array(rows, np.int64).reshape(-1, 3)
-    return arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+    """All crossings of a polyline of positions (n, 2): arrays q, r, k in walking order.
+
+    Consecutive steps are chained (each starts in the hexagon the previous one ended in).
+    """
+    xy = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+    if len(xy) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("path positions must be finite")
+    length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    cap = max_crossings(length, hex_radius_m) + 4 * len(xy)
+    out = np.empty((3, cap), np.int64)
+    n = _path_kernel(xy[:, 0].copy(), xy[:, 1].copy(), float(hex_radius_m), out[0], out[1], out[2])
+    if n < 0:
+        raise ValueError("path crossing buffer overflow")
+    return out[0, :n].copy(), out[1, :n].copy(), out[2, :n].copy()

@@ -1,0 +1,342 @@
+"""Turbo FeetSLAM: collaborative merging of many walks of one building (paper 5.2.2 and its reference).
+
+Round 0 runs FootSLAM on every walk alone. The maps are ordered by map entropy over their common
+hexagon set (5.1.2), lowest first; each in turn is aligned (KL grid search, eq. 35/37) to the map
+merged so far and added to it, in the frame of the first map (the common frame). Rounds 1..n re-run
+FootSLAM on every walk with a prior made of all the *other* walks' maps, then re-align and re-merge.
+The FootSLAM runs of a round are independent and run in parallel processes.
+
+Frames. A transform maps a walk's own frame into the common frame: rotate by ``rotation_rad`` about
+the walk's start (the origin of its frame), then translate by ``(tx_m, ty_m)``. Moving a map
+re-discretises it (blurring it at angles off multiples of 60 deg), so both steps avoid it where the
+maths allows: alignment moves the walk's best *path* and re-counts its crossings
+(:func:`alignment.align_path`), and rounds >= 1 run each walk directly in the common frame, starting
+at its transform as start pose, with the others' maps as prior there. That is the paper's "prior
+transformed into the walk's frame", expressed in the other frame: the same filtering problem, with no
+map moved. Re-alignment in rounds >= 1 is a local search around the current transform.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from app.engine import alignment, entropy
+from app.engine import transition_map as tm
+from app.engine.footslam import FootSlamParams, run_footslam
+from app.engine.hexgrid import hex_to_point
+from app.engine.transition_map import TransitionMap
+from app.engine.walk import Walk
+
+
+@dataclass(frozen=True)
+class Transform:
+    """Rigid transform of a walk frame into the common frame (rotation about the origin, then shift)."""
+
+    rotation_rad: float = 0.0
+    tx_m: float = 0.0
+    ty_m: float = 0.0
+
+    def apply_points(self, xy_m: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        xy = np.asarray(xy_m, np.float64)
+        return np.stack([c * xy[:, 0] - s * xy[:, 1] + self.tx_m, s * xy[:, 0] + c * xy[:, 1] + self.ty_m], 1)
+
+    def apply_poses(self, poses: np.ndarray) -> np.ndarray:
+        """Poses (n, 3) x_m, y_m, heading_rad moved into the common frame."""
+        out = np.array(poses, np.float64, copy=True)
+        out[:, :2] = self.apply_points(out[:, :2])
+        out[:, 2] = _wrap(out[:, 2] + self.rotation_rad)
+        return out
+
+    def apply_map(self, tmap: TransitionMap) -> TransitionMap:
+        return tmap.transformed(self.rotation_rad, self.tx_m, self.ty_m, (0.0, 0.0))
+
+    def inverse(self) -> Transform:
+        c, s = math.cos(-self.rotation_rad), math.sin(-self.rotation_rad)
+        return Transform(
+            -self.rotation_rad, -(c * self.tx_m - s * self.ty_m), -(s * self.tx_m + c * self.ty_m)
+        )
+
+    def as_dict(self) -> dict:
+        return {"rotation_rad": self.rotation_rad, "tx_m": self.tx_m, "ty_m": self.ty_m}
+
+
+def _wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class TurboParams:
+    """Turbo FeetSLAM settings; ``footslam`` holds the per-walk filter parameters."""
+
+    rounds: int = 3
+    #: stop early when the merged map's entropy changes by less than this (bits) between rounds
+    tolerance_bits: float = 1e-3
+    #: weight of the other walks' counts in each walk's prior map (Turbo FeetSLAM's prior weight)
+    prior_weight: float = 1.0
+    rotation_step_deg: float = 1.0
+    #: largest translation searched when aligning; None: large enough for both maps' extents
+    max_shift_m: float | None = None
+    #: re-alignment in rounds >= 1: +/- this rotation (deg) at this step, shifts within refine_shift_m
+    refine_rotation_deg: float = 3.0
+    refine_rotation_step_deg: float = 0.5
+    refine_shift_m: float = 2.0
+    #: parallel FootSLAM processes per round (1: run in this process)
+    processes: int = 2
+    footslam: FootSlamParams = field(default_factory=FootSlamParams)
+
+    @classmethod
+    def from_dict(cls, data: dict | None) -> TurboParams:
+        data = dict(data or {})
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown Turbo FeetSLAM parameter(s): {', '.join(sorted(unknown))}")
+        fs = data.pop("footslam", None)
+        params = cls(**data, footslam=FootSlamParams.from_dict(fs or {}))
+        params.validate()
+        return params
+
+    def validate(self) -> None:
+        if not (isinstance(self.rounds, int) and 0 <= self.rounds <= 20):
+            raise ValueError("rounds must be an integer from 0 to 20")
+        if not (self.tolerance_bits >= 0 and math.isfinite(self.tolerance_bits)):
+            raise ValueError("tolerance_bits must be a finite number >= 0")
+        if not (self.prior_weight > 0 and math.isfinite(self.prior_weight)):
+            raise ValueError("prior_weight must be a positive finite number")
+        if not (0 < self.rotation_step_deg <= 90):
+            raise ValueError("rotation_step_deg must be in (0, 90]")
+        if self.max_shift_m is not None and not (0 < self.max_shift_m <= 500):
+            raise ValueError("max_shift_m must be in (0, 500] m or null")
+        if not (isinstance(self.processes, int) and 1 <= self.processes <= 64):
+            raise ValueError("processes must be an integer from 1 to 64")
+
+
+@dataclass
+class WalkOutcome:
+    """One walk's latest FootSLAM result and its transform into the common frame.
+
+    ``native``: the run was made in the common frame already (rounds >= 1; map and path are there,
+    ``transform`` is the start pose it ran from); otherwise map and path are in the walk's own frame.
+    A refined transform after a native run moves only the start pose of the next round.
+    """
+
+    map: TransitionMap
+    best_path: np.ndarray
+    transform: Transform = field(default_factory=Transform)
+    native: bool = False
+
+    def map_common(self) -> TransitionMap:
+        return self.map if self.native else self.transform.apply_map(self.map)
+
+    def path_common(self) -> np.ndarray:
+        return self.best_path if self.native else self.transform.apply_poses(self.best_path)
+
+
+@dataclass
+class RoundFigures:
+    round: int
+    map_entropy_bits: float
+    step_entropy_rate_bits: float
+    #: relative map entropy (eq. 35/37) of this round's merged map to the previous round's; None in round 0
+    relative_map_entropy_bits: float | None
+    merge_order: list[int]
+    transforms: list[Transform]
+    #: each walk's best path (n+1, 3) in the common frame after this round
+    paths_common: list[np.ndarray]
+
+
+@dataclass
+class TurboResult:
+    merged_map: TransitionMap
+    walks: list[WalkOutcome]
+    rounds: list[RoundFigures]
+    reference_walk: int
+
+    def transforms(self) -> list[Transform]:
+        return [w.transform for w in self.walks]
+
+
+def _footslam_task(args):
+    walk, params, seed, prior, prior_weight = args
+    res = run_footslam(walk, params, seed=seed, prior_map=prior, prior_weight=prior_weight)
+    return res.accumulated_map, res.best_path
+
+
+def _entropy_order(maps: Sequence[TransitionMap]) -> list[int]:
+    """Indices of maps by map entropy over their common hexagon set (5.1.2), lowest first."""
+    padded = tm.common_hexes(list(maps))
+    h = [float(entropy.map_entropy(m)) for m in padded]
+    return sorted(range(len(maps)), key=lambda i: (h[i], i))
+
+
+def _extent_m(xy: np.ndarray) -> float:
+    return float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) if len(xy) else 0.0
+
+
+def _map_extent_m(tmap: TransitionMap) -> float:
+    x, y = hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1], tmap.hex_radius_m)
+    return _extent_m(np.stack([x, y], 1))
+
+
+def merge_round0(
+    outcomes: Sequence[WalkOutcome], params: TurboParams
+) -> tuple[TransitionMap, list[Transform], list[int]]:
+    """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame."""
+    order = _entropy_order([o.map for o in outcomes])
+    transforms: list[Transform] = [Transform()] * len(outcomes)
+    merged = outcomes[order[0]].map
+    for i in order[1:]:
+        path = outcomes[i].best_path[:, :2]
+        shift = params.max_shift_m or min(500.0, _extent_m(path) + _map_extent_m(merged) + 2.0)
+        res = alignment.align_path(
+            path, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift
+        )
+        transforms[i] = Transform(res.rotation_rad, res.tx_m, res.ty_m)
+        merged = tm.sum_maps([merged, transforms[i].apply_map(outcomes[i].map)])
+    return merged, transforms, order
+
+
+def _refine(outcome: WalkOutcome, others: TransitionMap, params: TurboParams) -> Transform:
+    """Local re-alignment of a walk run in the common frame: a correction about its start point."""
+    path = outcome.best_path[:, :2]
+    start = path[0]
+    res = alignment.align_path(
+        path,
+        others,
+        rotation_step_deg=params.refine_rotation_step_deg,
+        max_shift_m=params.refine_shift_m,
+        pivot_m=start,
+        rotations_rad=np.deg2rad(
+            np.arange(
+                -params.refine_rotation_deg,
+                params.refine_rotation_deg + 1e-9,
+                params.refine_rotation_step_deg,
+            )
+        ),
+        refine_top=1,
+    )
+    # correction C: rotate by d about the start, then shift s; composed with T: rotation + d,
+    # translation: start + s = new start point (the start point is T's translation).
+    d = (res.rotation_rad + math.pi) % (2 * math.pi) - math.pi
+    t = outcome.transform
+    return Transform(t.rotation_rad + d, t.tx_m + res.tx_m, t.ty_m + res.ty_m)
+
+
+def run_turbo(
+    walks: Sequence[Walk],
+    params: TurboParams | None = None,
+    seed: int = 0,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: Callable[[], bool] | None = None,
+) -> TurboResult:
+    """Run Turbo FeetSLAM on several walks of one building (see the module docstring).
+
+    Deterministic for a seed: every FootSLAM run has its own seed from ``SeedSequence(seed)``.
+    ``progress(fraction, message)`` is called after every run; ``cancelled()`` is checked between
+    runs and raises :class:`Cancelled`.
+    """
+    params = params or TurboParams()
+    params.validate()
+    if len(walks) < 1:
+        raise ValueError("Turbo FeetSLAM needs at least one walk")
+    n = len(walks)
+    seeds = np.random.SeedSequence(seed).spawn(n * (params.rounds + 1))
+    total = n * (params.rounds + 1) + 1
+    done = 0
+
+    def report(msg):
+        if progress is not None:
+            progress(min(done / total, 1.0), msg)
+
+    def check():
+        if cancelled is not None and cancelled():
+            raise Cancelled()
+
+    def run_round(r: int, starts: list[Transform], priors: list[TransitionMap | None]) -> list[WalkOutcome]:
+        nonlocal done
+        tasks = [
+            (
+                w.with_start(starts[i].tx_m, starts[i].ty_m, starts[i].rotation_rad) if r else w,
+                params.footslam,
+                int(seeds[r * n + i].generate_state(1)[0]),
+                priors[i],
+                params.prior_weight,
+            )
+            for i, w in enumerate(walks)
+        ]
+        results = []
+        if params.processes > 1 and n > 1:
+            with ProcessPoolExecutor(max_workers=min(params.processes, n)) as pool:
+                futures = [pool.submit(_footslam_task, t) for t in tasks]
+                try:
+                    for f in futures:
+                        results.append(f.result())
+                        done += 1
+                        report(f"round {r}: FootSLAM {len(results)}/{n}")
+                        check()
+                finally:
+                    for f in futures:
+                        f.cancel()
+        else:
+            for t in tasks:
+                results.append(_footslam_task(t))
+                done += 1
+                report(f"round {r}: FootSLAM {len(results)}/{n}")
+                check()
+        # in rounds >= 1 the runs are already in the common frame
+        return [
+            WalkOutcome(m, p, starts[i] if r else Transform(), native=bool(r))
+            for i, (m, p) in enumerate(results)
+        ]
+
+    outcomes = run_round(0, [Transform()] * n, [None] * n)
+    merged, transforms, order = merge_round0(outcomes, params)
+    for o, t in zip(outcomes, transforms, strict=True):
+        o.transform = t
+    reference = order[0]
+    figures = [_figures(0, merged, None, order, outcomes)]
+    for r in range(1, params.rounds + 1):
+        check()
+        common = [o.map_common() for o in outcomes]
+        priors = [
+            tm.sum_maps([m for j, m in enumerate(common) if j != i]) if n > 1 else None for i in range(n)
+        ]
+        outcomes = run_round(r, [o.transform for o in outcomes], priors)
+        if n > 1:
+            for i, o in enumerate(outcomes):
+                if i != reference:
+                    o.transform = _refine(o, priors[i], params)
+        previous = merged
+        merged = tm.sum_maps([o.map_common() for o in outcomes])
+        order = [reference] + [i for i in _entropy_order([o.map for o in outcomes]) if i != reference]
+        figures.append(_figures(r, merged, previous, order, outcomes))
+        if abs(figures[-1].map_entropy_bits - figures[-2].map_entropy_bits) < params.tolerance_bits:
+            break
+    done = total
+    report("done")
+    return TurboResult(merged, outcomes, figures, reference)
+
+
+class Cancelled(Exception):
+    """The caller asked to stop; raised between FootSLAM runs."""
+
+
+def _figures(r, merged, previous, order, outcomes) -> RoundFigures:
+    rel = None
+    if previous is not None:
+        rel = float(entropy.relative_map_entropy(merged, previous))
+    return RoundFigures(
+        r,
+        float(entropy.map_entropy(merged)),
+        float(entropy.step_entropy_rate(merged)),
+        rel,
+        list(order),
+        [o.transform for o in outcomes],
+        [o.path_common() for o in outcomes],
+    )
