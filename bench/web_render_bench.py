@@ -53,11 +53,9 @@ def main() -> None:
         with factory() as session:
             row = data.map_service.get_map(session, map_id)
             stages = {
-                "layer (parse + per-hexagon entropies)": lambda: data.map_layer(
-                    session, map_id, "bits", None
-                ),
+                "layer (parse + per-hexagon entropies)": lambda: data.map_layer(session, map_id, "bits"),
             }
-            layer = data.map_layer(session, map_id, "bits", None)
+            layer = data.map_layer(session, map_id, "bits")
             overlay = data.map_overlay(session, row)
             stages["SVG"] = lambda: views.map_svg(layer, overlay, "visits")
             stages["PNG (rasterise + encode)"] = lambda: png.encode_png(png.rasterise(layer))

@@ -18,10 +18,10 @@ from app.engine import transition_map as tm
 from app.engine.footslam import FootSlam, FootSlamParams
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk
+from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import queue
-from app.services.artifacts import add_artifact
-from app.web import colours, png
+from app.web import colours, data, png
 from app.web.svg_map import fmt_entropy, view_box_m
 
 SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
@@ -59,31 +59,6 @@ def post_walk(client, site_id: int, rng, n_steps: int = 80) -> tuple[int, str]:
     r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.csv", csv)})
     assert r.status_code == 201, r.text
     return r.json()["id"], csv
-
-
-def finished_job(session_factory, kind: str, site_id, artifacts: dict, result: dict, maps=()) -> int:
-    """A job of ``kind`` that went through the real queue: enqueued, claimed and finished with
-    ``artifacts`` and ``maps`` [(role, TransitionMap)] written in its success transaction."""
-    with session_factory() as s:
-        job = queue.enqueue(s, kind, site_id=site_id, inputs={}, params={}, max_attempts=1)
-        s.commit()
-        job_id = job.id
-        claimed = queue.claim_next(s, "web-test", 30.0)
-        assert claimed is not None and claimed[0] == job_id
-
-        def write(session):
-            made = {}
-            for role, tmap in maps:
-                row = map_service.add_map(
-                    session, tmap, site_id=site_id, name=role, origin="job", job_id=job_id, role=role
-                )
-                made[role] = row.id
-            for name, value in artifacts.items():
-                add_artifact(session, job_id, name, value)
-            return {**result, "maps": made}
-
-        assert queue.finish_succeeded(s, job_id, claimed[1], write)
-    return job_id
 
 
 def polyline_points(line: ET.Element) -> np.ndarray:
@@ -326,13 +301,21 @@ def test_failed_and_cancelled_jobs_show_why(client, session_factory, site_id, rn
 
 
 # -- alignment and Turbo FeetSLAM pages -------------------------------------------------------------------
-def test_alignment_job_page_plots_the_three_profiles(client, session_factory, rng):
-    """Figs. 12-14 from a real KL grid search: each profile's polyline maps back to its scores."""
-    q, xy = walked_map(rng, 160)
+def test_alignment_job_page_plots_the_three_profiles(client, worker, site_id, rng):
+    """Figs. 12-14 of an ``align`` job run by the worker: each profile's polyline maps back to the
+    scores of the same search run directly."""
+    q, _ = walked_map(rng, 160)
     p = q.transformed(0.35, 1.2, -0.8)
+    pid, qid = upload_map(client, p, site_id), upload_map(client, q, site_id)
+    params = {"rotation_step_deg": 5.0, "max_shift_m": 4.0}
+    job = client.post(
+        "/v1/jobs", json={"kind": "align", "map_id": pid, "reference_map_id": qid, "params": params}
+    )
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+    worker.run_once()
     res = alignment.align_maps(p, q, rotation_step_deg=5.0, max_shift_m=4.0)
     doc = res.to_json_dict()
-    job_id = finished_job(session_factory, "align_maps", None, {"alignment": doc}, {"units": "bits"})
     page = client.get(f"/jobs/{job_id}").text
     plots = {e.attrib["id"]: e for e in svg_elements(page, "plot")}
     assert set(plots) == {"align-x", "align-y", "align-rotation"}
@@ -345,7 +328,7 @@ def test_alignment_job_page_plots_the_three_profiles(client, session_factory, rn
         ok = np.isfinite(score)
         got = np.vstack(next(iter(_plot_points(ET.tostring(plots[plot_id], encoding="unicode")).values())))
         span = float(plots[plot_id].attrib["data-y1"]) - float(plots[plot_id].attrib["data-y0"])
-        np.testing.assert_allclose(got[:, 0], axis[ok], atol=1e-2 * max(1.0, np.ptp(axis[ok])) / 100)
+        np.testing.assert_allclose(got[:, 0], axis[ok], atol=1e-4 * max(1.0, np.ptp(axis[ok])))
         np.testing.assert_allclose(got[:, 1], score[ok], atol=span * 1e-4)
         vline = plots[plot_id].find(f"{SVG_NS}line[@class='vline']")
         best = {"align-x": res.tx_m, "align-y": res.ty_m, "align-rotation": math.degrees(res.rotation_rad)}[
@@ -354,74 +337,90 @@ def test_alignment_job_page_plots_the_three_profiles(client, session_factory, rn
         assert float(vline.attrib["data-x"]) == pytest.approx(best, abs=1e-12)
     assert f"rotate by {math.degrees(res.rotation_rad):.1f} deg" in page
     assert f'data-value="{res.score!r}"' in page
+    aligned_id = client.get(f"/v1/jobs/{job_id}").json()["result"]["maps"]["aligned"]
+    for map_id in (qid, pid, aligned_id):
+        assert f'<img data-src="/v1/maps/{map_id}/render.svg' in page
 
 
-def test_turbo_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, session_factory, site_id):
-    feetslam = pytest.importorskip("app.engine.feetslam", reason="Turbo FeetSLAM engine not in this tree yet")
-    from app.engine.simulate import InsErrorModel, simulate_office
+def test_turbo_feetslam_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, worker, site_id):
+    if "turbo_feetslam" not in REGISTRY:
+        pytest.skip("the turbo_feetslam job kind is not available (its engine is missing)")
+    from app.engine.simulate import simulate_office
+    from app.engine.walk import walk_to_csv
 
-    sim = simulate_office(70, 11, n_walkers=2, ins=InsErrorModel.perfect())
-    params = feetslam.TurboParams(
-        rounds=1,
-        rotation_step_deg=10.0,
-        max_shift_m=6.0,
-        processes=1,
-        footslam=FootSlamParams(n_particles=20, entropy_stride_steps=10),
-    )
-    res = feetslam.run_turbo([w.walk for w in sim.walkers], params, seed=2)
-    paths = [o.path_common() for o in res.walks]
-    rounds = [
-        {
-            "round": f.round,
-            "map_entropy": f.map_entropy_bits,
-            "step_entropy_rate": f.step_entropy_rate_bits,
-            "relative_map_entropy_to_previous": f.relative_map_entropy_bits,
-            "units": "bits",
-        }
-        for f in res.rounds
-    ]
-    artifacts = {
-        "paths": {
-            "walks": [
-                {"walk_id": i + 1, "x_m": p[:, 0].tolist(), "y_m": p[:, 1].tolist()}
-                for i, p in enumerate(paths)
-            ]
-        },
-        "rounds": rounds,
+    sim = simulate_office(70, 11, n_walkers=2)
+    ids = []
+    for i, w in enumerate(sim.walkers):
+        r = client.post(
+            "/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w.walk))}
+        )
+        ids.append(r.json()["id"])
+    params = {
+        "rounds": 1,
+        "processes": 1,
+        "rotation_step_deg": 15.0,
+        "max_shift_m": 10.0,
+        "footslam": {"n_particles": 20},
     }
-    walks = [{"walk_id": i + 1, **w.transform.as_dict()} for i, w in enumerate(res.walks)]
-    job_id = finished_job(
-        session_factory, "turbo", site_id, artifacts, {"walks": walks}, maps=[("merged", res.merged_map)]
-    )
+    r = client.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": ids, "params": params, "seed": 2})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    worker.run_once()
+    job = client.get(f"/v1/jobs/{job_id}").json()
+    assert job["status"] == "succeeded", job
+    res = job["result"]
+    merged_id = res["maps"]["merged"]
     page = client.get(f"/jobs/{job_id}").text
     (svg,) = svg_elements(page, "hexmap")
-    assert len(hex_paths(svg)) == res.merged_map.n_hexes
+    assert len(hex_paths(svg)) == client.get(f"/v1/maps/{merged_id}").json()["hexes"]
     lines = list(svg.iter(f"{SVG_NS}polyline"))
-    assert [ln.attrib["data-label"] for ln in lines] == ["walk 1", "walk 2"]
+    assert [ln.attrib["data-label"] for ln in lines] == [f"walk {i}" for i in ids]
     assert [ln.attrib["stroke"] for ln in lines] == [colours.path_colour(0), colours.path_colour(1)]
-    for ln, p in zip(lines, paths, strict=True):
-        np.testing.assert_allclose(
-            polyline_points(ln), np.column_stack([p[:, 0], -p[:, 1]]), atol=0.005 + 1e-12
-        )
-    for f in rounds:
+    with client.app.state.session_factory() as s:
+        stored = data.job_artifacts(s, job_id)["paths"]
+    for ln, wid in zip(lines, ids, strict=True):
+        xy = np.column_stack([stored[str(wid)]["x_m"], -np.array(stored[str(wid)]["y_m"])])
+        np.testing.assert_allclose(polyline_points(ln), xy, atol=0.005 + 1e-12)
+    for f in res["rounds"]:
         assert (
             f'data-value="{f["map_entropy"]!r}"' in page
             and f'data-value="{f["step_entropy_rate"]!r}"' in page
         )
+        if f["relative_map_entropy"] is not None:
+            assert f'data-value="{f["relative_map_entropy"]!r}"' in page
     plot = next(p for p in svg_elements(page, "plot") if p.attrib["id"] == "plot-round-map-entropy")
     (pts,) = next(iter(_plot_points(ET.tostring(plot, encoding="unicode")).values()))
     span = float(plot.attrib["data-y1"]) - float(plot.attrib["data-y0"])
-    np.testing.assert_allclose(pts[:, 1], [f["map_entropy"] for f in rounds], atol=span * 1e-4)
-    for w in walks:
-        assert f"<td>{math.degrees(w['rotation_rad']):.1f}</td><td>{w['tx_m']:.3f}</td>" in page
-    merged_id = re.search(r'<aside class="entropy-box" data-map-id="(\d+)"', page).group(1)
+    np.testing.assert_allclose(pts[:, 1], [f["map_entropy"] for f in res["rounds"]], atol=span * 1e-4)
+    for wid in ids:
+        t = res["transforms"][str(wid)]
+        row = (
+            f"<td>{math.degrees(t['rotation_rad']):.1f}</td><td>{t['tx_m']:.3f}</td><td>{t['ty_m']:.3f}</td>"
+        )
+        assert row + f'<td><a href="/maps/{res["maps"]["walks"][str(wid)]}">' in page
+    ref = res["reference_walk_id"]
+    assert f"walk {ref} (common frame)" in page
     assert (
         entropy_span(page, f"map-entropy-{merged_id}")[0]
         == client.get(f"/v1/maps/{merged_id}/entropy").json()["map_entropy"]
     )
+    # a walk's own map in the common frame carries only that walk's path, in its colour
+    walk_map = ET.fromstring(
+        client.get(f"/v1/maps/{res['maps']['walks'][str(ids[1])]}/render.svg").text.split("\n", 1)[1]
+    )
+    (line,) = walk_map.iter(f"{SVG_NS}polyline")
+    assert line.attrib["data-label"] == f"walk {ids[1]}" and line.attrib["stroke"] == colours.path_colour(1)
 
 
-# -- index, sites, errors, static ----------------------------------------------------------------------
+def test_stored_maps_are_read_back_exactly(client, rng, session_factory):
+    tmap = TransitionMap.from_crossings(*np.array([[0, 0, 0], [3, -2, 4], [-1, 5, 2]]).T, [0.25, 1.5, 7.0])
+    for m in (tmap, walked_map(rng)[0], TransitionMap.empty(0.7, 1.1)):
+        map_id = upload_map(client, m)
+        with session_factory() as s:
+            got = data.stored_map(s, map_id)
+        assert got.equals(tm.loads(client.get(f"/v1/maps/{map_id}/file").content)) and got.equals(m)
+
+
 def test_index_and_site_pages_list_sites_walks_maps_and_jobs(client, rng):
     site = client.post("/v1/sites", json={"name": '<b>"Lab" & co</b>', "description": "2nd floor"}).json()
     walk_id, _ = post_walk(client, site["id"], rng, 30)

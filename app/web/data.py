@@ -8,16 +8,17 @@ Job outputs the pages understand (by artifact name; missing ones are simply not 
 - ``entropy_series`` (FootSLAM): ``{"units", "step", "map_entropy", "step_entropy_rate", "hexes"}``.
 - ``ess`` (FootSLAM, optional): ``{"step": [...], "ess": [...], "n_particles": N, "resample_steps"}``.
 - snapshot maps (FootSLAM, Fig. 11): maps of the job whose role is ``snapshot-<step>``.
-- ``alignment`` (map alignment): ``AlignmentResult.to_json_dict()`` of app/engine/alignment.py.
-- ``paths`` (Turbo FeetSLAM): ``{"walks": [{"walk_id", "x_m", "y_m"}, ...]}`` in the merged map's
-  frame, drawn over the job's ``merged`` map, one colour per walk.
-- ``rounds`` (Turbo FeetSLAM): ``[{"round", "map_entropy", "step_entropy_rate",
-  "relative_map_entropy_to_previous", "units"}, ...]`` (the ``feetslam turbo --json`` rows), and
-  optionally ``alignments``: ``[{"walk_id", "round", **AlignmentResult.to_json_dict()}, ...]``.
+- ``alignment`` (job kind ``align``): ``AlignmentResult.to_json_dict()`` of app/engine/alignment.py.
+- ``paths`` (job kind ``turbo_feetslam``): ``{"<walk id>": {"x_m", "y_m", "heading_rad"}}`` in the
+  common frame, drawn over the job's ``merged`` map one colour per walk (in ``walk_ids`` order), and
+  over each ``walk <id>`` map in that walk's colour. The rounds and transforms are in the job's result
+  (``rounds``: round, map_entropy, step_entropy_rate, relative_map_entropy; ``transforms``); optional
+  artifact ``alignments``: ``[{"walk_id", "round", **AlignmentResult.to_json_dict()}, ...]``.
 """
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
 
@@ -28,6 +29,8 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Job, JobArtifact, Map, Walk
 from app.engine import entropy
+from app.engine import transition_map as tm
+from app.engine.transition_map import TransitionMap
 from app.services import jobs as job_service
 from app.services import maps as map_service
 from app.services.maps import MapCache
@@ -46,11 +49,24 @@ def web_cache(state) -> MapCache:
     return cache
 
 
-def map_layer(session: Session, map_id: int, units: str, cache: MapCache | None = None) -> HexLayer:
+def stored_map(session: Session, map_id: int) -> TransitionMap:
+    """A stored map read from its file text without validating it again (it was validated when it was
+    stored): 3-4x faster than ``transition_map.loads`` at 20,000 hexagons. Other format versions go
+    through the full reader."""
+    doc = json.loads(map_service.get_map(session, map_id).map_file)
+    if (doc.get("format"), doc.get("version")) != (tm.FORMAT_NAME, tm.FORMAT_VERSION):
+        return tm.from_json_dict(doc)
+    hexes = doc["hexes"]
+    qr = np.array([(h["q"], h["r"]) for h in hexes], np.int64).reshape(-1, 2)
+    counts = np.array([h["counts"] for h in hexes], np.float64).reshape(-1, 6)
+    return TransitionMap.from_arrays(qr, counts, doc["hex_radius_m"], doc["alpha"])
+
+
+def map_layer(session: Session, map_id: int, units: str) -> HexLayer:
     """The drawable layer of a stored map: its hexagons and counts, and per-hexagon entropies in
     ``units``: eq. 28 and eq. 31 (with its sum, erratum 4), the values of
     ``GET /v1/maps/{id}/hex-entropies`` computed as arrays (no per-hexagon dicts: 10x faster at 20k)."""
-    tmap = map_service.load_map(session, map_id, cache)
+    tmap = stored_map(session, map_id)
     return HexLayer(
         qr=tmap.qr,
         counts=tmap.counts,
@@ -99,14 +115,11 @@ def map_overlay(session: Session, row: Map) -> MapOverlay:
     if job is None or job.status != "succeeded":
         return MapOverlay()
     arts = job_artifacts(session, row.job_id)
-    if row.role == "merged" and isinstance(arts.get("paths"), dict):
-        walks = arts["paths"].get("walks", [])
-        return MapOverlay(
-            tuple(
-                MapPath(f"walk {w.get('walk_id', i + 1)}", _xy(w), colours.path_colour(i))
-                for i, w in enumerate(walks)
-            )
-        )
+    if isinstance(arts.get("paths"), dict):
+        walk_paths = turbo_paths(job, arts["paths"])
+        if row.role == "merged":
+            return MapOverlay(tuple(walk_paths))
+        return MapOverlay(tuple(p for p in walk_paths if p.label == row.role))
     path = arts.get("path")
     if not isinstance(path, dict):
         return MapOverlay()
@@ -118,6 +131,21 @@ def map_overlay(session: Session, row: Map) -> MapOverlay:
         here = (float(xy[step, 0]), float(xy[step, 1]))
         return MapOverlay((MapPath(f"best path to step {step}", xy[: step + 1], colours.BEST_PATH),), here)
     return MapOverlay()
+
+
+def turbo_walk_ids(job: Job, paths: dict | None = None) -> list[str]:
+    """The walks of a Turbo FeetSLAM job in the order they were posted (their colours follow it)."""
+    ids = [str(w) for w in (job.inputs or {}).get("walk_ids", [])]
+    return ids or sorted(paths or {}, key=lambda k: (len(k), k))
+
+
+def turbo_paths(job: Job, paths: dict) -> list[MapPath]:
+    """Each walk's best path in the common frame, labelled ``walk <id>`` like its map's role."""
+    return [
+        MapPath(f"walk {wid}", _xy(paths[wid]), colours.path_colour(i))
+        for i, wid in enumerate(turbo_walk_ids(job, paths))
+        if wid in paths
+    ]
 
 
 def site_counts(session: Session, site_ids: list[int]) -> dict[int, dict[str, int]]:

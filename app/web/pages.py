@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from app.api.deps import IdPath, SessionDep
 from app.db.models import Job
+from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import sites as site_service
 from app.services import walks as walk_service
@@ -94,10 +95,15 @@ def site_html(session: Session, site_id: int, units: str) -> str:
     walks, n_walks = walk_service.list_walks(session, LIST_LIMIT, 0, site_id)
     maps, n_maps = map_service.list_maps(session, LIST_LIMIT, 0, site_id=site_id)
     jobs, n_jobs = data.site_jobs(session, site_id, LIST_LIMIT)
+    forms = [views.upload_walk_form(site.id), views.upload_map_form(site.id)]
+    if "turbo_feetslam" in REGISTRY:
+        forms.append(views.run_turbo_form(walks))
+    if "align" in REGISTRY:
+        forms.append(views.align_form(maps))
     body = (
         f'<p class="lead">{html.esc(site.description)}</p>'
         f"<section><h2>Walks</h2>{views.walks_table(walks)}{views.more(len(walks), n_walks, 'walks')}"
-        f'<div class="forms">{views.upload_walk_form(site.id)}{views.upload_map_form(site.id)}</div>'
+        f'<div class="forms">{"".join(forms)}</div>'
         "</section>"
         f"<section><h2>Maps</h2>{views.units_switch(f'/sites/{site.id}', units)}"
         f"{views.maps_table(maps, units)}{views.more(len(maps), n_maps, 'maps')}</section>"
@@ -131,7 +137,7 @@ def layer_and_overlay(request: Request, session: Session, row, units: str):
     hit = cache.get(key)
     if hit is None:
         hit = (
-            data.map_layer(session, row.id, units, request.app.state.map_cache),
+            data.map_layer(session, row.id, units),
             data.map_overlay(session, row),
         )
         cache.put(key, hit)
@@ -221,15 +227,26 @@ def footslam_results(request: Request, session: Session, job, units: str, shade:
 
 
 def alignment_results(request: Request, session: Session, job, units: str, shade: str) -> str:
+    """The transform found, Figs. 12-14, and the reference map, the map before and after alignment."""
     al = data.job_artifacts(session, job.id).get("alignment") or job.result or {}
     maps = data.job_maps(session, job.id)
-    thumbs = "".join(views.thumbnail(m.id, f"{html.esc(m.role or m.name)}", units) for m in maps)
+    inputs = job.inputs or {}
+    shown = [
+        (inputs.get("reference_map_id"), "reference map Q"),
+        (inputs.get("map_id"), "map P as uploaded"),
+    ] + [(m.id, f"map P {m.role}" if m.role == "aligned" else m.role or m.name) for m in maps]
+    thumbs = "".join(
+        views.thumbnail(int(mid), f"{html.esc(caption)} (map {int(mid)})", units)
+        for mid, caption in shown
+        if isinstance(mid, int) and _map_row(session, mid) is not None
+    )
     return (
         "<h2>Results</h2>"
         + views.alignment_summary(al)
         + "<h3>Relative entropy through the optimum (Figs. 12-14)</h3>"
         + views.alignment_plots(al)
-        + (f'<div class="thumbs">{thumbs}</div>' + views.maps_made(maps, units) if maps else "")
+        + f'<div class="thumbs">{thumbs}</div>'
+        + (views.maps_made(maps, units) if maps else "")
     )
 
 
@@ -250,11 +267,19 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
             views.map_section(merged.id, layer, svg, overlay, _figures(session, merged, units), units, shade,
                               views.units_switch(f"/jobs/{job.id}", units), caption),
         ]  # fmt: skip
-    rounds = arts.get("rounds") or res.get("rounds")
+    rounds = res.get("rounds")
     if rounds:
-        out += ["<h3>Rounds</h3>", views.rounds_section(rounds, units)]
-    if res.get("walks"):
-        out += ["<h3>Transforms into the common frame</h3>", views.walk_transforms(res["walks"])]
+        out += ["<h3>Rounds</h3>", views.rounds_section(rounds, units, res.get("units", "bits"))]
+    walk_ids = data.turbo_walk_ids(job, arts.get("paths"))
+    if walk_ids:
+        walk_maps = {str(k): v for k, v in ((res.get("maps") or {}).get("walks") or {}).items()}
+        ref = res.get("reference_walk_id")
+        out += [
+            "<h3>Walks and their transforms into the common frame</h3>",
+            views.walk_transforms(
+                walk_ids, res.get("transforms") or {}, walk_maps, None if ref is None else str(ref)
+            ),
+        ]
     alignments = arts.get("alignments") or []
     if alignments:
         last = max(a.get("round", 0) for a in alignments)
@@ -274,9 +299,9 @@ def results_html(request: Request, session: Session, job, units: str, shade: str
     res = job.result or {}
     if job.kind == "footslam" or "entropy_series" in arts:
         return footslam_results(request, session, job, units, shade)
-    if "rounds" in arts or "rounds" in res or any(m.role == "merged" for m in data.job_maps(session, job.id)):
+    if job.kind == "turbo_feetslam" or "rounds" in res:
         return turbo_results(request, session, job, units, shade)
-    if "alignment" in arts or "profile_x" in res:
+    if job.kind == "align" or "alignment" in arts:
         return alignment_results(request, session, job, units, shade)
     maps = data.job_maps(session, job.id)
     thumbs = "".join(views.thumbnail(m.id, html.esc(m.role or m.name), units) for m in maps)

@@ -124,8 +124,10 @@ def map_css() -> str:
         # outline width in hexagon units (about R/12): a non-scaling stroke costs twice the drawing time
         f".hexmap .hexes path{{fill:{colours.NEVER_CROSSED};stroke:#fff;stroke-width:.16}}",
         f".hexmap .hexes path.start{{fill:{colours.START_RED};stroke:#67000d;pointer-events:none}}",
-        ".hexmap .walk-path{fill:none;stroke-width:2.5px;vector-effect:non-scaling-stroke;"
-        "stroke-linejoin:round;stroke-linecap:round;pointer-events:none;opacity:.9}",
+        ".hexmap .walk-path{fill:none;stroke-width:1.8px;vector-effect:non-scaling-stroke;"
+        "stroke-linejoin:round;stroke-linecap:round;pointer-events:none;opacity:.85}",
+        f".hexmap .start-ring{{fill:none;stroke:{colours.START_RED};stroke-width:2px;"
+        "vector-effect:non-scaling-stroke;pointer-events:none}",
         f".hexmap .here{{fill:{colours.START_RED};stroke:#fff;stroke-width:1.5px;"
         "vector-effect:non-scaling-stroke;pointer-events:none}",
     ]
@@ -199,10 +201,17 @@ def hex_map_svg(
                 *(c.tolist() for c in cls), xu.tolist(), yu.tolist(), q, r, strict=True
             )
         ]
+    start_m = None
     if start_qr is not None and layer.n_hexes:
         (sxu,), (syu,) = hex_units(np.array([start_qr]))
         out.append(f'<path class="start" d="{hex_path_d(int(sxu), int(syu))}"/>')
+        start_m = (float(sxu) * sx, float(syu) * sy)
     out.append("</g>")
+    if start_m is not None:  # a ring that keeps the start visible when the whole map is in view
+        out.append(
+            f'<circle class="start-ring" cx="{start_m[0]:.3f}" cy="{start_m[1]:.3f}" '
+            f'r="{2.2 * layer.hex_radius_m:.3f}"/>'
+        )
     if paths or here_m is not None:
         out.append('<g class="paths">')
         for p in paths:

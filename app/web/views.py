@@ -136,9 +136,10 @@ def map_section(
     )
 
 
-def thumbnail(map_id: int, caption: str, units: str, query: str = "") -> str:
-    """A small map image loaded by the page script (so that it goes through the one fetch helper)."""
-    src = f"/v1/maps/{map_id}/render.svg?detail=0&units={units}{query}"
+def thumbnail(map_id: int, caption: str, units: str, paths: bool = False) -> str:
+    """A small map image loaded by the page script (so that it goes through the one fetch helper);
+    ``paths`` draws the job's paths over it (snapshots), which would hide a small map's hexagons."""
+    src = f"/v1/maps/{map_id}/render.svg?detail=0&units={units}&paths={'true' if paths else 'false'}"
     return (
         f'<figure class="thumb"><a href="/maps/{map_id}?units={units}">'
         f'<img data-src="{esc(src)}" alt="map {map_id}"></a><figcaption>{caption}</figcaption></figure>'
@@ -208,6 +209,54 @@ def run_footslam_form(walk) -> str:
     )
 
 
+def run_turbo_form(walks) -> str:
+    """Start a Turbo FeetSLAM job (paper 5.2.2) on some of the site's walks."""
+    if not walks:
+        return ""
+    checks = "".join(
+        f'<label class="check"><input type="checkbox" name="walk_ids" value="{w.id}" checked> '
+        f"walk {w.id} {esc(w.name)}</label>"
+        for w in walks
+    )
+    return (
+        '<form class="card" data-action="run-turbo"><h3>Merge walks: Turbo FeetSLAM</h3>'
+        f"<fieldset><legend>walks</legend>{checks}</fieldset>"
+        '<label>particles per walk <input name="n_particles" type="number" min="1" max="200000" value="1000">'
+        "</label>"
+        '<label>rounds <input name="rounds" type="number" min="0" max="20" value="3"></label>'
+        '<label>rotation step (deg) <input name="rotation_step_deg" type="number" min="0.1" max="90" '
+        'step="any" value="1"></label>'
+        '<label>seed <input name="seed" type="number" min="0" value="0"></label>'
+        '<button type="submit">run Turbo FeetSLAM</button></form>'
+    )
+
+
+def align_form(maps) -> str:
+    """Start an alignment job: map P moved onto reference map Q by the KL grid search (paper 5.2.2)."""
+    usable = [m for m in maps if m.n_hexes]
+    if not usable:
+        return ""
+    opts = "".join(f'<option value="{m.id}">map {m.id} {esc(m.name)}</option>' for m in usable)
+    second = "".join(
+        f'<option value="{m.id}"{" selected" if i == 1 else ""}>map {m.id} {esc(m.name)}</option>'
+        for i, m in enumerate(usable)
+    )
+    return (
+        '<form class="card" data-action="run-align"><h3>Align two maps</h3>'
+        f'<label>map P (moved) <select name="map_id">{opts}</select></label>'
+        f'<label>reference map Q <select name="reference_map_id">{second}</select></label>'
+        '<label>metric <select name="metric">'
+        '<option value="relative_map_entropy">relative map entropy (eq. 35/37)</option>'
+        '<option value="relative_step_entropy_rate">relative step entropy rate (eq. 40)</option>'
+        "</select></label>"
+        '<label>rotation step (deg) <input name="rotation_step_deg" type="number" min="0.1" max="90" '
+        'step="any" value="1"></label>'
+        '<label>largest shift (m) <input name="max_shift_m" type="number" min="0.5" max="200" step="any" '
+        'value="20"></label>'
+        '<button type="submit">align</button></form>'
+    )
+
+
 def walks_table(walks) -> str:
     rows = [
         (
@@ -270,10 +319,13 @@ def more(shown: int, total: int, what: str) -> str:
 def _input_links(job) -> str:
     parts = []
     for key, value in sorted(job.inputs.items()):
-        if key in ("map_id", "prior_map_id", "other_id") and isinstance(value, int):
+        if key in ("map_id", "prior_map_id", "reference_map_id", "other_id") and isinstance(value, int):
             parts.append(f"{esc(key)} {link(f'/maps/{value}', value)}")
         elif key == "walk_id" and isinstance(value, int) and job.site_id:
             parts.append(f"{esc(key)} {link(f'/sites/{job.site_id}#walk-{value}', value)}")
+        elif key == "walk_ids" and isinstance(value, list) and job.site_id:
+            walks = ", ".join(link(f"/sites/{job.site_id}#walk-{v}", v) for v in value)
+            parts.append(f"{esc(key)} {walks}")
         elif key in ("map_ids", "walk_ids") and isinstance(value, list):
             parts.append(f"{esc(key)} {esc(', '.join(str(v) for v in value))}")
         elif value is not None:
@@ -293,7 +345,8 @@ def job_head(job) -> str:
         f'<span class="status status-{esc(job.status)}" data-role="status">{esc(job.status)}</span>'
         f'<span class="message" data-role="message">{esc(job.message)}</span>{cancel}</div>'
         f'<p class="meta">{esc(job.kind)} job on {site}; inputs: {_input_links(job)}; '
-        f"attempt {job.attempts} of {job.max_attempts}; created {when(job.created_at)}"
+        + (f"attempt {job.attempts} of {job.max_attempts}; " if job.attempts else "")
+        + f"created {when(job.created_at)}"
         + (f", started {when(job.started_at)}" if job.started_at else "")
         + (f", finished {when(job.finished_at)}" if job.finished_at else "")
         + "</p>"
@@ -388,7 +441,9 @@ def snapshots_section(snaps: Sequence[tuple[int, object]], best_map_id: int | No
             if fig
             else ""
         )
-        figs.append(thumbnail(row.id, f"step k = {step}: {row.n_hexes:,} hexagons; {values}", units))
+        figs.append(
+            thumbnail(row.id, f"step k = {step}: {row.n_hexes:,} hexagons; {values}", units, paths=True)
+        )
     if best_map_id is not None:
         figs.append(thumbnail(best_map_id, "the best particle's map at the end", units))
     note = (
@@ -467,13 +522,14 @@ def alignment_summary(al: dict) -> str:
     )
 
 
-def rounds_section(rounds: list[dict], units: str) -> str:
-    """The per-round figures of Turbo FeetSLAM: merged map entropy, step entropy rate, change."""
+def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -> str:
+    """The per-round figures of Turbo FeetSLAM: merged map entropy (eq. 26), step entropy rate
+    (eq. 32) and the relative map entropy (eq. 35/37) of each round's merged map to the previous one."""
     r = np.asarray([x["round"] for x in rounds], np.float64)
-    su = rounds[0].get("units", "bits") if rounds else "bits"
+    su = series_units
     h = _scale([x["map_entropy"] for x in rounds], units, su)
     rate = _scale([x["step_entropy_rate"] for x in rounds], units, su)
-    previous = [x.get("relative_map_entropy_to_previous") for x in rounds]
+    previous = [x.get("relative_map_entropy", x.get("relative_map_entropy_to_previous")) for x in rounds]
     rel = _scale([np.nan if v is None else v for v in previous], units, su)
     rows = [
         (
@@ -516,18 +572,24 @@ def rounds_section(rounds: list[dict], units: str) -> str:
     return f'{tab}<div class="plots">{"".join(plots)}</div>'
 
 
-def walk_transforms(walks: list[dict]) -> str:
-    rows = [
-        (
-            f'<span class="swatch-line" style="background:{colours.path_colour(i)}"></span>'
-            f"walk {esc(w.get('walk_id', w.get('walk', i + 1)))}",
-            f"{math.degrees(float(w.get('rotation_rad', 0.0))):.1f}",
-            f"{float(w.get('tx_m', 0.0)):.3f}",
-            f"{float(w.get('ty_m', 0.0)):.3f}",
+def walk_transforms(walk_ids: list[str], transforms: dict, walk_maps: dict, reference: str | None) -> str:
+    """Each walk's colour, its transform into the common frame and its map there."""
+    rows = []
+    for i, wid in enumerate(walk_ids):
+        t = transforms.get(wid, {})
+        map_id = walk_maps.get(wid)
+        rows.append(
+            (
+                f'<span class="swatch-line" style="background:{colours.path_colour(i)}"></span>'
+                f"walk {esc(wid)}" + (" (common frame)" if wid == reference else ""),
+                f"{math.degrees(float(t.get('rotation_rad', 0.0))):.1f}",
+                f"{float(t.get('tx_m', 0.0)):.3f}",
+                f"{float(t.get('ty_m', 0.0)):.3f}",
+                link(f"/maps/{map_id}", f"map {map_id}") if map_id else "",
+            )
         )
-        for i, w in enumerate(walks)
-    ]
-    return table(["walk", "rotation (deg)", "shift x (m)", "shift y (m)"], rows, "transforms")
+    heads = ["walk", "rotation (deg)", "shift x (m)", "shift y (m)", "its map in the common frame"]
+    return table(heads, rows, "transforms")
 
 
 def maps_made(maps, units: str) -> str:

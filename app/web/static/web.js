@@ -83,6 +83,33 @@ const ACTIONS = {
     });
     location.assign(`/jobs/${job.id}`);
   },
+  async "run-turbo"(form) {
+    const walkIds = Array.from(form.querySelectorAll("input[name=walk_ids]:checked")).map((c) => Number(c.value));
+    const job = await postJson("/v1/jobs", {
+      kind: "turbo_feetslam",
+      walk_ids: walkIds,
+      seed: Number.parseInt(form.elements.seed.value || "0", 10),
+      params: {
+        rounds: Number.parseInt(form.elements.rounds.value, 10),
+        rotation_step_deg: Number(form.elements.rotation_step_deg.value),
+        footslam: { n_particles: Number.parseInt(form.elements.n_particles.value, 10) },
+      },
+    });
+    location.assign(`/jobs/${job.id}`);
+  },
+  async "run-align"(form) {
+    const job = await postJson("/v1/jobs", {
+      kind: "align",
+      map_id: Number(form.elements.map_id.value),
+      reference_map_id: Number(form.elements.reference_map_id.value),
+      params: {
+        metric: form.elements.metric.value,
+        rotation_step_deg: Number(form.elements.rotation_step_deg.value),
+        max_shift_m: Number(form.elements.max_shift_m.value),
+      },
+    });
+    location.assign(`/jobs/${job.id}`);
+  },
 };
 
 function initForms(root) {
