@@ -1,4 +1,5 @@
-"""The office simulator: floor plan, routes that never cross walls, strides, INS errors, frames, CLI."""
+"""The office simulator: floor plan and its asymmetry, routes that never cross walls, strides, INS errors,
+frames, CLI."""
 
 from __future__ import annotations
 
@@ -11,19 +12,22 @@ import pytest
 
 from app.cli import main
 from app.cli.simulate import indexed_path
+from app.engine.alignment import align_maps
 from app.engine.simulate import (
+    SYMMETRIC_LAYOUT,
     InsErrorModel,
     OfficeLayout,
     _walk_polyline,
     office_floor,
     simulate_office,
 )
+from app.engine.transition_map import TransitionMap
 from app.engine.walk import load_walk
 
 
 @pytest.fixture(scope="module")
 def runs():
-    """Five seeds of the default 1,400-step walk, two walkers each (about 0.5 s in all)."""
+    """Five seeds of the default 1,400-step walk, two walkers each (about 0.3 s in all)."""
     return [simulate_office(1400, seed, n_walkers=2) for seed in range(5)]
 
 
@@ -70,20 +74,41 @@ def _in_rectangles(x, y, rects):
 # -- floor plan -----------------------------------------------------------------------------------------
 
 
+def _overlap_area(a, b):
+    """Pairwise intersection areas of two sets of rectangles x0, y0, x1, y1: (len(a), len(b))."""
+    w = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    h = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    return np.clip(w, 0, None) * np.clip(h, 0, None)
+
+
 def test_floor_plan_matches_the_layout():
     plan = office_floor()
     walls = plan.walls
     assert walls.shape[1:] == (2, 2)
-    assert walls[..., 0].min() == 0.0 and walls[..., 0].max() == 60.0
+    # the 60 m x 25 m main building and the 15 m wing east of it
+    assert walls[..., 0].min() == 0.0 and walls[..., 0].max() == 75.0
     assert walls[..., 1].min() == 0.0 and walls[..., 1].max() == 25.0
     widths = plan.rooms[:, 2] - plan.rooms[:, 0]
     depths = plan.rooms[:, 3] - plan.rooms[:, 1]
-    assert len(plan.rooms) == 15 + 14 + 14 + 15
-    np.testing.assert_allclose(widths, 4.0)
-    assert set(np.round(depths, 6)) == {5.0, 5.5}
-    # corridors 2 m wide around the central block
+    # rows of ~4 m rooms: south 60 m -> 15; north 31 m + 29 m (east of the step) -> 8 + 7; block parts
+    # 17 m, 8 m and 29 m (two 14.5 m segments) -> 4, 2 and 2 x 4 per row, two rows; wing 15 m -> 4 a side
+    assert len(plan.rooms) == 15 + 8 + 7 + 2 * (4 + 2 + 2 * 4) + 2 * 4
+    # not a regular comb: widths 3-6 m with a spread, many different depths (outer rooms east of the
+    # step 9 m deep)
+    assert widths.min() >= 3.0 - 1e-9 and widths.max() <= 6.0 and widths.std() > 0.4
+    assert len(set(np.round(depths, 6))) >= 6 and depths.min() >= 3.0 - 1e-9
+    assert np.isclose(depths, 9.0).sum() == 7
+    # rooms overlap neither each other nor the corridors
+    area = _overlap_area(plan.rooms, plan.rooms)
+    np.fill_diagonal(area, 0.0)
+    assert area.max() < 1e-9 and _overlap_area(plan.rooms, plan.corridors).max() < 1e-9
+    # corridors 2 m wide: the loop (with the step's connector), the cross corridor, the wing
     np.testing.assert_allclose(np.minimum(*(plan.corridors[:, 2:] - plan.corridors[:, :2]).T), 2.0)
-    # one 1 m door per room, on the room's boundary, away from its side walls
+    assert plan.corridor_kinds == ("loop",) * 6 + ("cross", "wing")
+    cross, wing = plan.corridors[6], plan.corridors[7]
+    assert 0.5 * (cross[0] + cross[2]) == pytest.approx(20.0) and cross[3] - cross[1] == pytest.approx(11.0)
+    assert wing[2] - wing[0] == pytest.approx(15.0) and wing[0] == 60.0
+    # one 1 m door per room, on the room's boundary, away from its side walls, opening onto a corridor
     door_len = np.linalg.norm(plan.doors[:, 1] - plan.doors[:, 0], axis=1)
     np.testing.assert_allclose(door_len, 1.0)
     mid = plan.doors.mean(axis=1)
@@ -91,10 +116,109 @@ def test_floor_plan_matches_the_layout():
     assert on_y.all()
     assert np.all(plan.doors[:, :, 0].min(axis=1) >= plan.rooms[:, 0] + 0.5 - 1e-9)
     assert np.all(plan.doors[:, :, 0].max(axis=1) <= plan.rooms[:, 2] - 0.5 + 1e-9)
-    # the same layout gives the same plan; another door seed moves the doors only
+    outside = mid - 0.5 * plan.door_inward
+    assert np.all(plan.region_index(outside[:, 0], outside[:, 1]) >= 0)
+    assert np.all(plan.region_index(outside[:, 0], outside[:, 1]) < len(plan.corridors))
+    # the same layout gives the same plan; another door seed moves the doors only, another room seed
+    # the rooms
     assert np.array_equal(office_floor().walls, walls)
     other = office_floor(OfficeLayout(door_seed=7))
     assert np.array_equal(other.rooms, plan.rooms) and not np.allclose(other.doors, plan.doors)
+    assert not np.array_equal(office_floor(OfficeLayout(room_seed=7)).rooms, plan.rooms)
+
+
+def test_symmetric_layout_is_the_plain_rectangle():
+    plan = office_floor(SYMMETRIC_LAYOUT)
+    assert plan.walls[..., 0].max() == 60.0 and plan.walls[..., 1].max() == 25.0
+    assert plan.corridor_kinds == ("loop",) * 4 and set(plan.graph_edge_kinds) == {"loop"}
+    np.testing.assert_allclose(plan.loop_corners_m, [[1, 6], [59, 6], [59, 19], [1, 19]])
+    # regular rooms: 4 m outer rooms 5 m deep, block rooms of one width per 18.7 m segment, 5.5 m deep
+    widths = plan.rooms[:, 2] - plan.rooms[:, 0]
+    depths = plan.rooms[:, 3] - plan.rooms[:, 1]
+    assert len(plan.rooms) == 15 + 15 + 2 * 3 * 5
+    assert set(np.round(widths, 6)) == {4.0, round(56.0 / 15.0, 6)} and set(np.round(depths, 6)) == {5.0, 5.5}
+
+
+def _walkable_side(plan, p, n_corridors):
+    """Index of the rectangle (corridors first) holding p, by a plain loop; -1 outside."""
+    for k, (x0, y0, x1, y1) in enumerate(plan.regions.tolist()):
+        if x0 <= p[0] <= x1 and y0 <= p[1] <= y1:
+            return k
+    return -1
+
+
+def test_walls_are_the_region_boundaries_minus_doors_and_corridor_junctions():
+    """Tiny segments across every rectangle's edges, sampled every 0.1 m, hit a wall unless the crossing
+    is through a door or (for a corridor) leads into another corridor; segments inside one rectangle never
+    hit one. Computed by point-in-rectangle tests, independent of the interval arithmetic of the plan."""
+    plan = office_floor()
+    n_corr = len(plan.corridors)
+    events_x = np.concatenate([plan.doors[:, :, 0].ravel(), plan.corridors[:, [0, 2]].ravel()])
+    events_y = np.concatenate([plan.doors[:, :, 1].ravel(), plan.corridors[:, [1, 3]].ravel()])
+    n_checked = n_open = 0
+    for idx, (x0, y0, x1, y1) in enumerate(plan.regions.tolist()):
+        for horizontal, c, lo, hi, normal in (
+            (True, y0, x0, x1, (0.0, -1.0)),
+            (True, y1, x0, x1, (0.0, 1.0)),
+            (False, x0, y0, y1, (-1.0, 0.0)),
+            (False, x1, y0, y1, (1.0, 0.0)),
+        ):
+            t = np.arange(lo + 0.05, hi - 0.05, 0.1)
+            t = t[np.abs(t[:, None] - (events_x if horizontal else events_y)[None, :]).min(axis=1) > 0.02]
+            p = (
+                np.column_stack([t, np.full_like(t, c)])
+                if horizontal
+                else np.column_stack([np.full_like(t, c), t])
+            )
+            p_in, p_out = p - 0.05 * np.array(normal), p + 0.05 * np.array(normal)
+            expected = []
+            for q, q_out in zip(p, p_out, strict=True):
+                in_door = any(
+                    min(d[0, 0], d[1, 0]) <= q[0] <= max(d[0, 0], d[1, 0])
+                    and min(d[0, 1], d[1, 1]) <= q[1] <= max(d[0, 1], d[1, 1])
+                    for d in plan.doors
+                )
+                far = _walkable_side(plan, q_out, n_corr)
+                into_corridor = idx < n_corr and 0 <= far < n_corr
+                expected.append(not (in_door or into_corridor))
+            np.testing.assert_array_equal(plan.crosses_wall(p_in, p_out), expected)
+            n_checked += len(expected)
+            n_open += len(expected) - sum(expected)
+    assert n_checked > 10_000 and 300 < n_open < n_checked / 2
+    rng = np.random.default_rng(14)
+    for x0, y0, x1, y1 in plan.regions.tolist():
+        a = rng.uniform([x0 + 0.01, y0 + 0.01], [x1 - 0.01, y1 - 0.01], (200, 2))
+        b = rng.uniform([x0 + 0.01, y0 + 0.01], [x1 - 0.01, y1 - 0.01], (200, 2))
+        assert not plan.crosses_wall(a, b).any()
+
+
+def test_corridor_graph_follows_the_corridor_centrelines():
+    plan = office_floor()
+    nodes, edges, kinds = plan.graph_nodes_m, plan.graph_edges, plan.graph_edge_kinds
+    assert kinds.count("cross") == 1 and kinds.count("wing") == 1
+    t = np.linspace(0.0, 1.0, 401)[:, None]
+    for (a, b), kind in zip(edges, kinds, strict=True):
+        pts = nodes[a] + t * (nodes[b] - nodes[a])
+        idx = plan.region_index(pts[:, 0], pts[:, 1])
+        assert np.all((idx >= 0) & (idx < len(plan.corridors)))
+        if kind != "loop":  # beyond the 1 m where it leaves the loop corridor
+            length = np.hypot(*(nodes[b] - nodes[a]))
+            inner = (t[:, 0] * length > 1.01) & ((1 - t[:, 0]) * length > 1.01)
+            assert {plan.corridor_kinds[i] for i in idx[inner]} == {kind}
+        # on the centreline: 1 m from the nearest wall (more where doors or junctions open)
+        dist = _point_segment_distance(pts[:, None, :], plan.walls[None, :, 0], plan.walls[None, :, 1])
+        assert dist.min() >= 1.0 - 1e-9
+    # the loop edges form one cycle through every loop node; the wing ends in a dead end
+    loop = np.array([e for e, k in zip(edges.tolist(), kinds, strict=True) if k == "loop"])
+    degree = np.bincount(loop.ravel(), minlength=len(nodes))
+    assert set(degree[degree > 0].tolist()) == {2} and len(loop) == (degree > 0).sum()
+    wing_end = edges[kinds.index("wing"), 1]
+    assert np.bincount(edges.ravel(), minlength=len(nodes))[wing_end] == 1
+    np.testing.assert_allclose(nodes[wing_end], [74.0, 8.7])
+    # the loop's centreline corners: counter-clockwise, stepping south by 4 m half way along the north side
+    np.testing.assert_allclose(plan.loop_corners_m, [[1, 6], [59, 6], [59, 15], [30, 15], [30, 19], [1, 19]])
+    x, y = plan.loop_corners_m.T
+    assert 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) == pytest.approx(58 * 13 - 29 * 4)
 
 
 def test_doors_are_the_only_openings():
@@ -116,7 +240,7 @@ def test_doors_are_the_only_openings():
 def test_crosses_wall_agrees_with_an_independent_test():
     plan = office_floor()
     rng = np.random.default_rng(11)
-    p0 = rng.uniform([-2, -2], [62, 27], (3000, 2))
+    p0 = rng.uniform([-2, -2], [77, 27], (3000, 2))
     p1 = p0 + rng.normal(0.0, 1.5, (3000, 2))
     expected = _segment_wall_clearance_m(p0, p1, plan.walls) == 0.0
     got = plan.crosses_wall(p0, p1)
@@ -135,10 +259,10 @@ def test_crosses_wall_counts_touching_and_collinear_overlap():
 def test_contains_agrees_with_a_plain_loop():
     plan = office_floor()
     rng = np.random.default_rng(12)
-    x, y = rng.uniform(-3, 63, 4000), rng.uniform(-3, 28, 4000)
+    x, y = rng.uniform(-3, 78, 4000), rng.uniform(-3, 28, 4000)
     np.testing.assert_array_equal(plan.contains(x, y), _in_rectangles(x, y, plan.regions.tolist()))
-    assert plan.contains([30.0, 1.0, 30.0], [6.0, 12.0, 2.5]).tolist() == [True, True, True]
-    assert plan.contains([-0.5, 30.0, 61.0], [6.0, 26.0, 12.0]).tolist() == [False, False, False]
+    assert plan.contains([30.0, 1.0, 30.0, 70.0], [6.0, 12.0, 2.5, 8.7]).tolist() == [True] * 4
+    assert plan.contains([-0.5, 30.0, 61.0, 76.0], [6.0, 26.0, 20.0, 8.7]).tolist() == [False] * 4
     assert plan.contains(np.zeros((3, 4)), np.full((3, 4), 6.0)).shape == (3, 4)
     idx = plan.region_index([30.0, 30.0, -1.0], [6.0, 2.5, 0.0])
     assert idx[0] == 0 and idx[1] >= len(plan.corridors) and idx[2] == -1
@@ -151,6 +275,25 @@ def test_layout_is_validated():
         OfficeLayout(width_m=15.0)
     with pytest.raises(ValueError, match="corridor_width_m"):
         OfficeLayout(corridor_width_m=1.0)
+    with pytest.raises(ValueError, match="north_step_m"):
+        OfficeLayout(north_step_m=6.0)  # the block (11 m) would keep less than two 3 m rooms
+    with pytest.raises(ValueError, match="north_step_frac"):
+        OfficeLayout(north_step_frac=0.05)
+    with pytest.raises(ValueError, match="cross_corridor_frac"):
+        OfficeLayout(cross_corridor_frac=0.52)  # at the step
+    with pytest.raises(ValueError, match="cross_corridor_frac"):
+        OfficeLayout(cross_corridor_frac=0.97)
+    with pytest.raises(ValueError, match="wing_length_m"):
+        OfficeLayout(wing_length_m=2.0)
+    with pytest.raises(ValueError, match="wing_position_frac"):
+        OfficeLayout(wing_position_frac=0.05)
+    with pytest.raises(ValueError, match="room_width_jitter"):
+        OfficeLayout(room_width_jitter=0.6)
+    # every switch-off and a cross corridor east of the step build and walk
+    for layout in (SYMMETRIC_LAYOUT, OfficeLayout(cross_corridor_frac=0.75), OfficeLayout(north_step_m=0.0)):
+        result = simulate_office(300, 1, n_walkers=2, layout=layout)
+        xy = result.truth.positions_m()
+        assert not result.floor_plan.crosses_wall(xy[:-1], xy[1:]).any()
 
 
 # -- walking a polyline ---------------------------------------------------------------------------------
@@ -229,7 +372,7 @@ def test_route_loops_the_corridor_and_visits_rooms(runs):
             xy = w.truth.positions_m()
             angle = np.unwrap(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]))
             laps = np.abs(np.diff(angle)).sum() / (2 * math.pi)
-            assert laps > 5.0  # about 1.9 km on a 142 m loop, minus room visits
+            assert laps > 5.0  # about 1.9 km on a 142 m loop, minus room visits and shortcuts
             region = plan.region_index(xy[:, 0], xy[:, 1])
             rooms = set(region[region >= len(plan.corridors)].tolist())
             assert len(rooms) >= 5
@@ -243,6 +386,107 @@ def test_route_loops_the_corridor_and_visits_rooms(runs):
                 if not last or s - last[-1] > 30:
                     last.append(s)
             assert np.median([len(v) for v in visits.values()]) >= 3
+
+
+def _longest_gap_steps(flags: np.ndarray) -> int:
+    """Longest run of poses without the flag, counting from the start and to the end."""
+    idx = np.flatnonzero(flags)
+    return int(np.diff(np.concatenate([[-1], idx, [len(flags)]])).max() - 1)
+
+
+def test_every_walker_uses_the_cross_corridor_and_the_wing_regularly(runs):
+    """The symmetry breakers show in every walker's map: each walker is in the cross corridor and more
+    than 5 m into the wing within every 300 steps, and through the north corridor's step within every
+    400 (80 walks of 1,400 steps: longest gaps 206, 243 and 300 steps)."""
+    gaps = []
+    for result in runs:
+        plan = result.floor_plan
+        kinds = np.array(plan.corridor_kinds + ("room",) * len(plan.rooms))
+        for w in result.walkers:
+            xy = w.truth.positions_m()
+            kind = kinds[plan.region_index(xy[:, 0], xy[:, 1])]
+            in_cross = kind == "cross"
+            deep_in_wing = (kind == "wing") & (xy[:, 0] > 65.0)
+            connector = plan.corridors[5]
+            in_step = (np.abs(xy[:, 0] - 30.0) < 0.9) & (xy[:, 1] > 15.5) & (xy[:, 1] < 18.5)
+            assert np.all(plan.region_index(xy[in_step, 0], xy[in_step, 1]) >= 0)
+            assert connector[0] <= xy[in_step, 0].min() and xy[in_step, 0].max() <= connector[2]
+            gaps.append([_longest_gap_steps(in_cross), _longest_gap_steps(deep_in_wing)])
+            assert in_cross.mean() > 0.03 and deep_in_wing.mean() > 0.03
+            assert _longest_gap_steps(in_step) < 400
+    gaps = np.array(gaps)
+    assert gaps.max() < 300, gaps
+    assert np.median(gaps) < 200
+
+
+def _rotated(xy, angle_rad):
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.column_stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]])
+
+
+def _placement_scores(result, mirrors: bool) -> list[dict[str, float]]:
+    """Relative map entropy (bits) of each walker i >= 1's truth map placed onto walker 0's, at the true
+    relative rotation and at the alternatives a symmetric building would make equally good.
+
+    Walker i's truth path in its walk frame is rotated about its origin and mapped; ``align_maps`` with
+    the single rotation 0 then searches every lattice translation within 60 m (Turbo FeetSLAM's map
+    alignment, paper 5.2.2). True rotation a* = heading_i - heading_0 (start poses). A reflection of
+    the building about a horizontal line maps walker i's path (l) to R(-(h_i + h_0)) M l + t in walker
+    0's frame (M: y -> -y), about a vertical line to R(pi - h_i - h_0) M l + t.
+    """
+    q0 = TransitionMap.from_path(result.walkers[0].truth_in_walk_frame().poses[:, :2])
+    x0, y0, h0 = result.walkers[0].start_pose
+    out = []
+    for w in result.walkers[1:]:
+        local = w.truth_in_walk_frame().poses[:, :2]
+        xi, yi, hi = w.start_pose
+        a_true = hi - h0
+        # a* and the start offset place the path exactly where walker 0's frame sees it
+        seen_by_0 = _rotated(w.truth.positions_m() - [x0, y0], -h0)
+        offset = _rotated(np.array([[xi - x0, yi - y0]]), -h0)
+        np.testing.assert_allclose(_rotated(local, a_true) + offset, seen_by_0, atol=1e-9)
+        placements = {
+            "true": _rotated(local, a_true),
+            "+180": _rotated(local, a_true + math.pi),
+            "+90": _rotated(local, a_true + 0.5 * math.pi),
+            "-90": _rotated(local, a_true - 0.5 * math.pi),
+        }
+        if mirrors:
+            placements["mirror_x"] = _rotated(local * [1.0, -1.0], -(hi + h0))
+            placements["mirror_y"] = _rotated(local * [1.0, -1.0], math.pi - (hi + h0))
+        one = np.array([0.0])
+        out.append(
+            {
+                name: align_maps(TransitionMap.from_path(xy), q0, max_shift_m=60.0, rotations_rad=one).score
+                for name, xy in placements.items()
+            }
+        )
+    return out
+
+
+def test_truth_maps_fit_best_at_the_true_rotation_by_a_clear_margin():
+    """Six walkers, 500 steps: every walker's truth map fits walker 0's at least 10 % better (relative
+    map entropy, eqs. 35/37) at the true relative rotation than rotated by 180 or +/-90 deg or reflected
+    (the paper's Figure 14: the pi minimum is only a secondary one). Seeds 0-39 give at least 12.8 %
+    (median 42 %) for +180 deg; in the plain rectangular office the median is 1.5 %."""
+    margins = []
+    for seed in (0, 1):
+        for scores in _placement_scores(simulate_office(500, seed, n_walkers=6), mirrors=True):
+            assert 300.0 < scores["true"] < 3000.0
+            margins.append({k: v / scores["true"] - 1.0 for k, v in scores.items() if k != "true"})
+    worst = {k: min(m[k] for m in margins) for k in margins[0]}
+    assert min(worst.values()) >= 0.10, worst
+    assert np.median([m["+180"] for m in margins]) > 0.25
+
+
+def test_plain_rectangular_office_leaves_the_rotation_ambiguous():
+    """The contrast that motivates the layout: without step, cross corridor and wing the 180 deg
+    placement scores about as well as the true one, and better for some walkers."""
+    scores = _placement_scores(simulate_office(500, 0, n_walkers=6, layout=SYMMETRIC_LAYOUT), mirrors=False)
+    m180 = np.array([s["+180"] / s["true"] - 1.0 for s in scores])
+    m90 = np.array([min(s["+90"], s["-90"]) / s["true"] - 1.0 for s in scores])
+    assert m180.min() < 0.0 and abs(np.median(m180)) < 0.1
+    assert m90.min() > 0.5  # a quarter turn never fits a 60 m x 25 m loop
 
 
 def test_walk_has_times_about_one_second_per_step(runs):

@@ -6,6 +6,9 @@ the start (step 0), expressed in the walker's own walk frame (origin at the star
 the INS's heading zero), so that a FootSLAM path of the walk compares with it directly. The start
 pose of that frame in the building frame is printed, and written to ``--plan-out`` with the walls.
 With ``--walkers N`` > 1 every file name gets the walker index before its extension (WALK_1.csv ...).
+``--symmetric`` simulates the plain rectangular office without the features that break its symmetry
+(north-corridor step, cross corridor, wing, irregular rooms), for comparison: there a walker's map
+fits another's about as well rotated by 180 deg as in the true placement.
 """
 
 from __future__ import annotations
@@ -49,6 +52,11 @@ def add_parser(sub) -> None:
         "--noise-m", type=float, default=d.step_noise_sigma_m, help="white step noise, m (%(default)s)"
     )
     p.add_argument("--perfect-ins", action="store_true", help="no INS errors (the walk is the truth)")
+    p.add_argument(
+        "--symmetric",
+        action="store_true",
+        help="the plain rectangular office without step, cross corridor, wing or irregular rooms",
+    )
     p.set_defaults(func=run)
 
 
@@ -75,7 +83,7 @@ def _write(path: str, text: str) -> None:
 
 
 def run(args) -> int:
-    from app.engine.simulate import InsErrorModel, simulate_office
+    from app.engine.simulate import SYMMETRIC_LAYOUT, InsErrorModel, simulate_office
     from app.engine.walk import MAX_STEPS, walk_to_csv, walk_to_json_dict
 
     if not 1 <= args.steps <= MAX_STEPS:
@@ -104,7 +112,8 @@ def run(args) -> int:
         if folder and not os.path.isdir(folder):
             raise UsageError(f"{path}: the folder {folder} does not exist")
     try:
-        result = simulate_office(args.steps, args.seed, n_walkers=args.walkers, ins=ins)
+        layout = SYMMETRIC_LAYOUT if args.symmetric else None
+        result = simulate_office(args.steps, args.seed, n_walkers=args.walkers, ins=ins, layout=layout)
     except ValueError as exc:  # the walk limits (e.g. a 3 m step from extreme noise settings)
         raise UsageError(" ".join(str(exc).split())) from None
 

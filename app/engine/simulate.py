@@ -1,9 +1,21 @@
 """Synthetic office floor and walkers, like the paper's Figure 5 data sets, with a foot-mounted INS model.
 
-The floor (:func:`office_floor`) is a rectangular corridor loop around a central block, with rooms on
-both sides of the corridor (outside the loop and inside the block), each with one door. A walker
-follows a random route of corridor laps and room visits on a waypoint graph (corridor centreline,
-door and room-interior points), so the path never crosses a wall, in strides of 1.2-1.5 m.
+The floor (:func:`office_floor`) is a corridor loop around a central block, with rooms on both sides
+of the corridors (outside the loop and inside the block), each with one door. It is deliberately not
+symmetric: Turbo FeetSLAM aligns walkers' maps, each in its own unknown frame, by minimising their
+relative map entropy (paper 5.2.2, eqs. 35/37), and a building that maps onto itself under a 180 deg
+rotation or a reflection makes the rotated placement fit about as well as the true one (Figure 14
+shows the pi minimum as a *secondary* one). So, by default: the north corridor steps 4 m south half
+way along (the loop is an L-shaped ring, not a rectangle), a cross corridor cuts the block at a third
+of its length, a 15 m dead-end wing with rooms leaves the east corridor off-centre, and room widths and
+block depths vary. Walkers use all of these regularly, so they show in every walker's map.
+
+A walker follows a random route on the corridor centreline graph (:attr:`FloorPlan.graph_edges`):
+at each junction it picks a next corridor (taking the cross corridor or the wing with a set
+probability, and heading for any corridor it has not walked for a while by the shortest way), enters
+rooms through their doors on the way, and sometimes turns round. The waypoints are centreline points
+with small lateral offsets, door and room-interior points, so the path never crosses a wall; it is
+walked in strides of 1.2-1.5 m.
 
 Frames. The *building frame* is the floor plan's. Each walker's INS reports steps in its own *walk
 frame*: origin at the start position, x axis along the INS's heading zero, which points at the
@@ -31,10 +43,19 @@ _EPS_M = 1e-9
 
 @dataclass(frozen=True)
 class OfficeLayout:
-    """Sizes of the synthetic office (metres); the door positions are drawn from ``door_seed``.
+    """Sizes of the synthetic office (metres); room widths and block depths are drawn from
+    ``room_seed``, door positions from ``door_seed``.
 
-    Defaults: outer size 60 m x 25 m, a 2 m corridor loop, outer rooms 5 m deep and about 4 m wide,
-    the central block split into two rows of rooms back to back, 1 m doors.
+    The main building is ``length_m`` x ``width_m`` (60 m x 25 m) with a ``corridor_width_m`` (2 m)
+    corridor loop, outer rooms ``outer_room_depth_m`` (5 m) deep and ``room_width_m`` (4 m) wide on
+    average (each within +/- ``room_width_jitter``, at least door + 2 m), and a central block of two
+    rows of rooms back to back whose depth split varies by +/- ``block_split_jitter`` between block
+    segments of at most 20 m. Symmetry breakers (each can be switched off): east of
+    ``north_step_frac`` of the length the north corridor runs ``north_step_m`` further south (0:
+    straight; the outer rooms there are deeper, the block shallower); a cross corridor through the
+    block at ``cross_corridor_frac`` of the length (None: none); a dead-end wing ``wing_length_m``
+    long (0: none) leaving the east corridor at ``wing_position_frac`` of its length from its south
+    end, with rooms on both sides.
     """
 
     length_m: float = 60.0
@@ -44,31 +65,78 @@ class OfficeLayout:
     outer_room_depth_m: float = 5.0
     door_width_m: float = 1.0
     door_seed: int = 0
+    cross_corridor_frac: float | None = 1.0 / 3.0
+    wing_length_m: float = 15.0
+    wing_position_frac: float = 0.3
+    north_step_m: float = 4.0
+    north_step_frac: float = 0.5
+    room_width_jitter: float = 0.35
+    block_split_jitter: float = 0.15
+    room_seed: int = 0
 
     def __post_init__(self):
-        block_depth_m = self.width_m - 2 * (self.outer_room_depth_m + self.corridor_width_m)
-        if min(self.length_m, self.width_m, self.corridor_width_m, self.room_width_m) <= 0:
+        cw = self.corridor_width_m
+        block_depth_m = self.width_m - 2 * (self.outer_room_depth_m + cw)
+        if min(self.length_m, self.width_m, cw, self.room_width_m) <= 0:
             raise ValueError("office sizes must be positive")
         if self.outer_room_depth_m < 3.0 or block_depth_m < 6.0:
             raise ValueError(
                 "rooms must be at least 3 m deep (width_m too small for the corridors and rooms)"
             )
-        if self.corridor_width_m < 1.5:
+        if cw < 1.5:
             raise ValueError("corridor_width_m must be at least 1.5 m")
-        if not 0.6 <= self.door_width_m <= min(self.room_width_m - 2.0, 2 * self.corridor_width_m):
+        if not 0.6 <= self.door_width_m <= min(self.room_width_m - 2.0, 2 * cw):
             raise ValueError("door_width_m must be between 0.6 m and room_width_m - 2 m")
-        if self.length_m - 2 * self.corridor_width_m < 2 * self.room_width_m:
+        if self.length_m - 2 * cw < 2 * self.room_width_m:
             raise ValueError("length_m too small for the corridor loop and rooms")
+        if not (0.0 <= self.room_width_jitter < 0.5 and 0.0 <= self.block_split_jitter <= 0.5):
+            raise ValueError("room_width_jitter must be in [0, 0.5) and block_split_jitter in [0, 0.5]")
+        if not 0.0 <= self.north_step_m <= block_depth_m - 6.0:
+            raise ValueError("north_step_m must be >= 0 and leave the block at least 6 m deep (two rooms)")
+        side_m = self._min_room_width_m + 1.5 * cw  # a junction's distance from the loop's ends
+        x_step = self.north_step_frac * self.length_m
+        if self.north_step_m > 0 and not side_m <= x_step <= self.length_m - side_m:
+            raise ValueError("north_step_frac puts the step too close to the end of the building")
+        if self.cross_corridor_frac is not None:
+            x_cross = self.cross_corridor_frac * self.length_m
+            if not side_m <= x_cross <= self.length_m - side_m or (
+                self.north_step_m > 0 and abs(x_cross - x_step) < self._min_room_width_m + cw
+            ):
+                raise ValueError("cross_corridor_frac leaves no room for the central block's rooms")
+        if self.wing_length_m != 0.0 and self.wing_length_m < self._min_room_width_m:
+            raise ValueError("wing_length_m must be 0 (no wing) or at least one room wide")
+        span_m = block_depth_m + cw - self.north_step_m  # the east corridor's centreline
+        if not cw <= self.wing_position_frac * span_m <= span_m - cw:
+            raise ValueError("wing_position_frac puts the wing into a corner of the corridor loop")
+
+    @property
+    def _min_room_width_m(self) -> float:
+        return self.door_width_m + 2.0
+
+
+#: The plain rectangular office (no step, cross corridor or wing; regular rooms): nearly symmetric under
+#: a 180 deg rotation and under reflections, kept to show why the default layout breaks the symmetry.
+SYMMETRIC_LAYOUT = OfficeLayout(
+    cross_corridor_frac=None,
+    wing_length_m=0.0,
+    north_step_m=0.0,
+    room_width_jitter=0.0,
+    block_split_jitter=0.0,
+)
 
 
 @dataclass(frozen=True, eq=False)
 class FloorPlan:
     """Walls as segments ``walls`` (n, 2, 2) and the walkable rectangles, all in the building frame.
 
-    ``corridors`` (4, 4) and ``rooms`` (m, 4) are rectangles ``x0_m, y0_m, x1_m, y1_m``; room i has
-    the door segment ``doors[i]`` (2, 2) in its corridor-side wall, and ``door_inward[i]`` is the unit
-    vector from the door into the room. ``loop_corners_m`` (4, 2) is the corridor centreline,
-    counter-clockwise from its south-west corner.
+    ``corridors`` (k, 4) and ``rooms`` (m, 4) are rectangles ``x0_m, y0_m, x1_m, y1_m``: the loop's
+    south, north (west of the step), west and east corridors first, then the north corridor east of
+    the step and the step's connector, the cross corridor and the wing where present, named by
+    ``corridor_kinds`` ("loop", "cross", "wing"). Room i has the door segment ``doors[i]`` (2, 2) in
+    its corridor-side wall, and ``door_inward[i]`` is the unit vector from the door into the room.
+    ``loop_corners_m`` (k, 2) are the corners of the loop's centreline, counter-clockwise from its
+    south-west corner (4 without the step, 6 with it). The corridor centrelines form the graph that
+    routes follow: ``graph_nodes_m`` (p, 2), ``graph_edges`` (e, 2) node indices, ``graph_edge_kinds``.
     """
 
     walls: np.ndarray
@@ -78,6 +146,10 @@ class FloorPlan:
     door_inward: np.ndarray
     loop_corners_m: np.ndarray
     layout: OfficeLayout = field(default_factory=OfficeLayout)
+    graph_nodes_m: np.ndarray | None = None
+    graph_edges: np.ndarray | None = None
+    graph_edge_kinds: tuple[str, ...] = ()
+    corridor_kinds: tuple[str, ...] = ()
 
     @property
     def regions(self) -> np.ndarray:
@@ -86,29 +158,23 @@ class FloorPlan:
 
     def contains(self, x_m, y_m) -> np.ndarray:
         """Whether each point lies in a corridor or room (closed rectangles); vectorised."""
-        x = np.asarray(x_m, np.float64)[..., None]
-        y = np.asarray(y_m, np.float64)[..., None]
-        g = self.regions
-        inside = (
-            (x >= g[:, 0] - _EPS_M)
-            & (x <= g[:, 2] + _EPS_M)
-            & (y >= g[:, 1] - _EPS_M)
-            & (y <= g[:, 3] + _EPS_M)
-        )
-        return inside.any(axis=-1)
+        return self._inside(x_m, y_m).any(axis=-1)
 
     def region_index(self, x_m, y_m) -> np.ndarray:
         """Index into :attr:`regions` of the first rectangle holding each point, -1 outside."""
+        inside = self._inside(x_m, y_m)
+        return np.where(inside.any(axis=-1), inside.argmax(axis=-1), -1)
+
+    def _inside(self, x_m, y_m) -> np.ndarray:
         x = np.asarray(x_m, np.float64)[..., None]
         y = np.asarray(y_m, np.float64)[..., None]
         g = self.regions
-        inside = (
+        return (
             (x >= g[:, 0] - _EPS_M)
             & (x <= g[:, 2] + _EPS_M)
             & (y >= g[:, 1] - _EPS_M)
             & (y <= g[:, 3] + _EPS_M)
         )
-        return np.where(inside.any(axis=-1), inside.argmax(axis=-1), -1)
 
     def crosses_wall(self, p0_m, p1_m) -> np.ndarray:
         """Whether each segment p0 -> p1 ((m, 2) each) intersects or touches any wall; vectorised."""
@@ -122,6 +188,7 @@ class FloorPlan:
             "frame": "building",
             "walls_m": self.walls.tolist(),
             "corridors_m": self.corridors.tolist(),
+            "corridor_kinds": list(self.corridor_kinds),
             "rooms": [
                 {"rect_m": r.tolist(), "door_m": d.tolist()}
                 for r, d in zip(self.rooms, self.doors, strict=True)
@@ -169,181 +236,338 @@ def _segments_hit(p0: np.ndarray, p1: np.ndarray, walls: np.ndarray, chunk: int 
     return out
 
 
-def _wall_with_gaps(y_m: float, lo: float, hi: float, gaps: list[tuple[float, float]]):
-    """Segments of the horizontal wall line y = y_m from x = lo to hi, minus the door gaps."""
-    segs, cur = [], lo
-    for g0, g1 in sorted(gaps):
-        if g0 > cur:
-            segs.append((cur, g0))
-        cur = max(cur, g1)
-    if hi > cur:
-        segs.append((cur, hi))
-    return [((a, y_m), (b, y_m)) for a, b in segs]
+def _subtract_intervals(lo: float, hi: float, holes) -> list[tuple[float, float]]:
+    """[lo, hi] minus the union of the intervals ``holes``, as disjoint pieces longer than 1 nm."""
+    pieces, cur = [], lo
+    for h0, h1 in sorted(holes):
+        if h0 > cur + _EPS_M:
+            pieces.append((cur, min(h0, hi)))
+        cur = max(cur, h1)
+        if cur >= hi:
+            break
+    if hi > cur + _EPS_M:
+        pieces.append((cur, hi))
+    return [(a, b) for a, b in pieces if b - a > _EPS_M]
+
+
+def _merge_intervals(pieces) -> list[tuple[float, float]]:
+    """Union of closed intervals as sorted disjoint intervals (touching ones joined)."""
+    out: list[list[float]] = []
+    for a, b in sorted(pieces):
+        if out and a <= out[-1][1] + _EPS_M:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def _rect_edges(rect):
+    """The four edges of x0, y0, x1, y1 as (axis, line coordinate, lo, hi, outward side): axis "h" is a
+    horizontal edge on y = line, "v" a vertical one on x = line; side is -1 / +1 (outside below / above)."""
+    x0, y0, x1, y1 = (float(v) for v in rect)
+    return [("h", y0, x0, x1, -1), ("h", y1, x0, x1, 1), ("v", x0, y0, y1, -1), ("v", x1, y0, y1, 1)]
+
+
+def _walls_of(corridors: np.ndarray, rooms: np.ndarray, doors: np.ndarray) -> np.ndarray:
+    """Wall segments (n, 2, 2) around the walkable rectangles: every rectangle edge, except where a
+    corridor edge opens into another corridor and except the door gaps; collinear pieces merged."""
+    lines: dict[tuple[str, float], list[tuple[float, float]]] = {}
+    for is_corridor, rects in ((True, corridors), (False, rooms)):
+        for idx, rect in enumerate(rects):
+            for axis, c, lo, hi, side in _rect_edges(rect):
+                holes = []
+                for jdx, g in enumerate(corridors if is_corridor else ()):
+                    across, along = ((1, 3), (0, 2)) if axis == "h" else ((0, 2), (1, 3))
+                    g_lo, g_hi = g[across[0]], g[across[1]]
+                    a_lo, a_hi = max(lo, g[along[0]]), min(hi, g[along[1]])
+                    if side > 0:
+                        beyond = g_lo - _EPS_M <= c < g_hi - _EPS_M
+                    else:
+                        beyond = g_lo + _EPS_M < c <= g_hi + _EPS_M
+                    if jdx != idx and beyond and a_hi > a_lo + _EPS_M:
+                        holes.append((a_lo, a_hi))
+                lines.setdefault((axis, round(c, 9)), []).extend(_subtract_intervals(lo, hi, holes))
+    for d in doors:
+        horizontal = abs(d[0, 1] - d[1, 1]) < _EPS_M
+        key = ("h", round(float(d[0, 1]), 9)) if horizontal else ("v", round(float(d[0, 0]), 9))
+        a, b = sorted((d[0, 0], d[1, 0]) if horizontal else (d[0, 1], d[1, 1]))
+        merged = _merge_intervals(lines.get(key, []))
+        lines[key] = [p for lo, hi in merged for p in _subtract_intervals(lo, hi, [(a, b)])]
+    walls = []
+    for (axis, c), pieces in sorted(lines.items()):
+        for lo, hi in _merge_intervals(pieces):
+            walls.append(((lo, c), (hi, c)) if axis == "h" else ((c, lo), (c, hi)))
+    return np.array(walls, np.float64)
+
+
+def _split_widths(length_m: float, mean_m: float, jitter: float, min_m: float, rng) -> np.ndarray:
+    """Room widths filling length_m: about mean_m each, drawn in mean * [1 - jitter, 1 + jitter] and
+    scaled to fill the row, none narrower than min_m (shrinking the jitter until that holds)."""
+    n = max(1, int(round(length_m / mean_m)))
+    raw = rng.uniform(1.0 - jitter, 1.0 + jitter, n)
+    for shrink in np.linspace(1.0, 0.0, 11):
+        w = 1.0 + shrink * (raw - 1.0)
+        w = w * (length_m / w.sum())
+        if w.min() >= min_m - 1e-9:
+            return w
+    return np.full(n, length_m / n)
+
+
+@dataclass
+class _FloorBuilder:
+    """Rooms with one door each, collected row by row (room sizes from ``room_rng``, doors from
+    ``door_rng``); door centres stay 1 m from the room's side walls and inside [door_lo, door_hi]."""
+
+    lay: OfficeLayout
+    room_rng: np.random.Generator
+    door_rng: np.random.Generator
+    rooms: list = field(default_factory=list)
+    doors: list = field(default_factory=list)
+    inward: list = field(default_factory=list)
+
+    def row(self, x0, x1, y0, y1, door_y, into, door_lo=-math.inf, door_hi=math.inf):
+        lay = self.lay
+        widths = _split_widths(x1 - x0, lay.room_width_m, lay.room_width_jitter, lay._min_room_width_m,
+                               self.room_rng)  # fmt: skip
+        xs = x0 + np.concatenate([[0.0], np.cumsum(widths)])
+        xs[-1] = x1
+        half = 0.5 * lay.door_width_m
+        for a, b in zip(xs[:-1], xs[1:], strict=True):
+            lo, hi = max(a + 1.0, door_lo), min(b - 1.0, door_hi)
+            cx = float(self.door_rng.uniform(lo, hi)) if hi > lo else 0.5 * (a + b)
+            self.rooms.append((a, y0, b, y1))
+            self.doors.append(((cx - half, door_y), (cx + half, door_y)))
+            self.inward.append((0.0, into))
+
+
+def _insert_on_loop(loop: list, p) -> None:
+    """Insert the point p into the closed axis-aligned polyline ``loop`` on the side that holds it."""
+    for k in range(len(loop)):
+        a, b = loop[k], loop[(k + 1) % len(loop)]
+        if min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= p[1] <= max(a[1], b[1]):
+            loop.insert(k + 1, p)
+            return
+    raise ValueError(f"junction {p} is not on the corridor loop")
 
 
 def office_floor(layout: OfficeLayout | None = None) -> FloorPlan:
-    """Build the office of :class:`OfficeLayout` (deterministic given the layout and its door seed)."""
+    """Build the office of :class:`OfficeLayout` (deterministic given the layout and its seeds)."""
     lay = layout or OfficeLayout()
-    rng = np.random.default_rng(lay.door_seed)
+    fb = _FloorBuilder(lay, np.random.default_rng(lay.room_seed), np.random.default_rng(lay.door_seed))
     L, W, cw, d = lay.length_m, lay.width_m, lay.corridor_width_m, lay.outer_room_depth_m
     y_s_out, y_s_in, y_n_in, y_n_out = d, d + cw, W - d - cw, W - d
-    y_mid = 0.5 * (y_s_in + y_n_in)
     half_door = 0.5 * lay.door_width_m
+    x_end = L + lay.wing_length_m  # east end of the wing (L when there is none)
+    step = lay.north_step_m
+    x_step = lay.north_step_frac * L if step > 0 else L + cw  # where the north corridor steps south
+    xs_lo, xs_hi = x_step - 0.5 * cw, x_step + 0.5 * cw
+    x_cross = None if lay.cross_corridor_frac is None else lay.cross_corridor_frac * L
 
-    rooms, doors, inward = [], [], []
-    walls: list = []
-    gaps: dict[str, list[tuple[float, float]]] = {"s_out": [], "s_in": [], "n_in": [], "n_out": []}
-
-    def add_row(x0, x1, y0, y1, door_y, key, into):
-        n = max(1, int(round((x1 - x0) / lay.room_width_m)))
-        xs = np.linspace(x0, x1, n + 1)
-        for k in range(n):
-            a, b = xs[k], xs[k + 1]
-            lo, hi = a + 1.0, b - 1.0  # door centre at least 1 m from the side walls
-            lo, hi = max(lo, 0.5 * cw + half_door), min(hi, L - 0.5 * cw - half_door)
-            cx = float(rng.uniform(lo, hi)) if hi > lo else 0.5 * (a + b)
-            rooms.append((a, y0, b, y1))
-            doors.append(((cx - half_door, door_y), (cx + half_door, door_y)))
-            inward.append((0.0, into))
-            gaps[key].append((cx - half_door, cx + half_door))
-        walls.extend(((x, y0), (x, y1)) for x in xs[1:-1])  # partitions between neighbouring rooms
-
-    add_row(0.0, L, 0.0, y_s_out, y_s_out, "s_out", -1.0)
-    add_row(cw, L - cw, y_s_in, y_mid, y_s_in, "s_in", 1.0)
-    add_row(cw, L - cw, y_mid, y_n_in, y_n_in, "n_in", -1.0)
-    add_row(0.0, L, y_n_out, W, y_n_out, "n_out", 1.0)
-
-    walls += [((0, 0), (L, 0)), ((L, 0), (L, W)), ((L, W), (0, W)), ((0, W), (0, 0))]  # outer boundary
-    walls += [
-        ((cw, y_s_in), (cw, y_n_in)),
-        ((L - cw, y_s_in), (L - cw, y_n_in)),
-        ((cw, y_mid), (L - cw, y_mid)),
-    ]
-    walls += _wall_with_gaps(y_s_out, 0.0, L, gaps["s_out"])
-    walls += _wall_with_gaps(y_s_in, cw, L - cw, gaps["s_in"])
-    walls += _wall_with_gaps(y_n_in, cw, L - cw, gaps["n_in"])
-    walls += _wall_with_gaps(y_n_out, 0.0, L, gaps["n_out"])
+    # outer rows (the north one deeper east of the step), then the central block in segments: split by
+    # the cross corridor and the step, then into pieces of at most ~20 m, each with its own depth split
+    # between its south-facing and north-facing rooms
+    fb.row(0.0, L, 0.0, y_s_out, y_s_out, -1.0, 0.5 * cw + half_door, L - 0.5 * cw - half_door)
+    fb.row(0.0, min(L, xs_hi), y_n_out, W, y_n_out, 1.0, 0.5 * cw + half_door, L - 0.5 * cw - half_door)
+    if step > 0:
+        fb.row(xs_hi, L, y_n_out - step, W, y_n_out - step, 1.0, -math.inf, L - 0.5 * cw - half_door)
+    cuts = [cw, L - cw]
+    if x_cross is not None:
+        cuts[1:1] = [x_cross - 0.5 * cw, x_cross + 0.5 * cw]
+    parts = [(cuts[k], cuts[k + 1]) for k in range(0, len(cuts), 2)]
+    if step > 0:
+        k = next(k for k, (p0, p1) in enumerate(parts) if p0 < xs_lo < p1)
+        parts[k : k + 1] = [(parts[k][0], xs_lo), (xs_lo, parts[k][1])]
+    for p0, p1 in parts:
+        top = y_n_in - step if p0 >= xs_lo - _EPS_M else y_n_in
+        depth = top - y_s_in
+        jitter = min(lay.block_split_jitter, 0.5 - 3.0 / depth)
+        n_seg = max(1, int(math.ceil((p1 - p0) / 20.0 - 1e-9)))
+        bounds = np.linspace(p0, p1, n_seg + 1)
+        for s0, s1 in zip(bounds[:-1], bounds[1:], strict=True):
+            y_split = y_s_in + (0.5 + jitter * fb.room_rng.uniform(-1.0, 1.0)) * depth
+            fb.row(s0, s1, y_s_in, y_split, y_s_in, 1.0)
+            fb.row(s0, s1, y_split, top, top, -1.0)
+    ys, yn, xw, xe = y_s_out + 0.5 * cw, y_n_in + 0.5 * cw, 0.5 * cw, L - 0.5 * cw
+    yn_east = yn - step
+    y_wing = ys + lay.wing_position_frac * (yn_east - ys)  # the wing's centreline
+    w_lo, w_hi = y_wing - 0.5 * cw, y_wing + 0.5 * cw
+    if lay.wing_length_m > 0:
+        fb.row(L, x_end, w_hi, w_hi + d, w_hi, 1.0)
+        fb.row(L, x_end, w_lo - d, w_lo, w_lo, -1.0)
 
     corridors = [
-        (0, y_s_out, L, y_s_in),
-        (0, y_n_in, L, y_n_out),
-        (0, y_s_out, cw, y_n_out),
-        (L - cw, y_s_out, L, y_n_out),
+        (0.0, y_s_out, L, y_s_in),
+        (0.0, y_n_in, min(L, xs_hi), y_n_out),
+        (0.0, y_s_out, cw, y_n_out),
+        (L - cw, y_s_out, L, y_n_out - step),
     ]
-    ys, yn, xw, xe = y_s_out + 0.5 * cw, y_n_in + 0.5 * cw, 0.5 * cw, L - 0.5 * cw
+    kinds_c = ["loop"] * 4
+    loop = [(xw, ys), (xe, ys), (xe, yn_east), (xw, yn)]  # centreline corners, counter-clockwise
+    if step > 0:
+        corridors += [(xs_lo, y_n_in - step, L, y_n_out - step), (xs_lo, y_n_in - step, xs_hi, y_n_out)]
+        kinds_c += ["loop", "loop"]
+        loop[3:3] = [(x_step, yn_east), (x_step, yn)]
+    corners = list(loop)
+    if x_cross is not None:
+        east = x_cross > x_step
+        corridors.append((x_cross - 0.5 * cw, y_s_in, x_cross + 0.5 * cw, y_n_in - step * east))
+        kinds_c.append("cross")
+        cross_ends = [(x_cross, ys), (x_cross, yn_east if east else yn)]
+        for p in cross_ends:
+            _insert_on_loop(loop, p)
+    if lay.wing_length_m > 0:
+        corridors.append((L, w_lo, x_end, w_hi))
+        kinds_c.append("wing")
+        _insert_on_loop(loop, (xe, y_wing))
+    nodes = list(loop)
+    edges = [(k, (k + 1) % len(loop)) for k in range(len(loop))]
+    kinds = ["loop"] * len(loop)
+    if x_cross is not None:
+        edges.append((nodes.index(cross_ends[0]), nodes.index(cross_ends[1])))
+        kinds.append("cross")
+    if lay.wing_length_m > 0:
+        nodes.append((x_end - 0.5 * cw, y_wing))  # the wing's dead end
+        edges.append((nodes.index((xe, y_wing)), len(nodes) - 1))
+        kinds.append("wing")
+
+    corridors_a = np.array(corridors, np.float64)
+    rooms_a = np.array(fb.rooms, np.float64)
+    doors_a = np.array(fb.doors, np.float64)
     return FloorPlan(
-        walls=np.array(walls, np.float64),
-        corridors=np.array(corridors, np.float64),
-        rooms=np.array(rooms, np.float64),
-        doors=np.array(doors, np.float64),
-        door_inward=np.array(inward, np.float64),
-        loop_corners_m=np.array([(xw, ys), (xe, ys), (xe, yn), (xw, yn)], np.float64),
+        walls=_walls_of(corridors_a, rooms_a, doors_a),
+        corridors=corridors_a,
+        rooms=rooms_a,
+        doors=doors_a,
+        door_inward=np.array(fb.inward, np.float64),
+        loop_corners_m=np.array(corners, np.float64),
         layout=lay,
+        graph_nodes_m=np.array(nodes, np.float64),
+        graph_edges=np.array(edges, np.int64),
+        graph_edge_kinds=tuple(kinds),
+        corridor_kinds=tuple(kinds_c),
     )
 
 
-# -- the corridor loop and routes -----------------------------------------------------------------------
+# -- routes on the corridor graph -----------------------------------------------------------------------
 
 
-class _Loop:
-    """Arc-length parametrisation of the corridor centreline (counter-clockwise, s = 0 at corner 0)."""
+class _Graph:
+    """The corridor centreline graph: node positions, edges, per-node incident edges, all-pairs
+    shortest distances (Floyd-Warshall), and the doors along each edge with their distance from the
+    edge's first node."""
 
-    def __init__(self, corners: np.ndarray):
-        self.corners = corners
-        self.sides = np.diff(np.vstack([corners, corners[:1]]), axis=0)
-        self.side_len = np.hypot(self.sides[:, 0], self.sides[:, 1])
-        self.corner_s = np.concatenate([[0.0], np.cumsum(self.side_len)[:-1]])
-        self.length = float(self.side_len.sum())
+    def __init__(self, plan: FloorPlan):
+        self.nodes = plan.graph_nodes_m
+        self.edges = plan.graph_edges
+        self.kinds = plan.graph_edge_kinds
+        a, b = self.nodes[self.edges[:, 0]], self.nodes[self.edges[:, 1]]
+        self.length = np.hypot(*(b - a).T)
+        n = len(self.nodes)
+        self.incident = [[e for e in range(len(self.edges)) if n_ in self.edges[e]] for n_ in range(n)]
+        dist = np.full((n, n), np.inf)
+        np.fill_diagonal(dist, 0.0)
+        dist[self.edges[:, 0], self.edges[:, 1]] = dist[self.edges[:, 1], self.edges[:, 0]] = self.length
+        for k in range(n):
+            dist = np.minimum(dist, dist[:, k : k + 1] + dist[k : k + 1, :])
+        self.dist = dist
+        # each door on the edge whose centreline passes closest to it (within the edge's extent)
+        centres = plan.doors.mean(axis=1)
+        u = (b - a) / self.length[:, None]
+        t = np.einsum("dek,ek->de", centres[:, None, :] - a[None], u)
+        foot = a[None] + np.clip(t, 0.0, self.length)[..., None] * u[None]
+        gap = np.hypot(*(centres[:, None, :] - foot).transpose(2, 0, 1))
+        door_edge = np.argmin(gap, axis=1)
+        self.doors_on = [[] for _ in self.edges]
+        for door, e in enumerate(door_edge):
+            self.doors_on[e].append((float(np.clip(t[door, e], 0.0, self.length[e])), door))
 
-    def point(self, s: float, offset_m: float = 0.0) -> tuple[float, float]:
-        """Point at arc length s, shifted by offset_m towards the loop's inside (left of travel)."""
-        s = s % self.length
-        k = min(int(np.searchsorted(self.corner_s, s, side="right") - 1), 3)
-        u = self.sides[k] / self.side_len[k]
-        p = self.corners[k] + u * (s - self.corner_s[k])
-        return float(p[0] - offset_m * u[1]), float(p[1] + offset_m * u[0])
+    def other(self, e: int, node: int) -> int:
+        return int(self.edges[e, 1] if self.edges[e, 0] == node else self.edges[e, 0])
 
-    def project(self, x: float, y: float) -> float:
-        """Arc length of the centreline point nearest (x, y)."""
-        best, best_s = math.inf, 0.0
-        for k in range(4):
-            u = self.sides[k] / self.side_len[k]
-            t = float(np.clip(np.dot((x, y) - self.corners[k], u), 0.0, self.side_len[k]))
-            p = self.corners[k] + u * t
-            dist = math.hypot(p[0] - x, p[1] - y)
-            if dist < best:
-                best, best_s = dist, self.corner_s[k] + t
-        return best_s
+    def point(self, e: int, from_node: int, t_m: float, offset_m: float = 0.0) -> tuple[float, float]:
+        """Point t_m along edge e from ``from_node``, shifted offset_m to the left of travel."""
+        a, b = self.nodes[from_node], self.nodes[self.other(e, from_node)]
+        u = (b - a) / self.length[e]
+        return float(a[0] + u[0] * t_m - offset_m * u[1]), float(a[1] + u[1] * t_m + offset_m * u[0])
+
+    def loop_cycle(self) -> list[tuple[int, int]]:
+        """The main loop as (edge, from node) counter-clockwise from the south-west corner."""
+        out, node, prev = [], 0, -1
+        while True:
+            ways = [e for e in self.incident[node] if self.kinds[e] == "loop" and e != prev]
+            if prev < 0:  # leave the south-west corner eastwards
+                ways = [e for e in ways if self.nodes[self.other(e, node), 1] == self.nodes[node, 1]]
+            e = ways[0]
+            out.append((e, node))
+            node, prev = self.other(e, node), e
+            if node == 0:
+                return out
 
 
 @dataclass
 class _RouteBuilder:
-    """Appends corridor travel and room visits to a waypoint polyline, drawing choices from ``rng``."""
+    """Appends corridor travel and room visits to a waypoint polyline, drawing choices from ``rng``.
+
+    The walker follows corridor centrelines (with small lateral offsets) from junction to junction;
+    at each junction it picks a next edge (never straight back unless at a dead end), taking the
+    cross corridor or the wing with probability ``p_feature`` where offered; a feature unused for
+    ``overdue_m`` of route is headed for by the shortest way. On each edge it enters each door's room
+    with probability ``p_room`` (``p_room_wing`` in the wing) and sometimes turns round part way.
+    """
 
     plan: FloorPlan
-    loop: _Loop
     rng: np.random.Generator
-    s: float
-    direction: int
+    node: int  # the node the current edge is walked towards
+    edge: int
+    t_m: float  # distance already walked along the current edge from its other node
     points: list = field(default_factory=list)
     last_room: int = -1
     length_m: float = 0.0
-    door_s: np.ndarray = field(default=None)
+    graph: _Graph = field(default=None)
+    last_walked_m: np.ndarray = field(default=None)
 
-    # route mix: probability that the next leg is a room visit (else a 0.5-1.2 lap), that the walker
-    # turns round after a leg, and that it heads for a room the short way instead of straight on
-    p_room = 0.55
-    p_turn = 0.15
-    p_short_way = 0.35
+    p_feature = {"cross": 0.45, "wing": 0.4}
+    p_room = 0.025
+    p_room_wing = 0.1
+    p_turn = 0.06
+    overdue_m = {"cross": 100.0, "wing": 100.0, "loop": 200.0}
     corridor_offset_max_m = 0.35
     node_spacing_m = (3.0, 6.0)
-    clear_m = 1.5  # no lateral offsets this close to corners and doors
+    clear_m = 1.5  # no lateral offsets this close to junctions, doors and turning points
     room_margin_m = 0.6
 
     def __post_init__(self):
-        centres = self.plan.doors.mean(axis=1)
-        self.door_s = np.array([self.loop.project(x, y) for x, y in centres])
-        self.points.append(self.loop.point(self.s))
+        self.graph = self.graph or _Graph(self.plan)
+        self.last_walked_m = np.zeros(len(self.graph.edges))
+        self.points.append(self.graph.point(self.edge, self._from, self.t_m))
+
+    @property
+    def _from(self) -> int:
+        return self.graph.other(self.edge, self.node)
 
     def _add(self, p):
         q = self.points[-1]
         self.length_m += math.hypot(p[0] - q[0], p[1] - q[1])
         self.points.append((float(p[0]), float(p[1])))
 
-    def _travel(self, distance_m: float):
-        """Walk distance_m along the corridor in self.direction, through the corners, with offsets."""
-        L, s0, d = self.loop.length, self.s, self.direction
-        anchors = [0.0]
-        # corners passed, as distances from the start
-        rel = ((self.loop.corner_s - s0) * d) % L
-        anchors += sorted(
-            r + k * L for r in rel for k in range(int(distance_m // L) + 1) if 0.0 < r + k * L < distance_m
-        )
-        anchors.append(distance_m)
-        for a, b in zip(anchors[:-1], anchors[1:], strict=True):
-            t = a + self.clear_m
-            while t < b - self.clear_m:
-                off = self.rng.uniform(-self.corridor_offset_max_m, self.corridor_offset_max_m)
-                self._add(self.loop.point(s0 + d * t, off))
-                t += self.rng.uniform(*self.node_spacing_m)
-            if b > a:
-                self._add(self.loop.point(s0 + d * b))
-        self.s = (s0 + d * distance_m) % L
+    def _along(self, t0: float, t1: float):
+        """Walk the current edge from t0 to t1 (either way), with lateral offsets away from the ends."""
+        g, e, a = self.graph, self.edge, self._from
+        sign = 1.0 if t1 >= t0 else -1.0
+        t = self.clear_m
+        while t < abs(t1 - t0) - self.clear_m:
+            off = self.rng.uniform(-self.corridor_offset_max_m, self.corridor_offset_max_m)
+            self._add(g.point(e, a, t0 + sign * t, off))
+            t += self.rng.uniform(*self.node_spacing_m)
+        if t1 != t0:
+            self._add(g.point(e, a, t1))
 
-    def _visit(self, room: int):
+    def _visit(self, room: int, back_to):
         """Enter the room straight through its door, wander 2-4 interior points, leave the same way."""
-        L = self.loop.length
-        target = self.door_s[room]
-        ahead = ((target - self.s) * self.direction) % L
-        if self.rng.random() < self.p_short_way and ahead > 0.5 * L:
-            self.direction = -self.direction
-            ahead = L - ahead
-        self._travel(ahead)
         centre = self.plan.doors[room].mean(axis=0)
         into = self.plan.door_inward[room]
         x0, y0, x1, y1 = self.plan.rooms[room]
-        depth = min(1.5, 0.5 * min(x1 - x0, y1 - y0))
-        inside = centre + into * depth
+        inside = centre + into * min(1.5, 0.5 * min(x1 - x0, y1 - y0))
         self._add(centre)
         self._add(inside)
         m = self.room_margin_m
@@ -351,21 +575,85 @@ class _RouteBuilder:
             self._add((self.rng.uniform(x0 + m, x1 - m), self.rng.uniform(y0 + m, y1 - m)))
         self._add(inside)
         self._add(centre)
-        self._add(self.loop.point(target))
+        self._add(back_to)
         self.last_room = room
 
+    def _overdue(self) -> int | None:
+        """The edge most overdue (unwalked for longest relative to its kind's ``overdue_m``), if any."""
+        limit = np.array([self.overdue_m[k] for k in self.graph.kinds])
+        late = (self.length_m - self.last_walked_m) / limit
+        return int(np.argmax(late)) if late.max() > 1.0 else None
+
+    def _walk_edge(self):
+        """Finish the current edge towards self.node: room visits on the way, perhaps a turn round."""
+        g, e = self.graph, self.edge
+        end = float(g.length[e])
+        hurry = self._overdue() is not None
+        turn_at = None
+        turnable = g.kinds[e] == "loop" and end - self.t_m > 4 * self.clear_m
+        if not hurry and turnable and self.rng.random() < self.p_turn:
+            turn_at = float(self.rng.uniform(self.t_m + 2 * self.clear_m, end - self.clear_m))
+        stop = end if turn_at is None else turn_at
+        p = self.p_room_wing if g.kinds[e] == "wing" else self.p_room
+        forward = self._doors_ahead()
+        visits = [(t, d) for t, d in forward if self.t_m < t < stop and self.rng.random() < p]
+        t = self.t_m
+        for t_door, room in sorted(visits):
+            if room == self.last_room:
+                continue
+            self._along(t, t_door)
+            self._visit(room, g.point(e, self._from, t_door))
+            t = t_door
+        self._along(t, stop)
+        if turn_at is not None:  # back to where the edge was entered; the next edge is chosen there
+            self._along(turn_at, 0.0)
+            self.node = self._from
+        self.last_walked_m[e] = self.length_m
+        self.t_m = 0.0
+
+    def _doors_ahead(self) -> list[tuple[float, int]]:
+        """Doors on the current edge as (distance from its start in the walking direction, room)."""
+        g, e = self.graph, self.edge
+        if g.edges[e, 0] == self._from:
+            return g.doors_on[e]
+        return [(float(g.length[e]) - t, d) for t, d in g.doors_on[e]]
+
+    def _next_edge(self) -> int:
+        g, here = self.graph, self.node
+        options = [e for e in g.incident[here] if e != self.edge] or [self.edge]
+        late = self._overdue()
+        if late is not None:  # the shortest way onto the overdue edge
+            cost = [
+                0.0 if e == late else g.length[e] + g.dist[g.other(e, here), g.edges[late]].min()
+                for e in options
+            ]
+            return options[int(np.argmin(cost))]
+        w = np.array([self.p_feature.get(g.kinds[e], 0.0) for e in options])
+        plain = w == 0.0
+        if plain.any():
+            w[plain] = max(1.0 - w.sum(), 0.0) / plain.sum()
+        return options[int(self.rng.choice(len(options), p=w / w.sum()))]
+
     def extend(self, min_length_m: float):
-        """Add legs until the route is at least min_length_m long."""
-        n_rooms = len(self.plan.rooms)
+        """Walk edges until the route is at least min_length_m long."""
         while self.length_m < min_length_m:
-            if self.rng.random() < self.p_room:
-                room = int(self.rng.integers(n_rooms - 1))
-                room += room >= self.last_room >= 0  # never the same room twice in a row
-                self._visit(room)
-            else:
-                self._travel(self.rng.uniform(0.5, 1.2) * self.loop.length)
-            if self.rng.random() < self.p_turn:
-                self.direction = -self.direction
+            self._walk_edge()
+            e = self._next_edge()
+            self.node, self.edge = self.graph.other(e, self.node), e
+
+
+def _start_route(plan: FloorPlan, graph: _Graph, rng, s_m: float, forward: bool) -> _RouteBuilder:
+    """A route starting s_m along the main loop (counter-clockwise from its south-west corner)."""
+    cycle = graph.loop_cycle()
+    for e, a in cycle:
+        if s_m <= graph.length[e] or (e, a) == cycle[-1]:
+            break
+        s_m -= graph.length[e]
+    t = float(min(s_m, graph.length[e]))
+    b = graph.other(e, a)
+    if forward:
+        return _RouteBuilder(plan, rng, node=b, edge=e, t_m=t, graph=graph)
+    return _RouteBuilder(plan, rng, node=a, edge=e, t_m=float(graph.length[e]) - t, graph=graph)
 
 
 def _walk_polyline(points: np.ndarray, strides_m: np.ndarray) -> np.ndarray:
@@ -530,12 +818,13 @@ def simulate_office(
         raise ValueError("strides must satisfy 0 < stride_min_m <= stride_max_m <= 3 m")
     ins = ins or InsErrorModel()
     plan = office_floor(layout)
-    loop = _Loop(plan.loop_corners_m)
+    graph = _Graph(plan)
+    loop_length_m = float(sum(graph.length[e] for e, _ in graph.loop_cycle()))
     root = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     walkers = []
     for i, rng in enumerate(root.spawn(n_walkers)):
-        start_s = (i + rng.uniform(0.1, 0.9)) / n_walkers * loop.length
-        route = _RouteBuilder(plan, loop, rng, start_s, 1 if rng.random() < 0.5 else -1)
+        start_s = (i + rng.uniform(0.1, 0.9)) / n_walkers * loop_length_m
+        route = _start_route(plan, graph, rng, start_s, rng.random() < 0.5)
         strides = rng.uniform(stride_min_m, stride_max_m, n_steps)
         need = float(strides.sum()) * 1.2 + 20.0
         while True:
