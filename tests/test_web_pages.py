@@ -441,6 +441,10 @@ def test_index_and_site_pages_list_sites_walks_maps_and_jobs(client, rng):
     page = client.get(f"/sites/{site['id']}?units=nats").text
     assert f'data-action="upload-walk" data-site-id="{site["id"]}"' in page
     assert f'data-action="run-footslam" data-walk-id="{walk_id}"' in page
+    if "turbo_feetslam" in REGISTRY:
+        assert f'<input type="checkbox" name="walk_ids" value="{walk_id}" checked>' in page
+    if "align" in REGISTRY:
+        assert f'<select name="map_id"><option value="{map_id}">map {map_id} </option>' in page
     fig = client.get(f"/v1/maps/{map_id}/entropy?units=nats").json()
     assert f'data-value="{fig["map_entropy"]!r}" data-units="nats">{fig["map_entropy"]:.4f} nats' in page
     assert f'<a href="/maps/{loose_id}' not in page

@@ -230,6 +230,18 @@ def test_nice_axis_covers_the_data_with_round_steps(lo, span, max_ticks):
     assert len(ticks) - 1 <= max_ticks + 2  # widening to whole steps adds at most one per side
 
 
+def test_counts_get_whole_number_ticks():
+    assert plots.nice_axis(0, 2, min_step=1.0).ticks == (0.0, 1.0, 2.0)
+    assert plots.nice_axis(0, 2).ticks == (0.0, 0.5, 1.0, 1.5, 2.0)
+    svg = plots.line_plot([plots.Series("r", np.arange(3.0), np.arange(3.0))], title="", x_label="round",
+                          y_label="y", integer_x=True)  # fmt: skip
+    assert [t.text for t in parse(svg).iter(f"{SVG_NS}text") if t.attrib.get("class") == "tick x"] == [
+        "0",
+        "1",
+        "2",
+    ]
+
+
 def _plot_points(svg: str) -> dict[str, list[np.ndarray]]:
     """Data coordinates of every polyline, mapped back through the plot's axis ranges."""
     root = parse(svg)

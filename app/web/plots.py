@@ -66,8 +66,9 @@ def nice_step(span: float, max_ticks: int = 6) -> float:
     return 10.0 * mag
 
 
-def nice_axis(lo: float, hi: float, max_ticks: int = 6) -> Axis:
-    """An axis range widened to whole tick steps around [lo, hi], and its ticks."""
+def nice_axis(lo: float, hi: float, max_ticks: int = 6, min_step: float = 0.0) -> Axis:
+    """An axis range widened to whole tick steps around [lo, hi], and its ticks (steps of at least
+    ``min_step``: 1 for a count such as the round number)."""
     if not (math.isfinite(lo) and math.isfinite(hi)):
         lo, hi = 0.0, 1.0
     if hi < lo:
@@ -75,7 +76,7 @@ def nice_axis(lo: float, hi: float, max_ticks: int = 6) -> Axis:
     if hi == lo:
         half = abs(lo) * 0.05 or 0.5
         lo, hi = lo - half, hi + half
-    step = nice_step(hi - lo, max_ticks)
+    step = max(nice_step(hi - lo, max_ticks), min_step)
     a0 = math.floor(lo / step + 1e-9) * step
     a1 = math.ceil(hi / step - 1e-9) * step
     n = int(round((a1 - a0) / step))
@@ -143,6 +144,7 @@ def line_plot(
     size: PlotSize = PlotSize(),  # noqa: B008 (a frozen value)
     plot_id: str = "",
     x_axis: Axis | None = None,
+    integer_x: bool = False,
 ) -> str:
     """A line plot of ``series`` as an inline ``<svg>`` with axes, ticks, labels and a legend."""
     xs = [np.asarray(s.x, np.float64) for s in series]
@@ -150,7 +152,8 @@ def line_plot(
     finite_x = np.concatenate([x[np.isfinite(x)] for x in xs] + [np.array([v.x for v in vlines])])
     finite_y = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.array([])
     if x_axis is None:
-        x_axis = nice_axis(*(finite_x.min(), finite_x.max()) if finite_x.size else (0.0, 1.0))
+        lo_hi = (finite_x.min(), finite_x.max()) if finite_x.size else (0.0, 1.0)
+        x_axis = nice_axis(*lo_hi, min_step=1.0 if integer_x else 0.0)
     y_axis = nice_axis(*(finite_y.min(), finite_y.max()) if finite_y.size else (0.0, 1.0), max_ticks=5)
     left, right = size.left_px, size.width_px - size.right_px
     top, bottom = size.top_px, size.height_px - size.bottom_px

@@ -545,6 +545,7 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
             [Series("map entropy", r, h, "#1f78b4", markers=True)],
             title="Merged map entropy per round (eq. 26)",
             x_label="round",
+            integer_x=True,
             y_label=f"map entropy ({units})",
             plot_id="plot-round-map-entropy",
         ),
@@ -552,6 +553,7 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
             [Series("step entropy rate", r, rate, "#33a02c", markers=True)],
             title="Merged map step entropy rate per round (eq. 32)",
             x_label="round",
+            integer_x=True,
             y_label=f"step entropy rate ({units})",
             plot_id="plot-round-step-entropy-rate",
         ),
@@ -562,6 +564,7 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
                 [Series("relative map entropy", r, rel, "#e31a1c", markers=True)],
                 title="Change between rounds: d(merged_r || merged_r-1) (eq. 35/37)",
                 x_label="round",
+                integer_x=True,
                 y_label=f"relative map entropy ({units})",
                 plot_id="plot-round-relative",
             )
