@@ -133,6 +133,17 @@ def test_pools_roots_and_crossing_buffers_grow_without_changing_the_maps():
         assert noisy.particle_map(m).equals(TransitionMap.from_path(noisy.particle_path(m)[:, :2]))
 
 
+def test_count_overflow_is_an_error_not_a_wrap():
+    meas = np.array([[0.9, 0.0], [-0.9, 0.0], [0.9, 0.0]])
+    p = _params(n_particles=1, heading_rw_sigma_rad=0.0, scale_sigma_frac=0.0, step_noise_sigma_m=0.0)
+    fs = FootSlam(meas, p, seed=0)
+    next(fs)
+    assert fs.particle_map(0).counts.max() == 1
+    fs._leaf_counts[fs._leaf_counts == 1] = 65535  # as if the edge had been crossed 65535 times
+    with pytest.raises(OverflowError, match="65535"):
+        next(fs)
+
+
 def test_accumulated_map_is_eq9_weighted_sum_of_particle_maps():
     meas, _ = _loop_walk(laps=1, seed=4)
     fs = FootSlam(meas, _params(n_particles=120), seed=2)

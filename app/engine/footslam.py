@@ -27,7 +27,8 @@ Map sharing (gmapping's ``harray2d`` as a three-level persistent tree, copy-on-w
   particles at once when one needs more) from a *block* coordinate (32 x 32 hexagons,
   ``q >> 5, r >> 5``) to a *node*;
 - *nodes* (one global pool): 8 x 8 indices of *leaves*; a leaf ("patch", global pool) holds
-  4 x 4 hexagons x 6 edge counts as int32 (particle counts are integers).
+  4 x 4 hexagons x 6 edge counts as uint16 (particle counts are integers; 65535 crossings of one
+  edge by one particle at most, an OverflowError beyond: half the bytes of int32 to copy).
 
 Resampling overwrites the roots of the dropped particles with their ancestors' (a fixed cost of
 16 slots per dropped particle; survivors keep their slot). Nothing is copied until a particle
@@ -94,6 +95,7 @@ BLOCK_SHIFT = LEAF_SHIFT + NODE_SHIFT  #: a root entry (block) covers 32 x 32 he
 EMPTY_KEY = np.iinfo(np.int64).min
 _HASH_MUL = np.int64(-7046029254386353131)  # 0x9E3779B97F4A7C15 (Fibonacci hashing) as int64
 _KEY_SCALE = np.int64(2**32)
+MAX_COUNT = 65535  #: counts are uint16: at most this many crossings of one edge by one particle
 CHUNK_PARTICLES = 128  #: particles per chunk of the parallel step (fixed: results do not depend on threads)
 MAX_CHUNKS = 64
 
@@ -322,8 +324,9 @@ def _step_kernel(
     symmetric count updates and the append of its new pose. Chunk c handles particles
     bounds[c]..bounds[c+1]-1 from resume[c]; it stops before a particle it cannot finish and says
     why in status[c]: 0 done, 1 its free stacks are too small, 2 the root is too full, 3 the
-    crossing buffer is too small. The caller fixes that and calls again; particles done are not
-    redone. Same inputs give the same result whatever the number of threads.
+    crossing buffer is too small, 4 a count would overflow uint16 (fatal). The caller fixes that
+    and calls again; particles done are not redone. Same inputs give the same result whatever the
+    number of threads.
 
     Copy-on-write by ownership: a particle owns exactly the nodes and leaves stamped with its token;
     nobody else can reach them (tokens are renewed at resampling for every particle copied more
@@ -452,7 +455,13 @@ def _step_kernel(
                         leaf_key[new] = _key(hq >> LEAF_SHIFT, hr >> LEAF_SHIFT)
                         node_child[node, chi] = new
                         leaf = new
-                    leaf_counts[leaf, _local_offset(hq, hr) + k] += 1
+                    o = _local_offset(hq, hr) + k
+                    if leaf_counts[leaf, o] == MAX_COUNT:
+                        stop = 4
+                        break
+                    leaf_counts[leaf, o] += 1
+                if stop != 0:
+                    break
                 x[m] = x1
                 y[m] = y1
                 th[m] = t
@@ -735,7 +744,7 @@ class FootSlam:
         self._root_n = np.zeros(n, np.int64)
         self._node_child = np.empty((0, NODE_CHILDREN), np.int32)
         self._node_owner = np.empty(0, np.int64)
-        self._leaf_counts = np.empty((0, LEAF_LEN), np.int32)
+        self._leaf_counts = np.empty((0, LEAF_LEN), np.uint16)
         self._leaf_owner = np.empty(0, np.int64)
         self._leaf_key = np.empty(0, np.int64)
         self._n_collections = 0
@@ -887,6 +896,11 @@ class FootSlam:
                 )  # fmt: skip
             if not self._status.any():
                 break
+            if np.any(self._status == 4):
+                raise OverflowError(
+                    f"a particle crossed one hexagon edge more than {MAX_COUNT} times (counts are uint16); "
+                    "this filter cannot continue"
+                )
             if np.any(self._status == 3):
                 self._cap *= 2  # a step crossed more edges than the buffer holds
             if np.any(self._status == 2):
