@@ -112,6 +112,8 @@ def test_map_page_of_an_empty_map_says_the_entropy_is_undefined(client):
     assert "entropy is undefined (eq. 26)" in page
     (svg,) = svg_elements(page, "hexmap")
     assert hex_paths(svg) == []
+    img = decode_png(client.get(f"/v1/maps/{map_id}/render.png").content)
+    assert img.shape == (80, 80, 3) and np.all(img == png.BACKGROUND)  # the 2 m x 2 m default view, blank
 
 
 def test_map_page_shade_parameter_selects_the_mode(client, rng):
@@ -131,6 +133,7 @@ def test_render_svg_is_a_standalone_document(client, rng):
     assert r.status_code == 200 and r.headers["content-type"] == "image/svg+xml"
     assert r.headers["content-encoding"] == "gzip"  # decoded by the client
     assert r.text.startswith('<?xml version="1.0" encoding="UTF-8"?>')
+    assert r.headers["content-security-policy"] == "default-src 'none'; style-src 'unsafe-inline'"
     root = ET.fromstring(r.text.split("\n", 1)[1])
     assert root.tag == f"{SVG_NS}svg" and root.attrib["class"] == "hexmap shade-step_entropy"
     assert len(hex_paths(root)) == tmap.n_hexes

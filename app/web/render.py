@@ -32,6 +32,8 @@ Shade = Annotated[
 ]
 Paths = Annotated[bool, Query(description="draw the paths of the job that made the map")]
 CACHE_HEADERS = {"Cache-Control": "private, max-age=600"}
+#: an SVG opened on its own may run nothing and load nothing
+SVG_HEADERS = {**CACHE_HEADERS, "Content-Security-Policy": "default-src 'none'; style-src 'unsafe-inline'"}
 _IMAGE = {200: {"content": {"image/svg+xml": {}, "image/png": {}}}}
 
 
@@ -79,7 +81,7 @@ async def render_svg(
     if body is None:
         body = await run_in_threadpool(_svg_bytes, request, map_id, units, shade, paths, detail)
         cache.put(key, body)
-    return send(request, body, "image/svg+xml", headers=CACHE_HEADERS)
+    return send(request, body, "image/svg+xml", headers=SVG_HEADERS)
 
 
 def _png_bytes(request: Request, map_id: int, shade: str, paths: bool, px_per_m: float | None) -> bytes:

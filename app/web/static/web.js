@@ -176,10 +176,14 @@ function initJob(head) {
     if (cancel) cancel.remove();
     const target = document.getElementById("job-results");
     const units = target.dataset.units || "bits";
-    const response = await request(`/jobs/${id}/results?units=${units}`);
-    target.innerHTML = await response.text();
-    initAll(target);
-    target.dataset.loaded = job.status;
+    try {
+      const response = await request(`/jobs/${id}/results?units=${units}`);
+      target.innerHTML = await response.text();
+      initAll(target);
+      target.dataset.loaded = job.status;
+    } catch (err) {
+      flash(`the job has ${job.status}, but its results could not be loaded (${err.message}); reload the page`);
+    }
   };
   setTimeout(tick, POLL_MS);
 }
