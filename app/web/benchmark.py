@@ -1,6 +1,8 @@
 """Time the browser view's drawing of a 20,000-hexagon map: per-hexagon layer, SVG, page, PNG.
 
-    .venv/bin/python bench/web_render_bench.py [--hexes 20000] [--repeat 5]
+A benchmark script (not a timed test), kept in app/web next to the code it measures:
+
+    .venv/bin/python -m app.web.benchmark [--hexes 20000] [--repeat 5]
 
 Prints min/median wall time of each stage (server side; the browser's load time is measured by
 tests/test_browser.py) and the SVG / page sizes. Uses a fresh SQLite database in a temporary folder.
