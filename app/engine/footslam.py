@@ -479,35 +479,63 @@ def _step_kernel(
             status[c] = stop
 
 
-@njit(cache=True)
-def _normalise_kernel(logw, x, y, th, w_out):
-    """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index."""
-    n = logw.shape[0]
+@njit(cache=True, parallel=True)
+def _normalise_kernel(bounds, logw, x, y, th, w_out):
+    """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index.
+
+    Parallel over the filter's fixed chunks; the partial sums are combined in chunk order, so the
+    result does not depend on the number of threads. The best index is the first maximum.
+    """
+    n_chunks = bounds.shape[0] - 1
+    cmax = np.empty(n_chunks)
+    cbest = np.empty(n_chunks, np.int64)
+    for c in prange(n_chunks):
+        top = -np.inf
+        best = bounds[c]
+        for m in range(bounds[c], bounds[c + 1]):
+            if logw[m] > top:
+                top = logw[m]
+                best = m
+        cmax[c] = top
+        cbest[c] = best
     top = -np.inf
     best = 0
-    for m in range(n):
-        if logw[m] > top:
-            top = logw[m]
-            best = m
-    total = 0.0
-    for m in range(n):
-        w = math.exp(logw[m] - top)
-        w_out[m] = w
-        total += w
-    sq = 0.0
-    mx = 0.0
-    my = 0.0
-    ms = 0.0
-    mc = 0.0
-    for m in range(n):
-        w = w_out[m] / total
-        w_out[m] = w
-        sq += w * w
-        mx += w * x[m]
-        my += w * y[m]
-        ms += w * math.sin(th[m])
-        mc += w * math.cos(th[m])
-    return 1.0 / sq, mx, my, math.atan2(ms, mc), best
+    for c in range(n_chunks):
+        if cmax[c] > top:
+            top = cmax[c]
+            best = cbest[c]
+    part = np.zeros((n_chunks, 6))
+    for c in prange(n_chunks):
+        tot = 0.0
+        sq = 0.0
+        mx = 0.0
+        my = 0.0
+        ms = 0.0
+        mc = 0.0
+        for m in range(bounds[c], bounds[c + 1]):
+            w = math.exp(logw[m] - top)
+            w_out[m] = w
+            tot += w
+            sq += w * w
+            mx += w * x[m]
+            my += w * y[m]
+            ms += w * math.sin(th[m])
+            mc += w * math.cos(th[m])
+        part[c, 0] = tot
+        part[c, 1] = sq
+        part[c, 2] = mx
+        part[c, 3] = my
+        part[c, 4] = ms
+        part[c, 5] = mc
+    sums = np.zeros(6)
+    for c in range(n_chunks):
+        for i in range(6):
+            sums[i] += part[c, i]
+    total = sums[0]
+    for c in prange(n_chunks):
+        for m in range(bounds[c], bounds[c + 1]):
+            w_out[m] /= total
+    return total * total / sums[1], sums[2] / total, sums[3] / total, math.atan2(sums[4], sums[5]), best
 
 
 @njit(cache=True)
@@ -633,14 +661,35 @@ def _accumulate_kernel(W, root_keys, root_vals, node_child, leaf_key, leaf_count
                 keys[n_rows] = key
                 n_rows += 1
             row_of[leaf] = trow[s]
-    out = np.zeros((n_rows, LEAF_LEN))
+    # leaves grouped by patch (counting sort, pool order kept within a patch)
+    start = np.zeros(n_rows + 1, np.int64)
+    for leaf in range(n_leaves):
+        if row_of[leaf] >= 0:
+            start[row_of[leaf] + 1] += 1
+    for g in range(n_rows):
+        start[g + 1] += start[g]
+    fill = start[:-1].copy()
+    order = np.empty(start[n_rows], np.int64)
     for leaf in range(n_leaves):
         g = row_of[leaf]
         if g >= 0:
+            order[fill[g]] = leaf
+            fill[g] += 1
+    return keys[:n_rows].copy(), _sum_patches_kernel(order, start, leaf_w, leaf_counts)
+
+
+@njit(cache=True, parallel=True)
+def _sum_patches_kernel(order, start, leaf_w, leaf_counts):
+    """Per patch g, the sum of weight x counts over its leaves order[start[g]:start[g+1]] (in order)."""
+    n_rows = start.shape[0] - 1
+    out = np.zeros((n_rows, LEAF_LEN))
+    for g in prange(n_rows):
+        for i in range(start[g], start[g + 1]):
+            leaf = order[i]
             w = leaf_w[leaf]
             for j in range(LEAF_LEN):
                 out[g, j] += w * leaf_counts[leaf, j]
-    return keys[:n_rows].copy(), out
+    return out
 
 
 def _patches_to_map(patch_keys, patch_counts, start_qr, radius, alpha) -> TransitionMap:
@@ -911,7 +960,10 @@ class FootSlam:
                 self._timings["collect"] += time.perf_counter() - tc
             self._status[self._status != 0] = -1
         self._pose_top -= n
-        ess, mx, my, mth, best = _normalise_kernel(self._logw, self._x, self._y, self._th, self._W)
+        with numba.parallel_chunksize(2):
+            ess, mx, my, mth, best = _normalise_kernel(
+                self._bounds, self._logw, self._x, self._y, self._th, self._W
+            )
         self._best = int(best)
         self._ess[k] = ess
         self._mean[k + 1] = (mx, my, _wrap_rad(self._headings[k + 1] + mth))
