@@ -313,7 +313,7 @@ def test_cli_run_writes_all_outputs(tmp_path, capsys):
     # same seed, same files
     again = tmp_path / "again.json"
     argv2 = ["run", str(walk_file), "--particles", "300", "--seed", "1", "--map-out", str(again),
-             "--prior", str(prior), "--prior-weight", "0.5"]  # fmt: skip
+             "--prior", str(prior), "--prior-weight", "0.5", "--threads", "1"]  # fmt: skip
     assert cli_main(argv2) == 0
     assert again.read_text() == out["map.json"].read_text()
 
@@ -346,6 +346,7 @@ def test_cli_run_bad_options_exit_2(tmp_path, capsys):
         (["--particles", "0"], "n_particles"),
         (["--prior-weight", "2"], "--prior"),
         (["--prior", str(tmp_path / "missing.json")], "missing.json"),
+        (["--threads", "0"], "--threads"),
     ]:
         assert cli_main(["run", str(walk_file), "--map-out", out, *extra]) == 2
         assert message in capsys.readouterr().err

@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--params", metavar="PARAMS.json", help="FootSLAM parameters as a JSON object")
     p.add_argument("--entropy-stride", type=int, default=None, help="steps between entropy points")
+    p.add_argument(
+        "--threads", type=int, default=None, help="numba threads (default: all cores; the result is the same)"
+    )
     p.set_defaults(func=run)
 
 
@@ -150,10 +153,25 @@ class _Progress:
 
 
 def run(args) -> int:
+    import numba
+
+    walk, params, prior, weight = _load_inputs(args)
+
+    threads_before = numba.get_num_threads()
+    if args.threads is not None:
+        if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
+            raise UsageError(f"--threads must be between 1 and {numba.config.NUMBA_NUM_THREADS}")
+        numba.set_num_threads(args.threads)
+    try:
+        return _run(args, walk, params, prior, weight)
+    finally:
+        numba.set_num_threads(threads_before)
+
+
+def _run(args, walk, params, prior, weight) -> int:
     from app.engine import transition_map as tm
     from app.engine.footslam import FootSlam
 
-    walk, params, prior, weight = _load_inputs(args)
     outputs = [args.map_out, args.best_map_out, args.path_out, args.entropy_out]
     _check_outputs([p for p in outputs if p])
     fs = FootSlam(walk, params, seed=args.seed, prior_map=prior, prior_weight=weight)

@@ -71,9 +71,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+
+# OpenMP worker threads sleep between parallel regions instead of spinning: on a shared 2-core
+# machine their spinning took the CPU from the sequential parts (set before numba starts OpenMP;
+# an explicit OMP_WAIT_POLICY in the environment wins).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numba
 import numpy as np
