@@ -574,12 +574,13 @@ def align_path(
     path_xy_m,
     q: TransitionMap,
     *,
-    rotation_step_deg: float = 1.0,
+    rotation_step_deg: float = 2.0,
     max_shift_m: float = 20.0,
     pivot_m=(0.0, 0.0),
-    refine_top: int = 3,
-    refine_span_deg: float = 2.0,
+    refine_top: int = 4,
+    refine_span_deg: float = 1.5,
     refine_step_deg: float = 0.5,
+    coarse_sub_cells: int = 2,
     sub_cells: int = 4,
     units: str = "bits",
     rotations_rad=None,
@@ -588,11 +589,11 @@ def align_path(
 
     Moving a *map* re-discretises its counted edges, which blurs it at rotations that are not multiples
     of 60 deg; moving the *path* and counting its crossings again gives exactly the map that walk would
-    have made in the new frame. Coarse pass: every ``rotation_step_deg`` x every lattice shift (FFT).
-    Fine pass around the ``refine_top`` best coarse rotations: +/- ``refine_span_deg`` at
-    ``refine_step_deg``, each with ``sub_cells``^2 sub-lattice pre-shifts, x lattice shifts within
-    2 hexagons of the coarse optimum. The best candidate is re-scored exactly. ``rotations_rad``
-    replaces the coarse rotations (e.g. a local search around a known transform).
+    have made in the new frame, so the true transform scores as low as the data allow. Coarse pass:
+    every ``rotation_step_deg`` x ``coarse_sub_cells``^2 sub-lattice pre-shifts x every lattice shift
+    (FFT). Fine pass around the ``refine_top`` best distinct coarse candidates: +/- ``refine_span_deg``
+    at ``refine_step_deg``, ``sub_cells``^2 pre-shifts, lattice shifts within 2 hexagons. The result
+    is re-scored exactly. ``rotations_rad`` replaces the coarse rotations (a local search).
     """
     xy = np.asarray(path_xy_m, np.float64).reshape(-1, 2)
     if len(xy) < 2 or not np.all(np.isfinite(xy)):
@@ -604,57 +605,64 @@ def align_path(
     pivot = np.asarray(pivot_m, np.float64).reshape(2)
     radius, alpha = q.hex_radius_m, q.alpha
     metric = "relative_map_entropy"
+    b1 = np.array(hexgrid.hex_to_point(1, 0, radius))
+    b2 = np.array(hexgrid.hex_to_point(0, 1, radius))
 
     def build(a, shift):
         return TransitionMap.from_path(_moved_path(xy, a, pivot, shift), radius, alpha)
+
+    def offsets(n):
+        frac = (np.arange(n) + 0.5) / n - 0.5 if n > 1 else np.zeros(1)
+        return [fa * b1 + fb * b2 for fa in frac for fb in frac]
 
     if rotations_rad is None:
         rotations = default_rotations_rad(rotation_step_deg)
     else:
         rotations = np.asarray(rotations_rad, np.float64).reshape(-1)
+    coarse_off = offsets(int(coarse_sub_cells))
+    n_off = len(coarse_off)
     dq, dr, mask = lattice_shifts(max_shift_m, radius)
-    coarse = [build(a, (0.0, 0.0)) for a in rotations]
+    coarse = [build(a, o) for a in rotations for o in coarse_off]
     scores = _fft_search(coarse, q, alpha, dq, dr, mask, metric)
-    per_rot = np.array([np.nanmin(scores.at(a, *np.nonzero(mask))) for a in range(len(rotations))])
-    best_cells = {}
-    for a in range(len(rotations)):
-        cells = np.argwhere(mask)
-        vals = scores.at(np.full(len(cells), a), cells[:, 0], cells[:, 1])
-        i, j = cells[int(np.nanargmin(vals))]
-        best_cells[a] = (int(dq[i]), int(dr[j]))
-    # local minima of the circular rotation profile, best first
-    left, right = np.roll(per_rot, 1), np.roll(per_rot, -1)
-    if rotations_rad is not None:  # an open interval of angles, not the circle
-        left[0], right[-1] = np.inf, np.inf
-    minima = [int(a) for a in np.argsort(per_rot) if per_rot[a] <= left[a] and per_rot[a] <= right[a]]
-    seeds = minima[: max(1, int(refine_top))]
+    per_cand = np.array(scores.outside, dtype=np.float64)
+    if scores.inner.size:
+        per_cand = np.fmin(per_cand, scores.inner.reshape(len(coarse), -1).min(axis=1))
+    per_rot = per_cand.reshape(len(rotations), n_off).min(axis=1)
+
+    # distinct coarse candidates, best first: (rotation, translation in metres)
+    seeds: list[tuple[float, np.ndarray]] = []
+    for c, i, j in scores.best(64 * max(1, int(refine_top))):
+        ang = float(rotations[c // n_off])
+        t = coarse_off[c % n_off] + np.array(hexgrid.hex_to_point(dq[i], dr[j], radius))
+        distinct = all(
+            abs((ang - a0 + math.pi) % (2 * math.pi) - math.pi) > math.radians(4.0)
+            or np.hypot(*(t - t0)) > 1.5
+            for a0, t0 in seeds
+        )
+        if distinct:
+            seeds.append((ang, t))
+        if len(seeds) >= int(refine_top):
+            break
 
     # fine pass
-    b1 = np.array(hexgrid.hex_to_point(1, 0, radius))
-    b2 = np.array(hexgrid.hex_to_point(0, 1, radius))
-    frac = (np.arange(sub_cells) + 0.5) / sub_cells - 0.5
-    sub = [fa * b1 + fb * b2 for fa in frac for fb in frac]
+    sub = offsets(int(sub_cells))
     n_fine = int(round(2 * refine_span_deg / refine_step_deg)) + 1
     fdq, fdr, fmask = lattice_shifts(2.0 * hexgrid.SQRT3 * radius, radius)
     best = (math.inf, 0.0, np.zeros(2))
-    for a in seeds:
-        coarse_shift = np.array(hexgrid.hex_to_point(*best_cells[a], radius))
+    for a0, t0 in seeds:
         for da in np.linspace(-refine_span_deg, refine_span_deg, n_fine):
-            ang = float(rotations[a] + math.radians(da))
-            cands = [build(ang, coarse_shift + o) for o in sub]
-            s2 = _fft_search(cands, q, alpha, fdq, fdr, fmask, metric)
+            ang = a0 + math.radians(da)
+            s2 = _fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric)
             ci, i, j = s2.best(1)[0]
             val = float(s2.at(ci, i, j))
             if val < best[0]:
-                t = coarse_shift + sub[ci] + np.array(hexgrid.hex_to_point(fdq[i], fdr[j], radius))
-                best = (val, ang, t)
+                best = (val, ang, t0 + sub[ci] + np.array(hexgrid.hex_to_point(fdq[i], fdr[j], radius)))
     _, ang, t = best
-    exact = exact_score(build(ang, t), q, metric, units)
     return PathAlignment(
         rotation_rad=float(ang % (2 * math.pi)),
         tx_m=float(t[0]),
         ty_m=float(t[1]),
-        score=exact,
+        score=exact_score(build(ang, t), q, metric, units),
         units=units,
         coarse_rotations_rad=rotations,
         coarse_scores=_to_units(per_rot, units),

@@ -13,7 +13,9 @@ maths allows: alignment moves the walk's best *path* and re-counts its crossings
 (:func:`alignment.align_path`), and rounds >= 1 run each walk directly in the common frame, starting
 at its transform as start pose, with the others' maps as prior there. That is the paper's "prior
 transformed into the walk's frame", expressed in the other frame: the same filtering problem, with no
-map moved. Re-alignment in rounds >= 1 is a local search around the current transform.
+map moved. Re-alignment in rounds >= 1: each walk starts at its transform with a spread of start
+poses (``start_position_sigma_m``, ``start_heading_sigma_deg``); the others' map as prior selects
+the particles whose start fits, and the best particle's start pose is the walk's new transform.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -79,13 +81,14 @@ class TurboParams:
     tolerance_bits: float = 1e-3
     #: weight of the other walks' counts in each walk's prior map (Turbo FeetSLAM's prior weight)
     prior_weight: float = 1.0
-    rotation_step_deg: float = 1.0
+    #: coarse rotation step of the round-0 alignment (refined to 0.5 deg around the best candidates)
+    rotation_step_deg: float = 2.0
     #: largest translation searched when aligning; None: large enough for both maps' extents
     max_shift_m: float | None = None
-    #: re-alignment in rounds >= 1: +/- this rotation (deg) at this step, shifts within refine_shift_m
-    refine_rotation_deg: float = 3.0
-    refine_rotation_step_deg: float = 0.5
-    refine_shift_m: float = 2.0
+    #: rounds >= 1 start each walk at its estimated transform with this spread (per axis, metres, and
+    #: heading, degrees); the prior map picks the start pose, which re-aligns the walk
+    start_position_sigma_m: float = 1.0
+    start_heading_sigma_deg: float = 2.0
     #: parallel FootSLAM processes per round (1: run in this process)
     processes: int = 2
     footslam: FootSlamParams = field(default_factory=FootSlamParams)
@@ -113,6 +116,10 @@ class TurboParams:
             raise ValueError("rotation_step_deg must be in (0, 90]")
         if self.max_shift_m is not None and not (0 < self.max_shift_m <= 500):
             raise ValueError("max_shift_m must be in (0, 500] m or null")
+        if not (0 <= self.start_position_sigma_m <= 20 and 0 <= self.start_heading_sigma_deg <= 45):
+            raise ValueError(
+                "start_position_sigma_m must be in [0, 20] m and start_heading_sigma_deg in [0, 45]"
+            )
         if not (isinstance(self.processes, int) and 1 <= self.processes <= 64):
             raise ValueError("processes must be an integer from 1 to 64")
 
@@ -202,32 +209,6 @@ def merge_round0(
     return merged, transforms, order
 
 
-def _refine(outcome: WalkOutcome, others: TransitionMap, params: TurboParams) -> Transform:
-    """Local re-alignment of a walk run in the common frame: a correction about its start point."""
-    path = outcome.best_path[:, :2]
-    start = path[0]
-    res = alignment.align_path(
-        path,
-        others,
-        rotation_step_deg=params.refine_rotation_step_deg,
-        max_shift_m=params.refine_shift_m,
-        pivot_m=start,
-        rotations_rad=np.deg2rad(
-            np.arange(
-                -params.refine_rotation_deg,
-                params.refine_rotation_deg + 1e-9,
-                params.refine_rotation_step_deg,
-            )
-        ),
-        refine_top=1,
-    )
-    # correction C: rotate by d about the start, then shift s; composed with T: rotation + d,
-    # translation: start + s = new start point (the start point is T's translation).
-    d = (res.rotation_rad + math.pi) % (2 * math.pi) - math.pi
-    t = outcome.transform
-    return Transform(t.rotation_rad + d, t.tx_m + res.tx_m, t.ty_m + res.ty_m)
-
-
 def run_turbo(
     walks: Sequence[Walk],
     params: TurboParams | None = None,
@@ -258,12 +239,19 @@ def run_turbo(
         if cancelled is not None and cancelled():
             raise Cancelled()
 
+    fs_later = replace(
+        params.footslam,
+        initial_position_sigma_m=params.start_position_sigma_m,
+        initial_heading_sigma_rad=math.radians(params.start_heading_sigma_deg),
+    )
+    reference = -1  # the walk whose frame is the common frame; it keeps its known start pose
+
     def run_round(r: int, starts: list[Transform], priors: list[TransitionMap | None]) -> list[WalkOutcome]:
         nonlocal done
         tasks = [
             (
                 w.with_start(starts[i].tx_m, starts[i].ty_m, starts[i].rotation_rad) if r else w,
-                params.footslam,
+                fs_later if r and i != reference else params.footslam,
                 int(seeds[r * n + i].generate_state(1)[0]),
                 priors[i],
                 params.prior_weight,
@@ -289,10 +277,12 @@ def run_turbo(
                 done += 1
                 report(f"round {r}: FootSLAM {len(results)}/{n}")
                 check()
-        # in rounds >= 1 the runs are already in the common frame
+        if not r:
+            return [WalkOutcome(m, p) for m, p in results]
+        # rounds >= 1 ran in the common frame: the best particle's start pose is the walk's transform
         return [
-            WalkOutcome(m, p, starts[i] if r else Transform(), native=bool(r))
-            for i, (m, p) in enumerate(results)
+            WalkOutcome(m, p, Transform(float(p[0, 2]), float(p[0, 0]), float(p[0, 1])), native=True)
+            for m, p in results
         ]
 
     outcomes = run_round(0, [Transform()] * n, [None] * n)
@@ -308,10 +298,6 @@ def run_turbo(
             tm.sum_maps([m for j, m in enumerate(common) if j != i]) if n > 1 else None for i in range(n)
         ]
         outcomes = run_round(r, [o.transform for o in outcomes], priors)
-        if n > 1:
-            for i, o in enumerate(outcomes):
-                if i != reference:
-                    o.transform = _refine(o, priors[i], params)
         previous = merged
         merged = tm.sum_maps([o.map_common() for o in outcomes])
         order = [reference] + [i for i in _entropy_order([o.map for o in outcomes]) if i != reference]

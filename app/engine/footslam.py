@@ -124,6 +124,9 @@ class FootSlamParams:
     heading_rw_sigma_rad: float = math.radians(0.3)
     #: standard deviation of the initial heading offset (0: the start heading is known)
     initial_heading_sigma_rad: float = 0.0
+    #: standard deviation of the start position per axis (0: the start is known; Turbo FeetSLAM
+    #: rounds >= 1 start from an estimated pose and let the prior map correct it)
+    initial_position_sigma_m: float = 0.0
     #: standard deviation of the stride scale-factor error, drawn once per particle (fraction of a step)
     scale_sigma_frac: float = 0.02
     #: standard deviation of the additive white noise on each step, per axis
@@ -154,6 +157,7 @@ class FootSlamParams:
             ("alpha", 0.0, True),
             ("heading_rw_sigma_rad", 0.0, False),
             ("initial_heading_sigma_rad", 0.0, False),
+            ("initial_position_sigma_m", 0.0, False),
             ("scale_sigma_frac", 0.0, False),
             ("step_noise_sigma_m", 0.0, False),
             ("crossing_reference_prob", 0.0, True),
@@ -775,8 +779,12 @@ class FootSlam:
         self._y = np.full(n, start[1])
         q0, r0 = hexgrid.point_to_hex(start[0], start[1], self._radius)
         self._start_qr = (int(q0), int(r0))
-        self._q = np.full(n, int(q0), np.int64)
-        self._r = np.full(n, int(r0), np.int64)
+        if params.initial_position_sigma_m > 0:
+            self._x += params.initial_position_sigma_m * self._rng.standard_normal(n)
+            self._y += params.initial_position_sigma_m * self._rng.standard_normal(n)
+        q, r = hexgrid.point_to_hex(self._x, self._y, self._radius)
+        self._q = np.asarray(q, np.int64).copy()
+        self._r = np.asarray(r, np.int64).copy()
         self._th = params.initial_heading_sigma_rad * self._rng.standard_normal(n)
         self._sc = params.scale_sigma_frac * self._rng.standard_normal(n)
         self._logw = np.zeros(n)
@@ -812,11 +820,18 @@ class FootSlam:
         self._pose_top = 0
         self._n_pose_collections = 0
         self._grow_poses(8 * n + 16)
-        self._pose_top -= 1
-        p0 = self._pose_free[self._pose_top]
-        self._pose_xyt[p0] = (start[0], start[1], 0.0)
-        self._pose_parent[p0] = -1
-        self._cur = np.full(n, p0, np.int32)
+        if params.initial_position_sigma_m > 0 or params.initial_heading_sigma_rad > 0:
+            # each particle its own start pose (x, y, initial heading offset)
+            self._pose_top -= n
+            self._cur = self._pose_free[self._pose_top : self._pose_top + n].astype(np.int32)
+            self._pose_xyt[self._cur] = np.stack([self._x, self._y, self._th], axis=1)
+            self._pose_parent[self._cur] = -1
+        else:
+            self._pose_top -= 1
+            p0 = self._pose_free[self._pose_top]
+            self._pose_xyt[p0] = (start[0], start[1], 0.0)
+            self._pose_parent[p0] = -1
+            self._cur = np.full(n, p0, np.int32)
 
         # outputs so far
         self.steps_done = 0
