@@ -848,7 +848,10 @@ class FootSlam:
     # -- pools --------------------------------------------------------------------------------------
     def _setup_prior(self, prior_map, prior_weight) -> None:
         w = prior_weight
-        if isinstance(w, bool) or not isinstance(w, int | float) or not math.isfinite(w) or w < 0:
+        if isinstance(w, bool) or not isinstance(w, int | float | np.integer | np.floating):
+            raise ValueError(f"prior_weight must be a number, got {prior_weight!r}")
+        w = float(w)
+        if not math.isfinite(w) or w < 0:
             raise ValueError(f"prior_weight must be a finite number >= 0, got {prior_weight!r}")
         if prior_map is None or w == 0 or prior_map.n_hexes == 0:
             self._prior_keys = np.full(1, EMPTY_KEY, np.int64)
