@@ -1,0 +1,99 @@
+"""Turbo FeetSLAM on simulated office walks: transform errors, entropies and path errors per round.
+
+    .venv/bin/python bench/turbo_accuracy.py [--walkers 6] [--steps 1400] [--particles 10000]
+                                             [--rounds 2] [--seed 5]
+
+Each walker starts at a different place with an unknown initial heading; the truth transform of a
+walk is its start pose relative to the reference walk's (the simulator knows both). Prints every
+walk's transform error, each round's merged-map entropy, step entropy rate, relative map entropy
+to the previous round and mean best-path error, and the merged map's entropy against every single
+walk's map over the same hexagons (5.1.2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import resource
+import time
+
+import numpy as np
+
+from app.engine import entropy
+from app.engine import transition_map as tm
+from app.engine.feetslam import TurboParams, run_turbo
+from app.engine.footslam import FootSlamParams
+from app.engine.simulate import simulate_office
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--walkers", type=int, default=6)
+    ap.add_argument("--steps", type=int, default=1400)
+    ap.add_argument("--particles", type=int, default=10_000)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--processes", type=int, default=2)
+    args = ap.parse_args()
+
+    sim = simulate_office(args.steps, args.seed, n_walkers=args.walkers)
+    walks = [w.walk for w in sim.walkers]
+    params = TurboParams(
+        rounds=args.rounds,
+        tolerance_bits=0.0,
+        processes=args.processes,
+        footslam=FootSlamParams(n_particles=args.particles),
+    )
+    t0 = time.perf_counter()
+    res = run_turbo(walks, params, seed=args.seed)
+    wall_s = time.perf_counter() - t0
+
+    sx, sy, sh = sim.walkers[res.reference_walk].start_pose
+    c, s = math.cos(-sh), math.sin(-sh)
+
+    def to_ref(xy):
+        return np.stack(
+            [c * (xy[:, 0] - sx) - s * (xy[:, 1] - sy), s * (xy[:, 0] - sx) + c * (xy[:, 1] - sy)], 1
+        )
+
+    print(
+        f"{args.walkers} walks x {args.steps} steps, {args.particles} particles, {args.rounds} rounds, "
+        f"seed {args.seed}: wall {wall_s:.1f} s, peak RSS "
+        f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB (this process)"
+    )
+    print(f"reference walk (common frame): {res.reference_walk}")
+    worst_m = worst_deg = 0.0
+    for i, (w, out) in enumerate(zip(sim.walkers, res.walks, strict=True)):
+        tx, ty = to_ref(np.array([w.start_pose[:2]]))[0]
+        rot = w.start_pose[2] - sh
+        t = out.transform
+        err_m = math.hypot(t.tx_m - tx, t.ty_m - ty)
+        err_deg = abs(math.degrees((t.rotation_rad - rot + math.pi) % (2 * math.pi) - math.pi))
+        worst_m, worst_deg = max(worst_m, err_m), max(worst_deg, err_deg)
+        print(f"walk {i}: transform error {err_m:.2f} m, {err_deg:.2f} deg")
+    print(f"worst transform error: {worst_m:.2f} m, {worst_deg:.2f} deg")
+    for f in res.rounds:
+        errs = [
+            float(np.mean(np.hypot(*(p[:, :2] - to_ref(w.truth.poses[:, :2])).T)))
+            for p, w in zip(f.paths_common, sim.walkers, strict=True)
+        ]
+        rel = (
+            ""
+            if f.relative_map_entropy_bits is None
+            else f", rel. map entropy to previous {f.relative_map_entropy_bits:.1f} bits"
+        )
+        print(
+            f"round {f.round}: map entropy {f.map_entropy_bits:.4f} bits, step entropy rate "
+            f"{f.step_entropy_rate_bits:.4f} bits{rel}; mean path error {np.mean(errs):.2f} m "
+            f"(per walk {', '.join(f'{e:.2f}' for e in errs)})"
+        )
+    padded = tm.common_hexes([res.merged_map] + [o.map_common() for o in res.walks])
+    h = [float(entropy.map_entropy(m)) for m in padded]
+    print(
+        f"over the {padded[0].n_hexes} common hexagons: merged {h[0]:.4f} bits; single walks "
+        f"{', '.join(f'{v:.4f}' for v in h[1:])} bits"
+    )
+
+
+if __name__ == "__main__":
+    main()

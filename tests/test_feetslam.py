@@ -1,0 +1,132 @@
+"""Turbo FeetSLAM: transforms, path alignment on the office, and a small end-to-end run."""
+
+import math
+
+import numpy as np
+import pytest
+
+from app.engine import alignment, entropy
+from app.engine import transition_map as tm
+from app.engine.feetslam import Cancelled, Transform, TurboParams, run_turbo
+from app.engine.footslam import FootSlamParams
+from app.engine.simulate import simulate_office
+from app.engine.transition_map import TransitionMap
+
+
+def _truth_transform(sim, i, ref):
+    """Walk i's frame -> walk ref's frame, from the simulator's start poses."""
+    sx, sy, sh = sim.walkers[ref].start_pose
+    x, y, h = sim.walkers[i].start_pose
+    c, s = math.cos(-sh), math.sin(-sh)
+    return Transform(h - sh, c * (x - sx) - s * (y - sy), s * (x - sx) + c * (y - sy))
+
+
+def _angle_err_deg(a, b):
+    return abs(math.degrees((a - b + math.pi) % (2 * math.pi) - math.pi))
+
+
+def test_transform_inverse_and_poses():
+    t = Transform(0.7, 3.0, -2.0)
+    xy = np.random.default_rng(0).normal(size=(20, 2))
+    back = t.inverse().apply_points(t.apply_points(xy))
+    np.testing.assert_allclose(back, xy, atol=1e-12)
+    poses = np.column_stack([xy, np.zeros(20)])
+    moved = t.apply_poses(poses)
+    np.testing.assert_allclose(moved[:, 2], 0.7)
+    # rotation about the walk start (the origin), then translation
+    np.testing.assert_allclose(t.apply_points(np.zeros((1, 2))), [[3.0, -2.0]])
+
+
+def test_transform_of_a_simulated_walk_matches_the_truth_frames():
+    sim = simulate_office(200, 3, n_walkers=2)
+    t = _truth_transform(sim, 1, 0)
+    own = sim.walkers[1].truth_in_walk_frame().poses[:, :2]
+    in_ref = sim.walkers[1].truth.in_frame(sim.walkers[0].start_pose).poses[:, :2]
+    np.testing.assert_allclose(t.apply_points(own), in_ref, atol=1e-9)
+
+
+def test_align_path_recovers_every_walker_of_the_office():
+    """Truth paths of walkers with unknown start poses: back within 1 m and 3 degrees of the truth."""
+    sim = simulate_office(400, 11, n_walkers=3)
+    paths = [w.truth_in_walk_frame().poses[:, :2] for w in sim.walkers]
+    q = TransitionMap.from_path(paths[0])
+    for i in range(1, 3):
+        truth = _truth_transform(sim, i, 0)
+        res = alignment.align_path(paths[i], q, max_shift_m=70.0)
+        assert math.hypot(res.tx_m - truth.tx_m, res.ty_m - truth.ty_m) < 1.0
+        assert _angle_err_deg(res.rotation_rad, truth.rotation_rad) < 3.0
+        # the search grid (0.5 deg, quarter cells) gets within 10% of the truth's exact score
+        moved = TransitionMap.from_path(truth.apply_points(paths[i]))
+        assert res.score <= 1.1 * float(entropy.relative_map_entropy(moved, q))
+
+
+def test_path_alignment_beats_moving_the_map_off_60_degrees():
+    """Moving the map re-discretises it; moving the path re-counts it exactly (why Turbo uses paths)."""
+    sim = simulate_office(400, 5, n_walkers=2)
+    own = sim.walkers[1].truth_in_walk_frame().poses[:, :2]
+    q = TransitionMap.from_path(sim.walkers[0].truth_in_walk_frame().poses[:, :2])
+    t = _truth_transform(sim, 1, 0)
+    via_path = float(entropy.relative_map_entropy(TransitionMap.from_path(t.apply_points(own)), q))
+    via_map = float(entropy.relative_map_entropy(t.apply_map(TransitionMap.from_path(own)), q))
+    assert via_path < 0.9 * via_map
+
+
+@pytest.fixture(scope="module")
+def small_turbo():
+    sim = simulate_office(300, 2, n_walkers=3)
+    params = TurboParams(rounds=1, processes=2, tolerance_bits=0.0, footslam=FootSlamParams(n_particles=400))
+    seen = []
+    res = run_turbo([w.walk for w in sim.walkers], params, seed=7, progress=lambda f, m: seen.append(f))
+    return sim, params, res, seen
+
+
+def test_small_turbo_run_outputs(small_turbo):
+    sim, params, res, seen = small_turbo
+    assert len(res.rounds) == 2 and [f.round for f in res.rounds] == [0, 1]
+    assert res.rounds[0].relative_map_entropy_bits is None
+    assert res.rounds[1].relative_map_entropy_bits > 0
+    assert res.walks[res.reference_walk].transform == Transform()
+    assert seen == sorted(seen) and seen[-1] == 1.0
+    # the merged map is the sum of the walks' maps in the common frame
+    merged = tm.sum_maps([o.map_common() for o in res.walks])
+    assert merged.equals(res.merged_map)
+    for f in res.rounds:
+        assert len(f.paths_common) == 3 and all(p.shape == (301, 3) for p in f.paths_common)
+    # merged map: lower map entropy than every single walk's map over the same hexagons (5.1.2)
+    padded = tm.common_hexes([res.merged_map] + [o.map_common() for o in res.walks])
+    h = [float(entropy.map_entropy(m)) for m in padded]
+    assert all(h[0] < v for v in h[1:])
+
+
+def test_small_turbo_run_is_deterministic(small_turbo):
+    sim, params, res, _ = small_turbo
+    again = run_turbo([w.walk for w in sim.walkers], TurboParams(**{**vars(params), "processes": 1}), seed=7)
+    assert again.merged_map.equals(res.merged_map)
+    for a, b in zip(again.walks, res.walks, strict=True):
+        assert a.transform == b.transform
+        np.testing.assert_array_equal(a.best_path, b.best_path)
+
+
+def test_cancellation_between_runs():
+    sim = simulate_office(60, 1, n_walkers=2)
+    params = TurboParams(rounds=1, processes=1, footslam=FootSlamParams(n_particles=50))
+    calls = []
+
+    def cancelled():
+        calls.append(1)
+        return len(calls) >= 2
+
+    with pytest.raises(Cancelled):
+        run_turbo([w.walk for w in sim.walkers], params, seed=0, cancelled=cancelled)
+    assert len(calls) == 2
+
+
+def test_params_from_dict_rejects_unknown_and_bad_values():
+    p = TurboParams.from_dict({"rounds": 2, "footslam": {"n_particles": 100}})
+    assert p.rounds == 2 and p.footslam.n_particles == 100
+    with pytest.raises(ValueError, match="unknown"):
+        TurboParams.from_dict({"roundz": 2})
+    with pytest.raises(ValueError, match="rounds"):
+        TurboParams.from_dict({"rounds": -1})
+    with pytest.raises(ValueError, match="prior_weight"):
+        TurboParams.from_dict({"prior_weight": 0})
