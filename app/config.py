@@ -34,6 +34,10 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1)
     #: SQLite busy timeout: how long a writer waits for the database lock.
     sqlite_busy_timeout_s: float = Field(30.0, gt=0)
+    #: PostgreSQL: how long opening a connection may take.
+    db_connect_timeout_s: float = Field(10.0, gt=0)
+    #: PostgreSQL: unacknowledged data for this long (a dead network) fails the connection.
+    db_tcp_timeout_s: float = Field(20.0, gt=0)
     #: Responses of immutable maps' figures kept in memory per API process.
     figures_cache_size: int = Field(4096, ge=0)
 

@@ -1,24 +1,28 @@
 """The FastAPI application: routers under /v1, problem+json errors, upload limit, stable OpenAPI.
 
 ``create_app()`` is the factory (uvicorn ``--factory app.main:create_app``); it does not migrate the
-database, ``feetslam migrate`` / ``feetslam serve`` do. Browser pages (app/web, a later issue) plug in
-through :data:`EXTRA_ROUTERS`.
+database, ``feetslam migrate`` / ``feetslam serve`` do. Browser pages (app/web) plug in through
+:data:`EXTRA_ROUTERS`. Every route but ``/healthz``, the documentation, ``/login`` and the pages'
+static files needs an access key (app/api/auth.py); the extra routers get a reader check and a site
+check of the ids in their paths.
 """
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.api import health, jobs, maps, problems, sites, walks
+from app.api import auth, health, jobs, keys, maps, problems, sites, walks
 from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
-from app.db.session import make_engine, make_session_factory
+from app.db.session import engine_for, make_session_factory
 from app.services.maps import MapCache
 
-API_VERSION = "1.0.0"
+API_VERSION = "1.1.0"
+#: Operations answered without an access key (the session endpoints check the key they are given).
+_KEYLESS_PATHS = frozenset({"/healthz", "/v1/session"}) | auth.PUBLIC_PATHS
 #: Routers added by later issues (e.g. app.web pages): module paths exposing ``router``.
 EXTRA_ROUTERS: list[str] = ["app.web.pages", "app.web.render"]
 
@@ -34,17 +38,19 @@ def create_app(
         description="FootSLAM maps of human motion, their map entropy metrics and Turbo FeetSLAM.",
     )
     if session_factory is None:
-        session_factory = make_session_factory(
-            make_engine(settings.database_url, settings.sqlite_busy_timeout_s)
-        )
+        session_factory = make_session_factory(engine_for(settings))
     app.state.settings = settings
     app.state.session_factory = session_factory
     app.state.map_cache = MapCache(settings.figures_cache_size)
     problems.install(app)
-    for module in (health, sites, walks, maps, jobs):
-        app.include_router(module.router)
+    auth.install(app)
+    for router in (health.router, sites.router, walks.router, maps.router, jobs.router, keys.router):
+        app.include_router(router)
+    app.include_router(keys.session_router)
     for path in EXTRA_ROUTERS:
-        app.include_router(__import__(path, fromlist=["router"]).router)
+        app.include_router(
+            __import__(path, fromlist=["router"]).router, dependencies=[Depends(auth.page_access)]
+        )
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
     app.openapi = lambda: openapi_document(app)
     return app
@@ -61,8 +67,20 @@ def openapi_document(app: FastAPI) -> dict:
         schemas.update(js.pop("$defs", {}))
         schemas[model.__name__] = js
     ref = {"$ref": "#/components/schemas/Problem"}
-    for path_item in doc.get("paths", {}).values():
+    doc["components"]["securitySchemes"] = {
+        "accessKey": {
+            "type": "http",
+            "scheme": "bearer",
+            "bearerFormat": "fs_<id>_<secret>",
+            "description": "an access key (feetslam keys create); the pages send it as cookie feetslam_key",
+        }
+    }
+    for path, path_item in doc.get("paths", {}).items():
         for op in path_item.values():
+            if path not in _KEYLESS_PATHS:
+                op["security"] = [{"accessKey": []}]
+                op["responses"].setdefault("401", {"description": "No valid access key"})
+                op["responses"].setdefault("403", {"description": "The key's role is too low"})
             for code, resp in op.get("responses", {}).items():
                 if code[0] in "45":
                     resp["content"] = {"application/problem+json": {"schema": ref}}

@@ -1,6 +1,7 @@
 """The job worker: claims one job at a time from the jobs table, runs its kind's handler, keeps the
 lease alive from a heartbeat thread (progress and cancel flag every ``heartbeat_s``), and commits the
-results in the transaction that marks the job succeeded.
+results in the transaction that marks the job succeeded (or, for a step that fanned out child jobs,
+waiting for them). Any number of workers, on any number of hosts, share one database's queue.
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ class Worker:
             job_id, token = claim
             row = session.get(Job, job_id)
             snap = JobSnapshot(
-                row.id, row.kind, row.site_id, dict(row.inputs), dict(row.params), row.attempts
+                row.id, row.kind, row.site_id, dict(row.inputs), dict(row.params), row.attempts, row.parent_id
             )
         log.info("job %s (%s) claimed, attempt %s", job_id, snap.kind, snap.attempts)
         self._run(snap, token)
@@ -142,12 +143,10 @@ class Worker:
                         status = queue.finish_failed(session, job.id, token, detail, retry=True)
                         log.info("job %s -> %s", job.id, status)
                         return
-                    log.info(
-                        "job %s %s in %.2f s",
-                        job.id,
-                        "succeeded" if ok else "lost its lease",
-                        time.monotonic() - t0,
+                    status = (
+                        session.get(Job, job.id, populate_existing=True).status if ok else "lost its lease"
                     )
+                    log.info("job %s %s in %.2f s", job.id, status, time.monotonic() - t0)
                 else:
                     status = queue.finish_failed(session, job.id, token, detail, retry=outcome == "error")
                     log.info("job %s: %s -> %s", job.id, detail, status)

@@ -1,9 +1,14 @@
 """Shared fixtures: a migrated database per test (SQLite file copied from a migrated template, or the
 PostgreSQL database of FEETSLAM_TEST_POSTGRES_URL truncated), settings with short leases, the API
-client and an in-process worker, and small real inputs (walk CSVs, maps)."""
+client (holding a global admin key) and an in-process worker, and small real inputs (walk CSVs, maps).
+
+Every test taking ``db_url`` runs on SQLite and on PostgreSQL. Without FEETSLAM_TEST_POSTGRES_URL (or
+with an unreachable server) the PostgreSQL half is skipped with the reason printed in the header and
+the summary; with FEETSLAM_REQUIRE_POSTGRES=1 (scripts/test.sh, so .ci/run) it fails instead."""
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 
@@ -16,8 +21,41 @@ from app.db.migrate import upgrade
 from app.db.session import make_engine, make_session_factory
 
 POSTGRES_URL = os.environ.get("FEETSLAM_TEST_POSTGRES_URL")
-_BACKENDS = ["sqlite"] + (["postgres"] if POSTGRES_URL else [])
-_TABLES = ("job_artifacts", "maps", "jobs", "walks", "sites")
+REQUIRE_POSTGRES = os.environ.get("FEETSLAM_REQUIRE_POSTGRES", "") not in ("", "0")
+_TABLES = ("api_keys", "job_artifacts", "maps", "jobs", "walks", "sites")
+
+
+@functools.cache
+def postgres_unavailable() -> str | None:
+    """Why the PostgreSQL tests cannot run here, or None when they can."""
+    if not POSTGRES_URL:
+        return "FEETSLAM_TEST_POSTGRES_URL is not set (scripts/test.sh sets it when PostgreSQL runs)"
+    engine = make_engine(POSTGRES_URL)
+    try:
+        with engine.connect() as conn:
+            conn.execute(text("SELECT 1"))
+    except Exception as exc:
+        return f"PostgreSQL at FEETSLAM_TEST_POSTGRES_URL does not answer: {type(exc).__name__}"
+    finally:
+        engine.dispose()
+    return None
+
+
+def pytest_report_header(config):
+    reason = postgres_unavailable()
+    if reason is None:
+        return "postgres: the API and worker tests also run on FEETSLAM_TEST_POSTGRES_URL"
+    verdict = "FAIL (FEETSLAM_REQUIRE_POSTGRES=1)" if REQUIRE_POSTGRES else "skipped"
+    return f"postgres: the PostgreSQL half of the tests is {verdict}: {reason}"
+
+
+def skip_or_fail_without_postgres() -> None:
+    reason = postgres_unavailable()
+    if reason is None:
+        return
+    if REQUIRE_POSTGRES:
+        pytest.fail(f"FEETSLAM_REQUIRE_POSTGRES=1 but {reason}", pytrace=False)
+    pytest.skip(reason)
 
 
 @pytest.fixture(scope="session")
@@ -29,11 +67,12 @@ def sqlite_template(tmp_path_factory) -> str:
 
 @pytest.fixture(scope="session")
 def postgres_migrated() -> str:
+    skip_or_fail_without_postgres()
     upgrade(POSTGRES_URL)
     return POSTGRES_URL
 
 
-@pytest.fixture(params=_BACKENDS)
+@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
 def db_url(request, tmp_path, sqlite_template) -> str:
     """A freshly migrated, empty database for one test."""
     if request.param == "sqlite":
@@ -79,8 +118,32 @@ def app(settings, session_factory):
     return create_app(settings, session_factory)
 
 
+def make_key(session_factory, site_id: int | None, role: str) -> str:
+    """A new access key of ``site_id`` (None: global) and ``role``, made the way `feetslam keys` does."""
+    from app.services import keys
+
+    with session_factory() as session:
+        return keys.create_key(session, site_id, role, f"test {role}")[1]
+
+
 @pytest.fixture
-def client(app):
+def admin_key(session_factory) -> str:
+    """A global admin key on the test database."""
+    return make_key(session_factory, None, "admin")
+
+
+@pytest.fixture
+def client(app, admin_key):
+    """The API as a global admin sees it (every request carries ``admin_key``)."""
+    from fastapi.testclient import TestClient
+
+    with TestClient(app, headers={"Authorization": f"Bearer {admin_key}"}) as c:
+        yield c
+
+
+@pytest.fixture
+def anonymous(app):
+    """The API without a key."""
     from fastapi.testclient import TestClient
 
     with TestClient(app) as c:
@@ -89,10 +152,24 @@ def client(app):
 
 @pytest.fixture
 def worker(session_factory, settings):
-    """A real worker on the test database; call ``worker.run_once()`` to run the next job."""
+    """A real worker on the test database; ``worker.run_once()`` runs the next job and, if that job
+    fans out child jobs (a Turbo FeetSLAM round), the children and its next steps too, as a pool of
+    workers would, until the job has finished. ``Worker.run_once`` itself runs one step of one job."""
+    from app.db.models import Job
     from app.worker import Worker
 
-    return Worker(session_factory, settings, worker_id="test-worker")
+    class FollowingWorker(Worker):
+        def run_once(self) -> int | None:
+            job_id = super().run_once()
+            while job_id is not None:
+                with self.session_factory() as session:
+                    if session.get(Job, job_id).status != "waiting":
+                        break
+                if super().run_once() is None:
+                    raise AssertionError(f"job {job_id} waits but nothing is runnable")
+            return job_id
+
+    return FollowingWorker(session_factory, settings, worker_id="test-worker")
 
 
 def random_walk_steps(rng: np.random.Generator, n_steps: int, step_m: float = 0.7) -> np.ndarray:

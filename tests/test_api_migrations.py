@@ -22,11 +22,19 @@ def test_head_matches_the_models_and_round_trips(db_url):
         with engine.connect() as conn:
             ctx = MigrationContext.configure(conn, opts={"compare_type": True})
             assert compare_metadata(ctx, Base.metadata) == []
-            assert ctx.get_current_revision() == "0001"
+            assert ctx.get_current_revision() == "0002"
+        downgrade(db_url, "0001")
+        assert "api_keys" not in inspect(engine).get_table_names()
+        assert "parent_id" not in {c["name"] for c in inspect(engine).get_columns("jobs")}
+        upgrade(db_url)
+        with engine.connect() as conn:
+            assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
         downgrade(db_url, "base")
         assert set(inspect(engine).get_table_names()) <= {"alembic_version"}
         upgrade(db_url)
-        assert {"sites", "walks", "maps", "jobs", "job_artifacts"} <= set(inspect(engine).get_table_names())
+        assert {"sites", "walks", "maps", "jobs", "job_artifacts", "api_keys"} <= set(
+            inspect(engine).get_table_names()
+        )
     finally:
         engine.dispose()
 
@@ -43,7 +51,7 @@ def test_sqlite_connections_use_wal_busy_timeout_and_foreign_keys(tmp_path):
 def test_migrate_command_creates_the_database(tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'new' / 'feetslam.db'}"
     assert cli_main(["migrate", "--database-url", url]) == 0
-    assert capsys.readouterr().out.strip() == f"database {url} is at revision 0001"
+    assert capsys.readouterr().out.strip() == f"database {url} is at revision 0002"
     assert (tmp_path / "new" / "feetslam.db").exists()
     assert cli_main(["migrate", "--database-url", url]) == 0  # idempotent
 

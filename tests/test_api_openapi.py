@@ -72,11 +72,13 @@ def seeded_app(app, client, rng):
 
 
 @pytest.mark.parametrize("mode", [GenerationMode.POSITIVE, GenerationMode.NEGATIVE])
-def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, mode):
-    """Every operation of openapi/openapi.json, with valid and invalid generated requests, answers < 500."""
+def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, admin_key, mode):
+    """Every operation of openapi/openapi.json, with valid and invalid generated requests, answers < 500
+    (as a global admin, so that the requests get past the key check)."""
     schema = schemathesis.openapi.from_path(str(DEFAULT_PATH))
     schema.app = seeded_app
     operations = [result.ok() for result in schema.get_all_operations()]
+    auth = {"Authorization": f"Bearer {admin_key}"}
     assert len(operations) >= 18
     fuzzed = 0
     for operation in operations:
@@ -90,7 +92,7 @@ def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, mo
             derandomize=DERANDOMIZE,
         )
         def fuzz(case):
-            case.call_and_validate(checks=[not_a_server_error])
+            case.call_and_validate(headers=auth, checks=[not_a_server_error])
 
         try:
             fuzz()

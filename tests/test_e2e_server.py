@@ -2,7 +2,7 @@
 
 A simulated walk goes through a FootSLAM job to a map whose entropy matches `feetslam entropy`; a worker
 killed with SIGKILL mid-job is replaced and the job finishes once with one result; a server restart
-loses nothing.
+loses nothing. The first `serve` on a fresh database prints a global admin key, which the tests use.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from conftest import random_walk_steps, steps_csv
 
+from app.cli.serve import KEY_LINE_PREFIX
 from app.engine.simulate import simulate_office
 from app.engine.walk import walk_to_csv
 
@@ -49,6 +50,7 @@ class Processes:
         self.tmp_path = tmp_path
         self.procs: list[subprocess.Popen] = []
         self.base_url = ""
+        self.key = ""
 
     def spawn(self, *args: str, log: str) -> subprocess.Popen:
         out = open(self.tmp_path / log, "ab")  # noqa: SIM115 - closed with the process
@@ -67,11 +69,23 @@ class Processes:
             assert p.poll() is None, (self.tmp_path / "serve.log").read_text()
             try:
                 if httpx.get(f"{self.base_url}/healthz", timeout=1).status_code == 200:
+                    self._read_key()
                     return p
             except httpx.HTTPError:
                 pass
             time.sleep(0.1)
         raise AssertionError("server did not come up")
+
+    def _read_key(self) -> None:
+        """The admin key printed by the first `serve` (later ones print none: the database has keys)."""
+        for line in (self.tmp_path / "serve.log").read_text().splitlines():
+            if line.startswith(KEY_LINE_PREFIX):
+                self.key = line[len(KEY_LINE_PREFIX) :].strip()
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(
+            base_url=self.base_url, timeout=30, headers={"Authorization": f"Bearer {self.key}"}
+        )
 
     def stop(self, p: subprocess.Popen, sig=signal.SIGTERM) -> int:
         if p.poll() is None:
@@ -118,8 +132,15 @@ def test_simulated_walk_to_map_entropy_matches_the_cli(procs, tmp_path):
     procs.serve(workers=1)
     first_line = (procs.tmp_path / "serve.log").read_text().splitlines()[0]
     assert first_line.startswith(f"feetslam serving on {procs.base_url} ") and "1 worker(s)" in first_line
+    assert procs.key.startswith("fs_")
+    assert httpx.get(f"{procs.base_url}/v1/sites").status_code == 401  # nothing without a key
     walk = simulate_office(250, seed=11).walkers[0].walk
-    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+    with procs.client() as client:
+        assert client.get("/v1/keys/current").json() == {
+            "id": procs.key[3:15],
+            "site_id": None,
+            "role": "admin",
+        }
         site = client.post("/v1/sites", json={"name": "office"}).json()["id"]
         r = client.post(
             "/v1/walks", data={"site_id": site}, files={"file": ("office.csv", walk_to_csv(walk), "text/csv")}
@@ -145,7 +166,7 @@ def test_simulated_walk_to_map_entropy_matches_the_cli(procs, tmp_path):
 def test_sigkilled_worker_is_replaced_and_the_job_finishes_once_and_restart_loses_nothing(procs):
     server = procs.serve(workers=0)
     rng = np.random.default_rng(5)
-    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+    with procs.client() as client:
         site = client.post("/v1/sites", json={"name": "lab"}).json()["id"]
         csv = steps_csv(random_walk_steps(rng, 800))
         walk_id = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()[
@@ -181,8 +202,11 @@ def test_sigkilled_worker_is_replaced_and_the_job_finishes_once_and_restart_lose
             )
         }
     assert procs.stop(server) == 0
+    key = procs.key
     procs.serve(workers=0)
-    with httpx.Client(base_url=procs.base_url, timeout=30) as client:
+    assert KEY_LINE_PREFIX not in (procs.tmp_path / "serve.log").read_text().split("feetslam serving on")[-1]
+    assert procs.key == key  # no second key: the database has one
+    with procs.client() as client:
         after = {p: client.get(p).json() for p in before}
     assert after == before
 

@@ -12,6 +12,7 @@ from app.engine import transition_map as tm
 from app.engine.simulate import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk, walk_to_csv
+from app.worker import Worker
 
 
 def _upload_map(client, tmap, site_id) -> int:
@@ -61,7 +62,7 @@ def test_align_rejects_bad_params_and_other_radii(client, site_id, rng):
     assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params.metric"
 
 
-def test_turbo_feetslam_job_matches_run_turbo(client, worker, site_id):
+def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings, site_id):
     sim = simulate_office(120, seed=4, n_walkers=2)
     ids = []
     for i, w in enumerate(sim.walkers):
@@ -78,8 +79,19 @@ def test_turbo_feetslam_job_matches_run_turbo(client, worker, site_id):
     }
     r = client.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": ids, "params": params, "seed": 9})
     assert r.status_code == 202, r.text
-    worker.run_once()
-    job = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    parent = r.json()["id"]
+    worker = Worker(session_factory, settings, "one-step-at-a-time")
+    assert worker.run_once() == parent  # round 0 fanned out: the parent waits, holding no worker
+    waiting = client.get(f"/v1/jobs/{parent}").json()
+    assert waiting["status"] == "waiting" and waiting["attempts"] == 0 and waiting["result"] is None
+    children = client.get("/v1/jobs", params={"parent_id": parent}).json()["items"]
+    assert [c["kind"] for c in children] == ["turbo_footslam_run"] * 2
+    assert [c["inputs"]["walk_id"] for c in children] == ids and {c["status"] for c in children} == {"queued"}
+    ran = [worker.run_once() for _ in range(6)]
+    # round 0 (2 runs), the merge step, round 1 (2 runs), the final step, then nothing
+    assert ran == [children[0]["id"], children[1]["id"], parent, parent + 3, parent + 4, parent]
+    assert worker.run_once() is None
+    job = client.get(f"/v1/jobs/{parent}").json()
     assert job["status"] == "succeeded", job
     walks = [parse_walk(walk_to_csv(w.walk)) for w in sim.walkers]
     direct = turbo.run_turbo(walks, turbo.TurboParams.from_dict(params), 9)

@@ -200,14 +200,14 @@ def test_heartbeat_renews_lease_and_reports_progress(client, worker, session_fac
     t = _run_in_thread(worker)
     seen = []
     for _ in range(4):
-        time.sleep(0.25)
+        time.sleep(0.5)  # several 0.1 s beats apart, even on a loaded machine
         with session_factory() as s:
             row = s.get(Job, job["id"])
             seen.append((row.heartbeat_at, row.lease_expires_at, row.progress))
     client.post(f"/v1/jobs/{job['id']}/cancel")
     t.join(30)
     beats = [b for b, _, _ in seen]
-    assert all(b2 > b1 for b1, b2 in zip(beats, beats[1:], strict=False))  # every 0.1 s (settings)
+    assert all(b2 > b1 for b1, b2 in zip(beats, beats[1:], strict=False))  # beats every 0.1 s (settings)
     assert all((e - b).total_seconds() == pytest.approx(2.0, abs=1e-6) for b, e, _ in seen)  # lease_s
     progress = [p for _, _, p in seen]
     assert progress == sorted(progress) and progress[-1] > progress[0]

@@ -41,6 +41,8 @@ def problems(*codes: int) -> dict:
     ref = {"$ref": "#/components/schemas/Problem"}
     text = {
         400: "Bad request",
+        401: "No valid access key",
+        403: "The key's role is too low",
         404: "Unknown id",
         409: "Wrong state",
         413: "Upload too large",

@@ -6,13 +6,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Query, Response
 
-from app.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, problems
+from app.api.auth import Contributor, Reader
+from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
 from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
 from app.jobs import REGISTRY
 from app.services import jobs as service
 
-router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
-KINDS = ", ".join(sorted(REGISTRY))
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Reader])
+KINDS = ", ".join(sorted(k.name for k in REGISTRY.values() if k.request_model is not None))
 
 
 @router.post(
@@ -20,6 +21,7 @@ KINDS = ", ".join(sorted(REGISTRY))
     status_code=202,
     operation_id="createJob",
     responses=problems(404, 422),
+    dependencies=[Contributor],
     description=f"Queue a job; kinds available: {KINDS}. Answers 202 with the job to poll.",
 )
 def create_job(
@@ -37,8 +39,9 @@ def list_jobs(
     offset: Offset = 0,
     status: Annotated[JobStatus | None, Query(description="only jobs in this state")] = None,
     kind: Annotated[str | None, Query(max_length=40, pattern=TEXT_PATTERN)] = None,
+    parent_id: IdQuery = None,
 ) -> JobPage:
-    items, total = service.list_jobs(session, limit, offset, status, kind)
+    items, total = service.list_jobs(session, limit, offset, status, kind, parent_id)
     return JobPage(items=[JobOut.model_validate(j) for j in items], total=total, limit=limit, offset=offset)
 
 
@@ -47,9 +50,15 @@ def get_job(session: SessionDep, job_id: IdPath) -> JobOut:
     return JobOut.model_validate(service.get_job(session, job_id))
 
 
-@router.post("/{job_id}/cancel", operation_id="cancelJob", responses=problems(404, 409, 422))
+@router.post(
+    "/{job_id}/cancel",
+    operation_id="cancelJob",
+    responses=problems(404, 409, 422),
+    dependencies=[Contributor],
+)
 def cancel_job(session: SessionDep, job_id: IdPath) -> JobOut:
-    """Cancel a queued job now, or ask the worker running it to stop at its next step (409 if finished)."""
+    """Cancel a queued or waiting job (and its child jobs) now, or ask the worker running it to stop at
+    its next step (409 if finished)."""
     return JobOut.model_validate(service.cancel_job(session, job_id))
 
 

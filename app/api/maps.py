@@ -1,7 +1,8 @@
 """/v1/maps: upload (JSON body or multipart file), metadata, file, entropy figures, comparisons.
 
 Maps never change, so the entropy figures of one map are served from an in-process cache of encoded
-responses (the hot path measured by bench/api_bench.py).
+responses (the hot path measured by bench/api_bench.py); each entry keeps the sites of its maps and is
+served only to keys that may see them.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
+from app.api.auth import Contributor, Reader
 from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, MapCacheDep, Offset, SessionDep, problems
 from app.api.schemas import (
     TEXT_PATTERN,
@@ -27,9 +29,10 @@ from app.api.schemas import (
     Units,
 )
 from app.services import maps as service
-from app.services.errors import InvalidInputError
+from app.services import scope
+from app.services.errors import InvalidInputError, NotFoundError
 
-router = APIRouter(prefix="/v1/maps", tags=["maps"])
+router = APIRouter(prefix="/v1/maps", tags=["maps"], dependencies=[Reader])
 UnitsQuery = Annotated[Units, Query(description="bits (default) or nats")]
 
 _UPLOAD_BODY = {
@@ -71,6 +74,7 @@ def _form_int(value, field: str) -> int | None:
     operation_id="uploadMap",
     responses=problems(404, 413, 415, 422),
     openapi_extra=_UPLOAD_BODY,
+    dependencies=[Contributor],
 )
 async def upload_map(
     request: Request,
@@ -143,10 +147,18 @@ def get_map_file(session: SessionDep, map_id: IdPath) -> Response:
     )
 
 
-def _entropy_bytes(request: Request, map_id: int, units: str) -> bytes:
+def _entropy_bytes(request: Request, map_id: int, units: str) -> tuple[int | None, bytes]:
     with request.app.state.session_factory() as session:
+        site_id = service.get_map(session, map_id).site_id
         figures = service.map_entropy_figures(session, map_id, units)
-    return json.dumps(figures, separators=(",", ":")).encode()
+    return site_id, json.dumps(figures, separators=(",", ":")).encode()
+
+
+def _visible_or_404(sites: tuple, map_ids: tuple) -> None:
+    """A cached answer about maps ``map_ids`` of ``sites``: 404 unless the caller may see them all."""
+    for site_id, map_id in zip(sites, map_ids, strict=True):
+        if not scope.site_visible(site_id):
+            raise NotFoundError("map", map_id)
 
 
 @router.get(
@@ -156,10 +168,12 @@ async def get_map_entropy(request: Request, map_id: IdPath, units: UnitsQuery = 
     """Map entropy (eq. 26) and step entropy rate (eq. 32) of the map, in ``units``."""
     cache = request.app.state.map_cache
     key = ("entropy", map_id, units)
-    body = cache.get(key)
-    if body is None:
-        body = await run_in_threadpool(_entropy_bytes, request, map_id, units)
-        cache.put(key, body)
+    hit = cache.get(key)
+    if hit is None:
+        hit = await run_in_threadpool(_entropy_bytes, request, map_id, units)
+        cache.put(key, hit)
+    site_id, body = hit
+    _visible_or_404((site_id,), (map_id,))
     return Response(body, media_type="application/json")
 
 
@@ -181,10 +195,14 @@ def compare_maps(
 ) -> MapComparison:
     """Relative map entropy (eq. 35/37) and relative step entropy rate (eq. 40) of map || other."""
     key = ("compare", map_id, other_id, units)
-    out = cache.get(key)
-    if out is None:
+    hit = cache.get(key)
+    if hit is None:
         out = service.compare_maps(session, map_id, other_id, units, cache)
-        cache.put(key, out)
+        sites = (service.get_map(session, map_id).site_id, service.get_map(session, other_id).site_id)
+        hit = (sites, out)
+        cache.put(key, hit)
+    sites, out = hit
+    _visible_or_404(sites, (map_id, other_id))
     return MapComparison.model_validate(out)
 
 

@@ -25,6 +25,8 @@ PROBLEM_MEDIA_TYPE = "application/problem+json"
 _TYPE_BASE = "urn:feetslam:problem:"
 _TITLES = {
     400: "Bad request",
+    401: "Unauthorized",
+    403: "Forbidden",
     404: "Not found",
     405: "Method not allowed",
     409: "Conflict",

@@ -14,7 +14,8 @@ Units = Literal["bits", "nats"]
 #: Text without NUL characters (PostgreSQL text cannot hold them); a name also needs a visible character.
 TEXT_PATTERN = r"^[^\x00]*$"
 NAME_PATTERN = r"^[^\x00]*[^\x00\s][^\x00]*$"
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobStatus = Literal["queued", "running", "waiting", "succeeded", "failed", "cancelled"]
+Role = Literal["reader", "contributor", "admin"]
 
 
 class _Out(BaseModel):
@@ -184,7 +185,7 @@ class MapComparison(BaseModel):
 
 
 # -- jobs ---------------------------------------------------------------------------------------------
-_requests = tuple(kind.request_model for kind in REGISTRY.values())
+_requests = tuple(kind.request_model for kind in REGISTRY.values() if kind.request_model is not None)
 if len(_requests) == 1:
     JobRequest = _requests[0]
 else:
@@ -194,7 +195,8 @@ else:
 class JobOut(_Out):
     id: int
     kind: str
-    status: JobStatus
+    status: JobStatus = Field(description="waiting: its child jobs run; it holds no worker meanwhile")
+    parent_id: int | None = Field(description="the job that created this one (a Turbo FeetSLAM round)")
     progress: float = Field(ge=0, le=1)
     message: str
     site_id: int | None
@@ -233,3 +235,43 @@ class EntropySeries(BaseModel):
     map_entropy: list[float]
     step_entropy_rate: list[float]
     hexes: list[int]
+
+
+# -- access keys --------------------------------------------------------------------------------------
+class KeyCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    site_id: DbId | None = Field(
+        None, description="the key's site; omitted: the caller's site (null: global)"
+    )
+    role: Role
+    name: str = Field("", max_length=200, pattern=TEXT_PATTERN, description="what the key is for")
+
+
+class KeyOut(_Out):
+    id: str = Field(description="the key's public id (the part after fs_)")
+    site_id: int | None = Field(description="None: a global key (every site)")
+    role: Role
+    name: str
+    created_at: dt.datetime
+    revoked_at: dt.datetime | None
+
+
+class KeyCreated(KeyOut):
+    key: str = Field(description="the key itself, fs_<id>_<secret>: shown this once, stored only hashed")
+
+
+class KeyPage(Page):
+    items: list[KeyOut]
+
+
+class CurrentKey(BaseModel):
+    id: str
+    site_id: int | None
+    role: Role
+
+
+class SessionCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    key: str = Field(min_length=1, max_length=200, pattern=TEXT_PATTERN)

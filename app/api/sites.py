@@ -4,20 +4,25 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.api.auth import GlobalAdmin, Reader
 from app.api.deps import IdPath, Limit, Offset, SessionDep, problems
 from app.api.schemas import SiteCreate, SiteOut, SitePage
 from app.services import sites as service
 
-router = APIRouter(prefix="/v1/sites", tags=["sites"])
+router = APIRouter(prefix="/v1/sites", tags=["sites"], dependencies=[Reader])
 
 
-@router.post("", status_code=201, operation_id="createSite", responses=problems(409, 422))
+@router.post(
+    "", status_code=201, operation_id="createSite", responses=problems(409, 422), dependencies=[GlobalAdmin]
+)
 def create_site(body: SiteCreate, session: SessionDep) -> SiteOut:
+    """A new site (a global admin key only: site keys are made for sites that exist)."""
     return SiteOut.model_validate(service.create_site(session, body.name, body.description))
 
 
 @router.get("", operation_id="listSites", responses=problems(422))
 def list_sites(session: SessionDep, limit: Limit = 50, offset: Offset = 0) -> SitePage:
+    """The sites the key may see: its own, or every site for a global key."""
     items, total = service.list_sites(session, limit, offset)
     return SitePage(items=[SiteOut.model_validate(s) for s in items], total=total, limit=limit, offset=offset)
 

@@ -6,14 +6,21 @@ from typing import Annotated
 
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
+from app.api.auth import Admin, Contributor, Reader
 from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, Offset, SessionDep, problems
 from app.api.schemas import TEXT_PATTERN, WalkOut, WalkPage, WalkSteps
 from app.services import walks as service
 
-router = APIRouter(prefix="/v1/walks", tags=["walks"])
+router = APIRouter(prefix="/v1/walks", tags=["walks"], dependencies=[Reader])
 
 
-@router.post("", status_code=201, operation_id="uploadWalk", responses=problems(404, 413, 422))
+@router.post(
+    "",
+    status_code=201,
+    operation_id="uploadWalk",
+    responses=problems(404, 413, 422),
+    dependencies=[Contributor],
+)
 def upload_walk(
     session: SessionDep,
     file: Annotated[UploadFile, File(description="walk CSV or JSON (see app/engine/walk.py)")],
@@ -47,7 +54,13 @@ def get_walk_steps(
     return WalkSteps.model_validate(service.walk_steps(session, walk_id, limit, offset))
 
 
-@router.delete("/{walk_id}", status_code=204, operation_id="deleteWalk", responses=problems(404, 409, 422))
+@router.delete(
+    "/{walk_id}",
+    status_code=204,
+    operation_id="deleteWalk",
+    responses=problems(404, 409, 422),
+    dependencies=[Admin],
+)
 def delete_walk(session: SessionDep, walk_id: IdPath) -> Response:
     service.delete_walk(session, walk_id)
     return Response(status_code=204)

@@ -1,6 +1,7 @@
 """`feetslam serve`: migrate the database, start the embedded worker(s) and serve the API.
 
-Defaults: http://127.0.0.1:8000, SQLite under ./var, one worker process (``--workers N``).
+Defaults: http://127.0.0.1:8000, SQLite under ./var, one worker process (``--workers N``). On a
+database that has no access key yet, it creates a global admin key and prints it (once).
 """
 
 from __future__ import annotations
@@ -48,6 +49,18 @@ def stop_workers(procs: list[subprocess.Popen], timeout_s: float = 10.0) -> None
             p.wait()
 
 
+#: The line of `serve`'s output that carries the first admin key starts with this.
+KEY_LINE_PREFIX = "admin key: "
+
+
+def bootstrap_key(app) -> str | None:
+    """The first admin key of a database without keys (created now), else None."""
+    from app.services.keys import bootstrap_admin_key
+
+    with app.state.session_factory() as session:
+        return bootstrap_admin_key(session)
+
+
 def run(args) -> int:
     import uvicorn
 
@@ -59,12 +72,19 @@ def run(args) -> int:
     settings = settings_from(args).model_copy(update=overrides)
     revision = migrate(settings.database_url)
     app = create_app(settings)
+    first_key = bootstrap_key(app)
     procs = start_workers(args.workers, settings.database_url)
     print(
         f"feetslam serving on http://{settings.host}:{settings.port} "
         f"(database {settings.database_url} at revision {revision}, {args.workers} worker(s))",
         flush=True,
     )
+    if first_key:
+        print(
+            "a fresh database: created a global admin key (every site; creates sites and keys). "
+            f"It is shown only now, keep it:\n{KEY_LINE_PREFIX}{first_key}",
+            flush=True,
+        )
     # uvicorn shuts down gracefully on SIGTERM/SIGINT and then re-raises the signal to the handler that
     # was installed before it: this one, so that the workers are stopped and the exit code is 0.
     previous = signal.signal(signal.SIGTERM, _stop_serving)

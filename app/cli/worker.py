@@ -27,12 +27,12 @@ def _watch_parent(pid: int, stop: threading.Event, interval_s: float = 1.0) -> N
 
 
 def run(args) -> int:
-    from app.db.session import make_engine, make_session_factory
+    from app.db.session import engine_for, make_session_factory
     from app.worker import Worker
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
     settings = settings_from(args)
-    engine = make_engine(settings.database_url, settings.sqlite_busy_timeout_s)
+    engine = engine_for(settings)
     worker = Worker(make_session_factory(engine), settings)
     if args.once:
         worker.run_once()

@@ -1,5 +1,6 @@
-"""Tables: sites, walks (stored as walk JSON text), maps (file stored as JSON text), jobs (the queue)
-and job artifacts (paths, entropy series). Everything lives in the database so one transaction covers it.
+"""Tables: sites, walks (stored as walk JSON text), maps (file stored as JSON text), jobs (the queue,
+with child jobs of a parent), job artifacts (paths, entropy series, a Turbo round's state) and API
+keys (hashed). Everything lives in the database so one transaction covers it.
 """
 
 from __future__ import annotations
@@ -23,8 +24,11 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db.base import Base, UTCDateTime, utcnow
 
-JOB_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
-ACTIVE_STATUSES = ("queued", "running")
+JOB_STATUSES = ("queued", "running", "waiting", "succeeded", "failed", "cancelled")
+#: Not finished: a "waiting" job holds no worker while its child jobs run (Turbo FeetSLAM rounds).
+ACTIVE_STATUSES = ("queued", "running", "waiting")
+#: Roles of an access key, each allowing everything the previous one does.
+KEY_ROLES = ("reader", "contributor", "admin")
 
 
 class Site(Base):
@@ -83,6 +87,8 @@ class Job(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     kind: Mapped[str] = mapped_column(String(40))
     status: Mapped[str] = mapped_column(String(20), default="queued")
+    #: The job that created this one (a Turbo FeetSLAM round's FootSLAM run); None for posted jobs.
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
     site_id: Mapped[int | None] = mapped_column(ForeignKey("sites.id", ondelete="SET NULL"), index=True)
     #: The ids the job reads (walk_id, walk_ids, map_id, ...), as posted.
     inputs: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
@@ -105,7 +111,9 @@ class Job(Base):
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
     __table_args__ = (
-        CheckConstraint("status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="status"),
+        CheckConstraint(
+            "status IN ('queued', 'running', 'waiting', 'succeeded', 'failed', 'cancelled')", name="status"
+        ),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         Index("ix_jobs_status_created", "status", "created_at"),
     )
@@ -122,3 +130,23 @@ class JobArtifact(Base):
     data: Mapped[Any] = mapped_column(JSON)
 
     __table_args__ = (UniqueConstraint("job_id", "name", name="uq_job_artifacts_job_id_name"),)
+
+
+class ApiKey(Base):
+    """An access key: shown once as ``fs_<id>_<secret>``, stored as the SHA-256 of the secret.
+
+    ``site_id`` None is a global key (every site; a global admin creates sites). Revoked keys stay
+    (``revoked_at`` set) so that a listing shows what existed.
+    """
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[str] = mapped_column(String(16), primary_key=True)
+    site_id: Mapped[int | None] = mapped_column(ForeignKey("sites.id", ondelete="CASCADE"), index=True)
+    role: Mapped[str] = mapped_column(String(20))
+    name: Mapped[str] = mapped_column(String(200), default="")
+    secret_sha256: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    revoked_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
+
+    __table_args__ = (CheckConstraint("role IN ('reader', 'contributor', 'admin')", name="role"),)

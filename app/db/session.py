@@ -1,4 +1,6 @@
-"""Engine and session factory: SQLite in WAL mode with a busy timeout and foreign keys on."""
+"""Engine and session factory: SQLite in WAL mode with a busy timeout and foreign keys on; PostgreSQL
+with connect and TCP timeouts, so that a worker whose network breaks notices within seconds instead of
+hanging on a dead socket for the kernel's many minutes."""
 
 from __future__ import annotations
 
@@ -15,9 +17,23 @@ def _ensure_sqlite_dir(url: str) -> None:
         Path(database).expanduser().parent.mkdir(parents=True, exist_ok=True)
 
 
-def make_engine(url: str, busy_timeout_s: float = 30.0) -> Engine:
-    """A SQLAlchemy engine for ``url``; SQLite connections get WAL, busy_timeout and foreign_keys."""
-    if make_url(url).get_backend_name() != "sqlite":
+def make_engine(
+    url: str, busy_timeout_s: float = 30.0, connect_timeout_s: float = 10.0, tcp_timeout_s: float = 20.0
+) -> Engine:
+    """A SQLAlchemy engine for ``url``; SQLite connections get WAL, busy_timeout and foreign_keys,
+    PostgreSQL ones a connect timeout, TCP keepalives and a TCP user timeout of ``tcp_timeout_s``."""
+    backend = make_url(url).get_backend_name()
+    if backend == "postgresql":
+        connect_args = {
+            "connect_timeout": max(1, round(connect_timeout_s)),
+            "keepalives": 1,
+            "keepalives_idle": max(1, round(tcp_timeout_s / 4)),
+            "keepalives_interval": max(1, round(tcp_timeout_s / 8)),
+            "keepalives_count": 3,
+            "tcp_user_timeout": round(tcp_timeout_s * 1000),
+        }
+        return create_engine(url, pool_pre_ping=True, connect_args=connect_args)
+    if backend != "sqlite":
         return create_engine(url, pool_pre_ping=True)
     _ensure_sqlite_dir(url)
     engine = create_engine(url, connect_args={"timeout": busy_timeout_s, "check_same_thread": False})
@@ -32,6 +48,16 @@ def make_engine(url: str, busy_timeout_s: float = 30.0) -> Engine:
         cur.close()
 
     return engine
+
+
+def engine_for(settings) -> Engine:
+    """The engine of ``settings.database_url`` with the settings' timeouts."""
+    return make_engine(
+        settings.database_url,
+        settings.sqlite_busy_timeout_s,
+        settings.db_connect_timeout_s,
+        settings.db_tcp_timeout_s,
+    )
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:

@@ -5,6 +5,10 @@ short sessions, runs the engine (calling ``report_progress(fraction, message)`` 
 ``is_cancelled()`` between steps, raising :class:`JobInterrupted` when it is true) and returns a
 *writer*: ``write(session) -> result dict`` that stages its outputs (maps, artifacts) in the session
 the worker uses to mark the job succeeded, so results and status commit together.
+
+A writer may instead stage child jobs and return :class:`Wait`: the job then waits, holding no worker,
+until every child has finished, and is claimed again to run its next step (Turbo FeetSLAM rounds).
+Kinds without a ``request_model`` are internal: workers run them, the API does not accept them.
 """
 
 from __future__ import annotations
@@ -17,10 +21,11 @@ from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.services.errors import InvalidInputError
+from app.services.queue import Wait
 
 ReportProgress = Callable[[float, str], None]
 IsCancelled = Callable[[], bool]
-Writer = Callable[[Session], dict]
+Writer = Callable[[Session], "dict | Wait"]
 
 
 class JobInterrupted(Exception):
@@ -41,6 +46,7 @@ class JobSnapshot:
     inputs: dict[str, Any]
     params: dict[str, Any]
     attempts: int
+    parent_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -54,11 +60,12 @@ class Prepared:
 
 @dataclass(frozen=True)
 class JobKind:
-    """One kind: ``request_model`` (pydantic, ``kind: Literal[name]``), ``prepare`` and ``handler``."""
+    """One kind: ``request_model`` (pydantic, ``kind: Literal[name]``), ``prepare`` and ``handler``;
+    an internal kind (child jobs) has neither a request model nor a prepare step."""
 
     name: str
-    request_model: type[BaseModel]
-    prepare: Callable[[Session, Any], Prepared]
+    request_model: type[BaseModel] | None
+    prepare: Callable[[Session, Any], Prepared] | None
     handler: Callable[[sessionmaker, JobSnapshot, ReportProgress, IsCancelled], Writer]
 
 

@@ -1,27 +1,42 @@
-"""Job kind ``turbo_feetslam``: Turbo FeetSLAM over several walks of one site (paper 5.2.2).
+"""Job kind ``turbo_feetslam``: Turbo FeetSLAM over several walks of one site (paper 5.2.2), its rounds
+fanned out over every worker of the queue.
+
+Each FootSLAM run of a round is a child job of kind ``turbo_footslam_run`` (app/jobs/turbo_footslam_run.py)
+that any worker on any host may take. The parent stages a round's children and *waits*, holding no
+worker; once they have all finished it is claimed again, merges the round (alignment, eq. 35/37) with
+:mod:`app.engine.turbo_steps` and either stages the next round or stores the result. The result is the
+one :func:`app.engine.feetslam.run_turbo` gives for the same seed.
 
 Outputs: the merged map (common frame) and each walk's last FootSLAM map moved into the common frame,
 as maps; the transforms and per-round figures (map entropy eq. 26, step entropy rate eq. 32, relative
 map entropy eq. 35/37 to the previous round, in bits) in the result; the walks' best paths in the
-common frame as the ``paths`` artifact.
+common frame as the ``paths`` artifact. ``params.processes`` is not used by the service (the workers
+are the parallelism).
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import Walk
+from app.db.models import Job, Walk
 from app.engine import feetslam as turbo
-from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, Prepared
+from app.engine import transition_map as tm
+from app.engine import turbo_steps
+from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot, Prepared
 from app.jobs.footslam import MAX_PARTICLES
 from app.services import maps as map_service
-from app.services import walks as walk_service
-from app.services.artifacts import add_artifact
+from app.services import queue, scope
+from app.services.artifacts import add_artifact, artifact_data, drop_artifacts, put_artifact
 from app.services.errors import InvalidInputError, NotFoundError
+
+#: A child's inputs written by the parent, and its output (app/jobs/turbo_footslam_run.py).
+PRIOR_ARTIFACT = "prior"
+RUN_ARTIFACT = "run"
 
 MAX_WALKS = 50
 
@@ -55,7 +70,8 @@ def parse_params(params: dict) -> turbo.TurboParams:
 def prepare(session: Session, req: TurboRequest) -> Prepared:
     if len(set(req.walk_ids)) != len(req.walk_ids):
         raise InvalidInputError("walk_ids lists a walk more than once", field="walk_ids")
-    rows = {w.id: w for w in session.scalars(select(Walk).where(Walk.id.in_(req.walk_ids)))}
+    stmt = scope.restrict(select(Walk).where(Walk.id.in_(req.walk_ids)), Walk.site_id)
+    rows = {w.id: w for w in session.scalars(stmt)}
     missing = [i for i in req.walk_ids if i not in rows]
     if missing:
         raise NotFoundError("walk", missing[0], field="walk_ids")
@@ -73,21 +89,161 @@ def prepare(session: Session, req: TurboRequest) -> Prepared:
     )
 
 
+#: The parent's record between steps: the state after the last merge and the round now running.
+STATE_ARTIFACT = "turbo_state"
+CHILD_KIND = "turbo_footslam_run"
+
+
+def transform_doc(t: turbo.Transform | None) -> dict | None:
+    return None if t is None else t.as_dict()
+
+
+def transform_of(doc: dict | None) -> turbo.Transform | None:
+    return None if doc is None else turbo.Transform(doc["rotation_rad"], doc["tx_m"], doc["ty_m"])
+
+
+def state_doc(state: turbo_steps.TurboState) -> dict:
+    """The JSON form of a round state; of each round's figures the numbers, transforms and order (the
+    per-round paths are not kept, the result has only the last round's)."""
+    return {
+        "round": state.round,
+        "transforms": [transform_doc(t) for t in state.transforms],
+        "merged": tm.to_json_dict(state.merged),
+        "reference": state.reference,
+        "finished": state.finished,
+        "figures": [
+            {
+                "round": f.round,
+                "map_entropy_bits": f.map_entropy_bits,
+                "step_entropy_rate_bits": f.step_entropy_rate_bits,
+                "relative_map_entropy_bits": f.relative_map_entropy_bits,
+                "merge_order": list(f.merge_order),
+                "transforms": [transform_doc(t) for t in f.transforms],
+            }
+            for f in state.figures
+        ],
+    }
+
+
+def state_of(doc: dict) -> turbo_steps.TurboState:
+    figures = [
+        turbo.RoundFigures(
+            f["round"],
+            f["map_entropy_bits"],
+            f["step_entropy_rate_bits"],
+            f["relative_map_entropy_bits"],
+            list(f["merge_order"]),
+            [transform_of(t) for t in f["transforms"]],
+            [],
+        )
+        for f in doc["figures"]
+    ]
+    return turbo_steps.TurboState(
+        doc["round"],
+        [transform_of(t) for t in doc["transforms"]],
+        tm.from_json_dict(doc["merged"]),
+        doc["reference"],
+        figures,
+        doc["finished"],
+    )
+
+
+def _runs_total(n_walks: int, params: turbo.TurboParams) -> int:
+    """Progress units of a job: every possible run plus the storing, as run_turbo counts them."""
+    return n_walks * (params.rounds + 1) + 1
+
+
+def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo_steps.RunResult]]:
+    """The round of these children and their results in walk order, or JobFailed naming the first
+    child that did not succeed."""
+    rows = {j.id: j for j in session.scalars(select(Job).where(Job.id.in_(child_ids)))}
+    results = []
+    for cid in child_ids:
+        child = rows[cid]
+        if child.status != "succeeded":
+            raise JobFailed(
+                f"the FootSLAM run of walk {child.inputs['walk_id']} in round {child.inputs['round']} "
+                f"(job {cid}) {child.status}: {child.error or child.message}"
+            )
+        out = artifact_data(session, cid, RUN_ARTIFACT)
+        results.append(turbo_steps.RunResult(tm.from_json_dict(out["map"]), np.asarray(out["best_path"])))
+    return rows[child_ids[0]].inputs["round"], results
+
+
 def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
+    """One step of the parent: fan out round 0, or merge the round whose children have finished and
+    fan out the next one (or store the result)."""
     params = turbo.TurboParams.from_dict(job.params)
     walk_ids = list(job.inputs["walk_ids"])
+    n, seed = len(walk_ids), job.inputs.get("seed", 0)
+    total = _runs_total(n, params)
     with session_factory() as session:
-        walks = [walk_service.load_walk(session, i) for i in walk_ids]
-    try:
-        res = turbo.run_turbo(
-            walks, params, job.inputs.get("seed", 0), progress=report_progress, cancelled=is_cancelled
+        record = artifact_data(session, job.id, STATE_ARTIFACT)
+        max_attempts = session.get(Job, job.id).max_attempts
+        if record is not None:
+            state = None if record["state"] is None else state_of(record["state"])
+            r, results = _load_round(session, record["children"])
+    if record is None:
+        return _fan_out(
+            job, walk_ids, turbo_steps.round_runs(n, params, seed, None), None, max_attempts, total
         )
-    except turbo.Cancelled:
-        raise JobInterrupted() from None
+    report_progress(n * (r + 1) / total, f"round {r}: aligning and merging {n} maps")
+    state, outcomes = turbo_steps.merge(params, state, results)
+    if is_cancelled():
+        raise JobInterrupted()
+    consumed = list(record["children"])
+    if not state.finished:
+        next_runs = turbo_steps.round_runs(n, params, seed, state, outcomes)
+        return _fan_out(job, walk_ids, next_runs, state, max_attempts, total, consumed)
     report_progress(0.99, "storing the maps")
+    return _result_writer(job, walk_ids, turbo_steps.result(state, outcomes), consumed)
+
+
+def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
+    """A writer staging one child job per run (with its prior) and the parent's record: a Wait."""
+    r = runs[0].round
+    n = len(walk_ids)
+
+    def write(session: Session) -> queue.Wait:
+        ids = []
+        for x in runs:
+            child = queue.enqueue(
+                session,
+                CHILD_KIND,
+                site_id=job.site_id,
+                inputs={
+                    "parent_id": job.id,
+                    "round": x.round,
+                    "walk_index": x.index,
+                    "walk_id": walk_ids[x.index],
+                    "seed": x.seed,
+                    "start": transform_doc(x.start),
+                    "spread_start": x.spread_start,
+                    "progress_share": 1.0 / total,
+                },
+                params=job.params,
+                max_attempts=max_attempts,
+                parent_id=job.id,
+            )
+            ids.append(child.id)
+            if x.prior is not None:
+                add_artifact(session, child.id, PRIOR_ARTIFACT, tm.to_json_dict(x.prior))
+        if consumed:
+            drop_artifacts(session, list(consumed), PRIOR_ARTIFACT)
+        record = {"state": None if state is None else state_doc(state), "children": ids}
+        put_artifact(session, job.id, STATE_ARTIFACT, record)
+        return queue.Wait(
+            n * r / total, f"round {r}: {n} FootSLAM runs in child jobs {ids[0]}-{ids[-1]}, 0/{n} done"
+        )
+
+    return write
+
+
+def _result_writer(job, walk_ids, res: turbo.TurboResult, consumed):
     walk_maps = [o.map_common() for o in res.walks]
 
     def write(session: Session) -> dict:
+        drop_artifacts(session, list(consumed), PRIOR_ARTIFACT)
         merged = map_service.add_map(
             session,
             res.merged_map,

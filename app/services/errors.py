@@ -48,3 +48,11 @@ class PayloadTooLargeError(ServiceError):
     status = 413
     title = "Content too large"
     slug = "too-large"
+
+
+class ForbiddenError(ServiceError):
+    """The caller's key may not do this (its role is too low, or it is a site key): 403."""
+
+    status = 403
+    title = "Forbidden"
+    slug = "forbidden"

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 from app.db.base import utcnow
 from app.db.models import Job, JobArtifact
 from app.jobs import get_kind
-from app.services import queue
+from app.services import queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError, NotFoundError
 
@@ -16,7 +16,7 @@ from app.services.errors import ConflictError, InvalidInputError, NotFoundError
 def create_job(session: Session, request, max_attempts: int) -> Job:
     """Check a job request with its kind's ``prepare`` and queue it; commits."""
     kind = get_kind(request.kind)
-    if kind is None:  # the API's schema already restricts kinds; this guards direct callers
+    if kind is None or kind.prepare is None:  # the API's schema restricts kinds; this guards direct callers
         raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
     prepared = kind.prepare(session, request)
     job = queue.enqueue(
@@ -36,33 +36,48 @@ def get_job(session: Session, job_id: int) -> Job:
 
 
 def list_jobs(
-    session: Session, limit: int, offset: int, status: str | None = None, kind: str | None = None
+    session: Session,
+    limit: int,
+    offset: int,
+    status: str | None = None,
+    kind: str | None = None,
+    parent_id: int | None = None,
 ) -> tuple[list[Job], int]:
-    stmt = select(Job).order_by(Job.id)
+    """The jobs the caller may see, by id; optionally only one status, kind or parent's children."""
+    stmt = scope.restrict(select(Job).order_by(Job.id), Job.site_id)
     if status is not None:
         stmt = stmt.where(Job.status == status)
     if kind is not None:
         stmt = stmt.where(Job.kind == kind)
+    if parent_id is not None:
+        stmt = stmt.where(Job.parent_id == parent_id)
     return paginate(session, stmt, limit, offset)
 
 
-def cancel_job(session: Session, job_id: int) -> Job:
-    """Cancel a queued job at once, or flag a running one for its worker; 409 once it has finished."""
-    get_job(session, job_id)
-    now = utcnow()
+def _cancel(session: Session, which) -> int:
+    """Cancel the queued or waiting jobs among ``which`` at once, flag the running ones; how many."""
     n = session.execute(
         update(Job)
-        .where(Job.id == job_id, Job.status == "queued")
-        .values(status="cancelled", cancel_requested=True, message="cancelled", finished_at=now)
+        .where(which, Job.status.in_(("queued", "waiting")))
+        .values(status="cancelled", cancel_requested=True, message="cancelled", finished_at=utcnow())
         .execution_options(synchronize_session=False)
     ).rowcount
-    if n == 0:
-        n = session.execute(
-            update(Job)
-            .where(Job.id == job_id, Job.status == "running")
-            .values(cancel_requested=True, message="cancel requested")
-            .execution_options(synchronize_session=False)
-        ).rowcount
+    n += session.execute(
+        update(Job)
+        .where(which, Job.status == "running")
+        .values(cancel_requested=True, message="cancel requested")
+        .execution_options(synchronize_session=False)
+    ).rowcount
+    return int(n)
+
+
+def cancel_job(session: Session, job_id: int) -> Job:
+    """Cancel a queued or waiting job (and its child jobs) at once, or flag a running one for its
+    worker; 409 once it has finished."""
+    get_job(session, job_id)
+    n = _cancel(session, Job.id == job_id)
+    if n:
+        _cancel(session, Job.parent_id == job_id)
     session.commit()
     job = session.get(Job, job_id, populate_existing=True)
     if n == 0:

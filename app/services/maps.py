@@ -1,7 +1,8 @@
 """Maps: upload, metadata, the map file and the entropy figures of section 4 of the paper.
 
 Maps are immutable, so their map entropy (eq. 26) and step entropy rate (eq. 32) are computed once at
-insert (both units) and parsed maps are kept in a small per-process LRU cache (:class:`MapCache`).
+insert (both units) and parsed maps are kept in a small per-process LRU cache (:class:`MapCache`),
+each with its site, so that a cached map is shown only to callers who may see its site.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from sqlalchemy.orm import Session
 from app.db.models import Map
 from app.engine import entropy, transition_map
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
+from app.services import scope
 from app.services.common import get_or_404, paginate
-from app.services.errors import InvalidInputError
+from app.services.errors import InvalidInputError, NotFoundError
 from app.services.sites import get_site
 
 UNITS = entropy.UNITS
@@ -115,7 +117,8 @@ def add_map(
 
 
 def upload_map(session: Session, data: bytes | str, site_id: int | None, name: str = "") -> Map:
-    """Validate and store an uploaded map file, then commit."""
+    """Validate and store an uploaded map file, then commit; a site key's map goes to its site."""
+    site_id = site_id if site_id is not None else scope.own_site()
     if site_id is not None:
         get_site(session, site_id, field="site_id")
     tmap = parse_map(data)
@@ -131,7 +134,7 @@ def get_map(session: Session, map_id: int, field: str | None = None) -> Map:
 def list_maps(
     session: Session, limit: int, offset: int, site_id: int | None = None, job_id: int | None = None
 ) -> tuple[list[Map], int]:
-    stmt = select(Map).order_by(Map.id)
+    stmt = scope.restrict(select(Map).order_by(Map.id), Map.site_id)
     if site_id is not None:
         stmt = stmt.where(Map.site_id == site_id)
     if job_id is not None:
@@ -140,13 +143,17 @@ def list_maps(
 
 
 def load_map(session: Session, map_id: int, cache: MapCache | None = None, field: str | None = None):
-    """The parsed TransitionMap of a stored map (cached)."""
+    """The parsed TransitionMap of a stored map (cached with its site, checked on every hit)."""
     key = ("map", map_id)
-    tmap = cache.get(key) if cache is not None else None
-    if tmap is None:
-        tmap = transition_map.loads(get_map(session, map_id, field).map_file)
+    hit = cache.get(key) if cache is not None else None
+    if hit is None:
+        row = get_map(session, map_id, field)
+        hit = (row.site_id, transition_map.loads(row.map_file))
         if cache is not None:
-            cache.put(key, tmap)
+            cache.put(key, hit)
+    site_id, tmap = hit
+    if not scope.site_visible(site_id):
+        raise NotFoundError("map", map_id, field=field)
     return tmap
 
 

@@ -2,7 +2,12 @@
 
 Every state change of a claimed job is fenced by its ``lease_token``: a worker whose lease expired and
 was re-claimed by another cannot heartbeat or finish it any more, so a job finishes once with one result.
-The claim is the only dialect-specific statement (:func:`claim_next`).
+The claim is the only dialect-specific statement (:func:`claim_next`): on PostgreSQL it takes ``FOR
+UPDATE SKIP LOCKED``, so any number of workers on any number of hosts share the queue.
+
+A job may end a step by staging child jobs and *waiting* (``status='waiting'``, no lease, no worker):
+it becomes runnable again once none of its children is queued, running or waiting, and is claimed
+like a queued job (Turbo FeetSLAM rounds, app/jobs/turbo_feetslam.py).
 """
 
 from __future__ import annotations
@@ -10,23 +15,41 @@ from __future__ import annotations
 import datetime as dt
 import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
 
-from sqlalchemy import and_, or_, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy import and_, case, exists, or_, select, update
+from sqlalchemy.orm import Session, aliased
 
 from app.db.base import utcnow
-from app.db.models import Job
+from app.db.models import ACTIVE_STATUSES, Job
 
 TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
 
 
+@dataclass(frozen=True)
+class Wait:
+    """A writer's answer: the job continues in the child jobs it staged; ``progress`` and ``message``
+    describe it while it waits for them (see app/jobs/base.py)."""
+
+    progress: float
+    message: str
+
+
 def enqueue(
-    session: Session, kind: str, *, site_id: int | None, inputs: dict, params: dict, max_attempts: int
+    session: Session,
+    kind: str,
+    *,
+    site_id: int | None,
+    inputs: dict,
+    params: dict,
+    max_attempts: int,
+    parent_id: int | None = None,
 ) -> Job:
-    """Stage a queued job (the caller commits)."""
+    """Stage a queued job, a child of ``parent_id`` if given (the caller commits)."""
     job = Job(
         kind=kind,
         status="queued",
+        parent_id=parent_id,
         site_id=site_id,
         inputs=inputs,
         params=params,
@@ -63,7 +86,8 @@ def fail_exhausted(session: Session, now: dt.datetime | None = None) -> int:
 
 
 def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetime | None = None):
-    """Atomically claim the oldest runnable job (queued, or running with an expired lease); commits.
+    """Atomically claim the oldest runnable job (queued, running with an expired lease, or waiting with
+    every child finished); commits.
 
     Returns ``(job_id, lease_token)`` or None. SQLite: one ``UPDATE ... WHERE id = (SELECT ...)
     RETURNING`` statement, atomic under the database write lock. PostgreSQL: the sub-select takes
@@ -71,9 +95,12 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
     """
     fail_exhausted(session, now)
     now = now or utcnow()
+    child = aliased(Job)
+    unfinished_child = exists().where(child.parent_id == Job.id, child.status.in_(ACTIVE_STATUSES))
     runnable = or_(
         Job.status == "queued",
         and_(Job.status == "running", Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
+        and_(Job.status == "waiting", ~unfinished_child),
     )
     candidate = (
         select(Job.id)
@@ -129,28 +156,45 @@ def heartbeat(
     return None if row is None else bool(row[0])
 
 
-def finish_succeeded(session: Session, job_id: int, token: str, write: Callable[[Session], dict]) -> bool:
+def finish_succeeded(
+    session: Session, job_id: int, token: str, write: Callable[[Session], dict | Wait]
+) -> bool:
     """Mark the job succeeded and write its outputs in one transaction; False if the lease was lost.
 
-    ``write(session)`` stages the result rows (maps, artifacts) and returns the job's ``result`` dict.
+    ``write(session)`` stages the result rows (maps, artifacts) and returns the job's ``result`` dict,
+    or stages child jobs and returns :class:`Wait`: the job then waits for them, holding no worker, with
+    its attempts counted afresh for its next step.
     """
-    now = utcnow()
     try:
+        # the fence first: it takes the job's row (lock) before anything of the result is staged
         n = session.execute(
             update(Job)
             .where(_fenced(job_id, token))
-            .values(status="succeeded", progress=1.0, message="succeeded", finished_at=now, lease_token=None)
+            .values(lease_token=None)
             .execution_options(synchronize_session=False)
         ).rowcount
         if n != 1:
             session.rollback()
             return False
         result = write(session)
+        if isinstance(result, Wait):
+            values = {
+                "status": "waiting",
+                "attempts": 0,
+                "lease_expires_at": None,
+                "progress": min(max(float(result.progress), 0.0), 1.0),
+                "message": result.message[:2000],
+            }
+        else:
+            values = {
+                "status": "succeeded",
+                "progress": 1.0,
+                "message": "succeeded",
+                "finished_at": utcnow(),
+                "result": result,
+            }
         session.execute(
-            update(Job)
-            .where(Job.id == job_id)
-            .values(result=result)
-            .execution_options(synchronize_session=False)
+            update(Job).where(Job.id == job_id).values(**values).execution_options(synchronize_session=False)
         )
         session.commit()
     except BaseException:
@@ -208,3 +252,15 @@ def release(session: Session, job_id: int, token: str) -> bool:
     ).rowcount
     session.commit()
     return n == 1
+
+
+def advance_parent(session: Session, parent_id: int, fraction: float, message: str) -> None:
+    """Add ``fraction`` to a waiting parent's progress (capped below 1) and set its message; staged in
+    the finishing child's transaction, so each child adds its share once."""
+    raised = Job.progress + float(fraction)
+    session.execute(
+        update(Job)
+        .where(Job.id == parent_id, Job.status == "waiting")
+        .values(progress=case((raised > 0.99, 0.99), else_=raised), message=message[:2000])
+        .execution_options(synchronize_session=False)
+    )

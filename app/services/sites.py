@@ -6,6 +6,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import Site
+from app.services import scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError
 
@@ -21,7 +22,8 @@ def create_site(session: Session, name: str, description: str = "") -> Site:
 
 
 def list_sites(session: Session, limit: int, offset: int) -> tuple[list[Site], int]:
-    return paginate(session, select(Site).order_by(Site.id), limit, offset)
+    """The sites the caller may see (a site key: its own), by id."""
+    return paginate(session, scope.restrict(select(Site).order_by(Site.id), Site.id), limit, offset)
 
 
 def get_site(session: Session, site_id: int, field: str | None = None) -> Site:

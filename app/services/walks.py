@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import ACTIVE_STATUSES, Job, Walk
 from app.engine import walk as walk_io
+from app.services import scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
 from app.services.sites import get_site
@@ -57,7 +58,7 @@ def load_walk(session: Session, walk_id: int, field: str | None = None) -> walk_
 def list_walks(
     session: Session, limit: int, offset: int, site_id: int | None = None
 ) -> tuple[list[Walk], int]:
-    stmt = select(Walk).order_by(Walk.id)
+    stmt = scope.restrict(select(Walk).order_by(Walk.id), Walk.site_id)
     if site_id is not None:
         stmt = stmt.where(Walk.site_id == site_id)
     return paginate(session, stmt, limit, offset)
