@@ -56,8 +56,9 @@ nodes naming it, and the accumulated counts the sum over live leaves of weight x
 patch coordinate. Its hexagons are those with positive accumulated counts plus the start hexagon
 (the hexagons visited up to that step, Figs. 9-10). The entropy time series (map entropy eq. 26/28
 and step entropy rate eq. 32, in bits, see erratum 1 of the reference README) is computed this way
-every ``entropy_stride_steps`` steps (default 10, measured at 14-16 % of the filter's time
-at 10 000 particles), at step 0 (the unvisited start hexagon:
+every ``entropy_stride_steps`` steps (default 20: at 10 000 particles one point costs about
+7 ms, about one step of the filter, so 20 keeps the series near 10 % of the filter's time; 10 was
+measured at 18-24 %), at step 0 (the unvisited start hexagon:
 -7.0403 bits and log2 6 bits) and at the last step; snapshots (Fig. 11) likewise at the requested
 steps. Weights used: the normalised weights after the step's update, before resampling.
 
@@ -141,7 +142,7 @@ class FootSlamParams:
     #: resampling scheme (see app.engine.resampling.SCHEMES)
     resampling: str = "systematic"
     #: the entropy time series is computed every this many steps (and at step 0 and the last step)
-    entropy_stride_steps: int = 10
+    entropy_stride_steps: int = 20
     #: steps at which to keep a snapshot of the accumulated map (0 = before the first step)
     snapshot_steps: tuple[int, ...] = ()
 
@@ -624,68 +625,78 @@ def _rehash_kernel(root_keys, root_vals, new_keys, new_vals):
 
 # -- numba kernels: accumulated and particle maps -------------------------------------------------------
 @njit(cache=True)
-def _accumulate_kernel(W, root_keys, root_vals, node_child, leaf_key, leaf_counts, n_nodes, n_leaves):
+def _accumulate_kernel(W, root_keys, root_vals, node_child, leaf_key, leaf_counts, node_w, leaf_w):
     """Eq. 9 by patch: (patch keys (P,), counts (P, LEAF_LEN)) = sum over live leaves of weight x counts.
 
     The weight of a node is the sum of the weights of the particles whose root names it, the weight
-    of a leaf the sum over the nodes naming it; leaves of one patch coordinate are summed in pool
-    order (deterministic). Cost: roots + pools + live leaves, never particles x map.
+    of a leaf the sum over the nodes naming it. Only what the roots reach is visited (cost: roots +
+    reached nodes + live leaves, never particles x map nor the whole pools); ``node_w`` and
+    ``leaf_w`` are zeroed scratch arrays of the pools' sizes, left zeroed. Sums run in the order
+    things are first reached from particle 0 on (deterministic).
     """
-    node_w = np.zeros(n_nodes)
     n_part, cap = root_keys.shape
+    nodes = np.empty(n_part * cap, np.int64)
+    n_nodes = 0
     for m in range(n_part):
         w = W[m]
         if w > 0.0:
             for s in range(cap):
                 if root_keys[m, s] != EMPTY_KEY:
-                    node_w[root_vals[m, s]] += w
-    leaf_w = np.zeros(n_leaves)
+                    nd = root_vals[m, s]
+                    if node_w[nd] == 0.0:
+                        nodes[n_nodes] = nd
+                        n_nodes += 1
+                    node_w[nd] += w
+    live = np.empty(n_nodes * NODE_CHILDREN, np.int64)
     n_live = 0
-    for nd in range(n_nodes):
+    for i in range(n_nodes):
+        nd = nodes[i]
         w = node_w[nd]
-        if w > 0.0:
-            for c in range(NODE_CHILDREN):
-                leaf = node_child[nd, c]
-                if leaf >= 0:
-                    if leaf_w[leaf] == 0.0:
-                        n_live += 1
-                    leaf_w[leaf] += w
+        for c in range(NODE_CHILDREN):
+            leaf = node_child[nd, c]
+            if leaf >= 0:
+                if leaf_w[leaf] == 0.0:
+                    live[n_live] = leaf
+                    n_live += 1
+                leaf_w[leaf] += w
     tcap = 16
     while tcap < 2 * n_live:
         tcap *= 2
     tmask = tcap - 1
     table = np.full(tcap, EMPTY_KEY, np.int64)
     trow = np.empty(tcap, np.int64)
-    row_of = np.full(n_leaves, -1, np.int64)
+    row_of = np.empty(n_live, np.int64)
     keys = np.empty(n_live, np.int64)
     n_rows = 0
-    for leaf in range(n_leaves):
-        if leaf_w[leaf] > 0.0:
-            key = leaf_key[leaf]
-            s = _slot(key, tmask)
-            while table[s] != EMPTY_KEY and table[s] != key:
-                s = (s + 1) & tmask
-            if table[s] == EMPTY_KEY:
-                table[s] = key
-                trow[s] = n_rows
-                keys[n_rows] = key
-                n_rows += 1
-            row_of[leaf] = trow[s]
-    # leaves grouped by patch (counting sort, pool order kept within a patch)
+    for i in range(n_live):
+        key = leaf_key[live[i]]
+        s = _slot(key, tmask)
+        while table[s] != EMPTY_KEY and table[s] != key:
+            s = (s + 1) & tmask
+        if table[s] == EMPTY_KEY:
+            table[s] = key
+            trow[s] = n_rows
+            keys[n_rows] = key
+            n_rows += 1
+        row_of[i] = trow[s]
+    # leaves grouped by patch (counting sort, first-reached order kept within a patch)
     start = np.zeros(n_rows + 1, np.int64)
-    for leaf in range(n_leaves):
-        if row_of[leaf] >= 0:
-            start[row_of[leaf] + 1] += 1
+    for i in range(n_live):
+        start[row_of[i] + 1] += 1
     for g in range(n_rows):
         start[g + 1] += start[g]
     fill = start[:-1].copy()
-    order = np.empty(start[n_rows], np.int64)
-    for leaf in range(n_leaves):
-        g = row_of[leaf]
-        if g >= 0:
-            order[fill[g]] = leaf
-            fill[g] += 1
-    return keys[:n_rows].copy(), _sum_patches_kernel(order, start, leaf_w, leaf_counts)
+    order = np.empty(n_live, np.int64)
+    for i in range(n_live):
+        g = row_of[i]
+        order[fill[g]] = live[i]
+        fill[g] += 1
+    out = _sum_patches_kernel(order, start, leaf_w, leaf_counts)
+    for i in range(n_nodes):
+        node_w[nodes[i]] = 0.0
+    for i in range(n_live):
+        leaf_w[live[i]] = 0.0
+    return keys[:n_rows].copy(), out
 
 
 @njit(cache=True, parallel=True)
@@ -811,6 +822,8 @@ class FootSlam:
         self._leaf_owner = np.empty(0, np.int64)
         self._leaf_key = np.empty(0, np.int64)
         self._n_collections = 0
+        self._node_w = np.zeros(0)  # scratch of the accumulated map, zero between uses
+        self._leaf_w = np.zeros(0)
         self._live = (0, 0)
         self._collect(nodes_wanted=max(256, n), leaves_wanted=max(1024, 3 * n))
         # pose tree (reference counted): one shared start pose
@@ -1038,9 +1051,12 @@ class FootSlam:
     def accumulated_map(self, weights: np.ndarray | None = None) -> TransitionMap:
         """The accumulated posterior map (eq. 9) with the current normalised weights (or given ones)."""
         W = self._W if weights is None else np.asarray(weights, np.float64)
+        if len(self._node_w) != len(self._node_owner) or len(self._leaf_w) != len(self._leaf_owner):
+            self._node_w = np.zeros(len(self._node_owner))
+            self._leaf_w = np.zeros(len(self._leaf_owner))
         keys, sums = _accumulate_kernel(
             W, self._root_keys, self._root_vals, self._node_child, self._leaf_key, self._leaf_counts,
-            len(self._node_owner), len(self._leaf_owner),
+            self._node_w, self._leaf_w,
         )  # fmt: skip
         return _patches_to_map(keys, sums, self._start_qr, self._radius, self._alpha)
 
