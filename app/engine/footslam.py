@@ -825,7 +825,7 @@ class FootSlam:
         self._node_w = np.zeros(0)  # scratch of the accumulated map, zero between uses
         self._leaf_w = np.zeros(0)
         self._live = (0, 0)
-        self._collect(nodes_wanted=max(256, n), leaves_wanted=max(1024, 3 * n))
+        self._collect(nodes_wanted=max(256, 2 * n), leaves_wanted=max(1024, 8 * n))  # grows as needed
         # pose tree (reference counted): one shared start pose
         self._pose_xyt = np.empty((0, 3))  # x_m, y_m, heading offset_rad
         self._pose_parent = np.empty(0, np.int32)
