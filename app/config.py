@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     db_connect_timeout_s: float = Field(10.0, gt=0)
     #: PostgreSQL: unacknowledged data for this long (a dead network) fails the connection.
     db_tcp_timeout_s: float = Field(20.0, gt=0)
+    #: PostgreSQL: the server ends a transaction left idle this long (its client's network died), so
+    #: that the rows it locked are free again; longer than any step inside one of our transactions.
+    db_idle_in_transaction_s: float = Field(60.0, gt=0)
     #: Responses of immutable maps' figures kept in memory per API process.
     figures_cache_size: int = Field(4096, ge=0)
 

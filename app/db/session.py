@@ -1,6 +1,7 @@
 """Engine and session factory: SQLite in WAL mode with a busy timeout and foreign keys on; PostgreSQL
 with connect and TCP timeouts, so that a worker whose network breaks notices within seconds instead of
-hanging on a dead socket for the kernel's many minutes."""
+hanging on a dead socket for the kernel's many minutes, and an idle-in-transaction timeout, so that
+the server ends the transaction of such a worker and frees the job rows it had locked."""
 
 from __future__ import annotations
 
@@ -18,13 +19,19 @@ def _ensure_sqlite_dir(url: str) -> None:
 
 
 def make_engine(
-    url: str, busy_timeout_s: float = 30.0, connect_timeout_s: float = 10.0, tcp_timeout_s: float = 20.0
+    url: str,
+    busy_timeout_s: float = 30.0,
+    connect_timeout_s: float = 10.0,
+    tcp_timeout_s: float = 20.0,
+    idle_in_transaction_s: float = 60.0,
 ) -> Engine:
     """A SQLAlchemy engine for ``url``; SQLite connections get WAL, busy_timeout and foreign_keys,
-    PostgreSQL ones a connect timeout, TCP keepalives and a TCP user timeout of ``tcp_timeout_s``."""
+    PostgreSQL ones a connect timeout, TCP keepalives, a TCP user timeout of ``tcp_timeout_s`` and
+    the server-side ``idle_in_transaction_session_timeout``."""
     backend = make_url(url).get_backend_name()
     if backend == "postgresql":
         connect_args = {
+            "options": f"-c idle_in_transaction_session_timeout={round(idle_in_transaction_s * 1000)}",
             "connect_timeout": max(1, round(connect_timeout_s)),
             "keepalives": 1,
             "keepalives_idle": max(1, round(tcp_timeout_s / 4)),
@@ -57,6 +64,7 @@ def engine_for(settings) -> Engine:
         settings.sqlite_busy_timeout_s,
         settings.db_connect_timeout_s,
         settings.db_tcp_timeout_s,
+        settings.db_idle_in_transaction_s,
     )
 
 
