@@ -47,8 +47,9 @@ Parallelism: one numba ``prange`` over fixed chunks of 128 particles does the wh
 step ended in, never re-rounding a pose, eq. 18 from the counts before the step, the count
 updates and the pose append). Ownership makes writes race-free: a particle only writes what it
 owns or allocates from its chunk's own free stacks, and shared structures are read-only. The
-chunks do not depend on the thread count, so neither does the result. Resampling, weight
-normalisation and collection are sequential.
+chunks do not depend on the thread count, so neither does the result. Weight normalisation and
+the per-patch sums of the accumulated map are parallel over the same fixed chunks / patches;
+resampling and collection are sequential.
 
 Accumulated map (eq. 9) without touching particles x map: the weight of a node is the sum of the
 normalised weights of the particles whose root names it, the weight of a leaf the sum over the
@@ -58,14 +59,15 @@ patch coordinate. Its hexagons are those with positive accumulated counts plus t
 and step entropy rate eq. 32, in bits, see erratum 1 of the reference README) is computed this way
 every ``entropy_stride_steps`` steps (default 20: at 10 000 particles one point costs about
 7 ms, about one step of the filter, so 20 keeps the series near 10 % of the filter's time; 10 was
-measured at 18-24 %), at step 0 (the unvisited start hexagon:
--7.0403 bits and log2 6 bits) and at the last step; snapshots (Fig. 11) likewise at the requested
+measured at 18-24 %), at step 0 (the unvisited start hexagon: -7.0403 bits and log2 6 bits)
+and at the last step; snapshots (Fig. 11) likewise at the requested
 steps. Weights used: the normalised weights after the step's update, before resampling.
 
 Headings: the walk's measured heading of step k is the direction of its step vector (a zero-length
 step keeps the previous one); a particle's pose heading is that plus its offset ``theta``. The
 filter works in the frame of ``Walk.positions_m()`` (the start pose applied) and starts every
-particle at the known start pose.
+particle at the known start pose (``initial_position_sigma_m`` / ``initial_heading_sigma_rad``
+spread it, for Turbo FeetSLAM rounds that start from an estimated pose).
 """
 
 from __future__ import annotations
