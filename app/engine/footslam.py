@@ -628,7 +628,10 @@ def _rehash_kernel(root_keys, root_vals, new_keys, new_vals):
 # -- numba kernels: accumulated and particle maps -------------------------------------------------------
 @njit(cache=True)
 def _accumulate_kernel(W, root_keys, root_vals, node_child, leaf_key, leaf_counts, node_w, leaf_w):
-    """Eq. 9 by patch: (patch keys (P,), counts (P, LEAF_LEN)) = sum over live leaves of weight x counts.
+    """Eq. 9 by patch, first part: patch keys (P,) and their live leaves grouped (order, weights, start).
+
+    The accumulated counts of patch g are the sum over order[start[g]:start[g+1]] of weight x
+    counts (:func:`_sum_patches_kernel`).
 
     The weight of a node is the sum of the weights of the particles whose root names it, the weight
     of a leaf the sum over the nodes naming it. Only what the roots reach is visited (cost: roots +
@@ -689,27 +692,32 @@ def _accumulate_kernel(W, root_keys, root_vals, node_child, leaf_key, leaf_count
         start[g + 1] += start[g]
     fill = start[:-1].copy()
     order = np.empty(n_live, np.int64)
+    order_w = np.empty(n_live)
     for i in range(n_live):
         g = row_of[i]
         order[fill[g]] = live[i]
+        order_w[fill[g]] = leaf_w[live[i]]
         fill[g] += 1
-    out = _sum_patches_kernel(order, start, leaf_w, leaf_counts)
     for i in range(n_nodes):
         node_w[nodes[i]] = 0.0
     for i in range(n_live):
         leaf_w[live[i]] = 0.0
-    return keys[:n_rows].copy(), out
+    return keys[:n_rows].copy(), order, order_w, start
 
 
 @njit(cache=True, parallel=True)
-def _sum_patches_kernel(order, start, leaf_w, leaf_counts):
-    """Per patch g, the sum of weight x counts over its leaves order[start[g]:start[g+1]] (in order)."""
+def _sum_patches_kernel(order, order_w, start, leaf_counts):
+    """Per patch g, the sum of weight x counts over its leaves order[start[g]:start[g+1]] (in order).
+
+    Called from Python, not from another jitted function: a cached jitted caller of a parallel
+    function crashes when loaded from numba's cache.
+    """
     n_rows = start.shape[0] - 1
     out = np.zeros((n_rows, LEAF_LEN))
     for g in prange(n_rows):
         for i in range(start[g], start[g + 1]):
             leaf = order[i]
-            w = leaf_w[leaf]
+            w = order_w[i]
             for j in range(LEAF_LEN):
                 out[g, j] += w * leaf_counts[leaf, j]
     return out
@@ -1056,10 +1064,12 @@ class FootSlam:
         if len(self._node_w) != len(self._node_owner) or len(self._leaf_w) != len(self._leaf_owner):
             self._node_w = np.zeros(len(self._node_owner))
             self._leaf_w = np.zeros(len(self._leaf_owner))
-        keys, sums = _accumulate_kernel(
+        keys, order, order_w, start = _accumulate_kernel(
             W, self._root_keys, self._root_vals, self._node_child, self._leaf_key, self._leaf_counts,
             self._node_w, self._leaf_w,
         )  # fmt: skip
+        with numba.parallel_chunksize(1):
+            sums = _sum_patches_kernel(order, order_w, start, self._leaf_counts)
         return _patches_to_map(keys, sums, self._start_qr, self._radius, self._alpha)
 
     def particle_map(self, m: int) -> TransitionMap:
