@@ -143,15 +143,17 @@ def _invisible_path_id(session_factory, path_params: dict) -> NotFoundError | No
 
 
 async def page_access(request: Request) -> None:
-    """For the routers of other packages (the browser pages): a reader key, except on public paths,
-    and every site, walk, map or job id in the path checked against the key's site before the page
-    runs (404 for another site's), whatever the page then does with it."""
+    """For the routers of other packages (the browser pages, the render endpoints): a reader key,
+    except on public paths. Under /v1/ every site, walk, map or job id in the path is also checked
+    against the key's site before the endpoint runs (the problem+json 404 of a missing id), whatever
+    the endpoint then does with it (e.g. a cache keyed by id); the HTML pages answer another site's id
+    themselves, through the scoped use cases, with their own page for an unknown id."""
     if is_public(request.url.path):
         return
     principal = await authenticate(request)
     if not principal.allows("reader"):  # every role reads; kept for symmetry with require()
         raise ForbiddenError("this needs a reader key")
-    if principal.site_id is not None and request.path_params:
+    if principal.site_id is not None and request.path_params and request.url.path.startswith("/v1/"):
         problem = await run_in_threadpool(
             _invisible_path_id, request.app.state.session_factory, dict(request.path_params)
         )
