@@ -1,0 +1,212 @@
+"""Turbo FeetSLAM rounds fanned out as child jobs: the engine's round steps composed equal run_turbo; the
+parent waits without a worker and is claimed again only once every child has finished; a failed child
+fails the parent; cancelling the parent cancels its children; several workers at once give the result
+of run_turbo for the same seed, each child's result written once."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from conftest import make_key
+from sqlalchemy import func, select
+
+from app.db.models import Job, JobArtifact
+from app.engine import feetslam as turbo
+from app.engine import transition_map as tm
+from app.engine import turbo_steps
+from app.engine.simulate import simulate_office
+from app.engine.walk import parse_walk, walk_to_csv
+from app.jobs import REGISTRY
+from app.jobs.base import JobKind
+from app.jobs.turbo_feetslam import state_doc, state_of
+from app.services import queue
+from app.worker import Worker
+
+PARAMS = {"rounds": 1, "rotation_step_deg": 15.0, "max_shift_m": 20.0, "footslam": {"n_particles": 30}}
+
+
+def _walks(n: int, n_steps: int = 100, seed: int = 4):
+    return [w.walk for w in simulate_office(n_steps, seed=seed, n_walkers=n).walkers]
+
+
+def _assert_same(a: turbo.TurboResult, b: turbo.TurboResult) -> None:
+    assert a.merged_map.equals(b.merged_map) and a.reference_walk == b.reference_walk
+    assert [w.transform for w in a.walks] == [w.transform for w in b.walks]
+    for x, y in zip(a.walks, b.walks, strict=True):
+        assert x.map.equals(y.map) and np.array_equal(x.best_path, y.best_path) and x.native == y.native
+    assert [(f.round, f.map_entropy_bits, f.relative_map_entropy_bits, f.merge_order) for f in a.rounds] == [
+        (f.round, f.map_entropy_bits, f.relative_map_entropy_bits, f.merge_order) for f in b.rounds
+    ]
+
+
+@pytest.mark.parametrize(
+    ("rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 50.0, 2), (1, 1e-3, 1)]
+)
+def test_round_steps_in_order_equal_run_turbo(rounds, tolerance_bits, n_walks):
+    """The steps the service distributes, run one after another here, against the engine's own loop
+    (tolerance 50 bits: it stops after round 1; one walk: no alignment, no prior)."""
+    walks = _walks(n_walks)
+    params = turbo.TurboParams.from_dict(
+        {**PARAMS, "rounds": rounds, "tolerance_bits": tolerance_bits, "processes": 1}
+    )
+    direct = turbo.run_turbo(walks, params, 9)
+    stepped = turbo_steps.run_in_steps(walks, params, 9)
+    _assert_same(direct, stepped)
+    assert len(direct.rounds) == (2 if tolerance_bits > 1 else rounds + 1)
+
+
+def test_run_seeds_are_run_turbos():
+    seeds = np.random.SeedSequence(5).spawn(4 * 3)
+    got = [turbo_steps.run_seed(5, 4, 2, r, i) for r in range(3) for i in range(4)]
+    assert got == [int(s.generate_state(1)[0]) for s in seeds]
+
+
+def test_the_parents_record_round_trips_through_json():
+    import json
+
+    walks = _walks(3)
+    params = turbo.TurboParams.from_dict({**PARAMS, "processes": 1})
+    runs = turbo_steps.round_runs(3, params, 2, None)
+    results = [turbo_steps.run(walks[x.index], x, params) for x in runs]
+    state, _ = turbo_steps.merge(params, None, results)
+    back = state_of(json.loads(json.dumps(state_doc(state))))
+    assert back.merged.equals(state.merged) and back.transforms == state.transforms
+    assert (back.round, back.reference, back.finished) == (state.round, state.reference, state.finished)
+    assert [(f.map_entropy_bits, f.merge_order, f.transforms) for f in back.figures] == [
+        (f.map_entropy_bits, f.merge_order, f.transforms) for f in state.figures
+    ]
+
+
+def _post_turbo(client, site_id, n_walks=3, params=None, seed=9) -> tuple[int, list[int], list[str]]:
+    csvs = [walk_to_csv(w) for w in _walks(n_walks)]
+    ids = []
+    for i, csv in enumerate(csvs):
+        r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", csv)})
+        ids.append(r.json()["id"])
+    body = {"kind": "turbo_feetslam", "walk_ids": ids, "params": params or PARAMS, "seed": seed}
+    r = client.post("/v1/jobs", json=body)
+    assert r.status_code == 202, r.text
+    return r.json()["id"], ids, csvs
+
+
+def _claim(session_factory, name="probe"):
+    with session_factory() as s:
+        return queue.claim_next(s, name, lease_s=30)
+
+
+def test_a_waiting_parent_is_claimed_only_when_every_child_has_finished(
+    client, session_factory, settings, site_id
+):
+    parent, walk_ids, _ = _post_turbo(client, site_id)
+    one = Worker(session_factory, settings, "one")
+    assert one.run_once() == parent
+    children = client.get("/v1/jobs", params={"parent_id": parent}).json()["items"]
+    assert [c["status"] for c in children] == ["queued"] * 3
+    assert client.delete(f"/v1/walks/{walk_ids[0]}").status_code == 409  # the waiting job reads it
+    first = _claim(session_factory)  # a child, never the parent while its children are open
+    assert first[0] == children[0]["id"]
+    assert one.run_once() == children[1]["id"] and one.run_once() == children[2]["id"]
+    assert one.run_once() is None  # the first child still runs (claimed above): the parent waits
+    waiting = client.get(f"/v1/jobs/{parent}").json()
+    assert waiting["status"] == "waiting" and 0 < waiting["progress"] < 1
+    with session_factory() as s:  # the claimed child's worker gives it back, as on shutdown
+        queue.release(s, *first)
+    assert one.run_once() == children[0]["id"]
+    progress = client.get(f"/v1/jobs/{parent}").json()["progress"]
+    assert progress == pytest.approx(3 / 7)  # 3 of the 2 * 3 runs (+1 for storing) done
+    assert one.run_once() == parent  # all three finished: the merge step, round 1 fanned out
+    assert client.get(f"/v1/jobs/{parent}").json()["status"] == "waiting"
+    assert client.get("/v1/jobs", params={"parent_id": parent}).json()["total"] == 6
+
+
+def test_a_child_that_keeps_failing_fails_the_parent(client, session_factory, settings, site_id):
+    parent, _, _ = _post_turbo(client, site_id)
+    base = REGISTRY["turbo_footslam_run"]
+
+    def exploding(session_factory, job, report_progress, is_cancelled):
+        if job.inputs["walk_index"] == 1:
+            raise RuntimeError("out of particles")
+        return base.handler(session_factory, job, report_progress, is_cancelled)
+
+    registry = dict(REGISTRY, turbo_footslam_run=JobKind(base.name, None, None, exploding))
+    worker = Worker(session_factory, settings, "faulty", registry=registry)
+    while worker.run_once() is not None:
+        pass
+    final = client.get(f"/v1/jobs/{parent}").json()
+    assert final["status"] == "failed" and "out of particles" in final["error"]
+    assert "round 0" in final["error"] and final["result"] is None
+    children = client.get("/v1/jobs", params={"parent_id": parent}).json()["items"]
+    assert [c["status"] for c in children] == ["succeeded", "failed", "succeeded"]
+    assert children[1]["attempts"] == settings.max_attempts
+
+
+def test_cancelling_a_waiting_parent_cancels_its_children(client, session_factory, settings, site_id):
+    parent, _, _ = _post_turbo(client, site_id)
+    worker = Worker(session_factory, settings, "w")
+    worker.run_once()
+    running = _claim(session_factory)
+    r = client.post(f"/v1/jobs/{parent}/cancel")
+    assert r.status_code == 200 and r.json()["status"] == "cancelled"
+    children = client.get("/v1/jobs", params={"parent_id": parent}).json()["items"]
+    assert [c["status"] for c in children] == ["running", "cancelled", "cancelled"]
+    assert children[0]["cancel_requested"] is True
+    with session_factory() as s:
+        assert queue.heartbeat(s, *running, 30, 0.5, "x") is True  # its worker is told to stop
+        assert queue.finish_cancelled(s, *running)
+    assert worker.run_once() is None
+    assert client.post(f"/v1/jobs/{parent}/cancel").status_code == 409
+
+
+def test_three_workers_at_once_give_run_turbos_result_with_each_result_written_once(
+    client, session_factory, settings, site_id, anonymous
+):
+    parent, walk_ids, csvs = _post_turbo(client, site_id, params={**PARAMS, "rounds": 2}, seed=3)
+    workers = [Worker(session_factory, settings, f"pool-{k}") for k in range(3)]
+    threads = [threading.Thread(target=w.run_forever, daemon=True) for w in workers]
+    for t in threads:
+        t.start()
+    try:
+        for _ in range(2400):  # at most 240 s
+            if client.get(f"/v1/jobs/{parent}").json()["status"] not in ("queued", "running", "waiting"):
+                break
+            threading.Event().wait(0.1)
+    finally:
+        for w in workers:
+            w.stop.set()
+        for t in threads:
+            t.join(60)
+    job = client.get(f"/v1/jobs/{parent}").json()
+    assert job["status"] == "succeeded", job
+    children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
+    assert len(children) == 9 and {c["status"] for c in children} == {"succeeded"}
+    assert {c["site_id"] for c in children} == {site_id}
+    with session_factory() as s:
+        counts = dict(
+            s.execute(
+                select(JobArtifact.job_id, func.count())
+                .where(JobArtifact.name == "run")
+                .group_by(JobArtifact.job_id)
+            ).all()
+        )
+        assert s.scalar(select(func.count()).select_from(JobArtifact).where(JobArtifact.name == "prior")) == 0
+        assert {j.worker_id for j in s.scalars(select(Job).where(Job.parent_id == parent))} <= {
+            f"pool-{k}" for k in range(3)
+        }
+    assert counts == {c["id"]: 1 for c in children}
+    direct = turbo.run_turbo(
+        [parse_walk(c) for c in csvs], turbo.TurboParams.from_dict({**PARAMS, "rounds": 2, "processes": 1}), 3
+    )
+    merged = tm.loads(client.get(f"/v1/maps/{job['result']['maps']['merged']}/file").content)
+    assert merged.equals(direct.merged_map)
+    assert [r["map_entropy"] for r in job["result"]["rounds"]] == [f.map_entropy_bits for f in direct.rounds]
+    assert job["result"]["transforms"] == {
+        str(w): o.transform.as_dict() for w, o in zip(walk_ids, direct.walks, strict=True)
+    }
+    # the job and its children stay with their site
+    other = client.post("/v1/sites", json={"name": "elsewhere"}).json()["id"]
+    outsider = {"Authorization": f"Bearer {make_key(session_factory, other, 'admin')}"}
+    assert anonymous.get(f"/v1/jobs/{parent}", headers=outsider).status_code == 404
+    assert anonymous.get(f"/v1/jobs/{children[0]['id']}", headers=outsider).status_code == 404
+    assert anonymous.get("/v1/jobs", params={"parent_id": parent}, headers=outsider).json()["total"] == 0
