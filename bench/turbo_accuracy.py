@@ -34,6 +34,9 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--prior-weight", type=float, default=TurboParams.prior_weight)
+    ap.add_argument("--start-sigma-m", type=float, default=TurboParams.start_position_sigma_m)
+    ap.add_argument("--start-sigma-deg", type=float, default=TurboParams.start_heading_sigma_deg)
     args = ap.parse_args()
 
     sim = simulate_office(args.steps, args.seed, n_walkers=args.walkers)
@@ -42,6 +45,9 @@ def main() -> None:
         rounds=args.rounds,
         tolerance_bits=0.0,
         processes=args.processes,
+        prior_weight=args.prior_weight,
+        start_position_sigma_m=args.start_sigma_m,
+        start_heading_sigma_deg=args.start_sigma_deg,
         footslam=FootSlamParams(n_particles=args.particles),
     )
     t0 = time.perf_counter()
@@ -62,16 +68,18 @@ def main() -> None:
         f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB (this process)"
     )
     print(f"reference walk (common frame): {res.reference_walk}")
-    worst_m = worst_deg = 0.0
-    for i, (w, out) in enumerate(zip(sim.walkers, res.walks, strict=True)):
-        tx, ty = to_ref(np.array([w.start_pose[:2]]))[0]
-        rot = w.start_pose[2] - sh
-        t = out.transform
-        err_m = math.hypot(t.tx_m - tx, t.ty_m - ty)
-        err_deg = abs(math.degrees((t.rotation_rad - rot + math.pi) % (2 * math.pi) - math.pi))
-        worst_m, worst_deg = max(worst_m, err_m), max(worst_deg, err_deg)
-        print(f"walk {i}: transform error {err_m:.2f} m, {err_deg:.2f} deg")
-    print(f"worst transform error: {worst_m:.2f} m, {worst_deg:.2f} deg")
+    for f in res.rounds:
+        worst_m = worst_deg = 0.0
+        per = []
+        for w, t in zip(sim.walkers, f.transforms, strict=True):
+            tx, ty = to_ref(np.array([w.start_pose[:2]]))[0]
+            err_m = math.hypot(t.tx_m - tx, t.ty_m - ty)
+            err_deg = abs(
+                math.degrees((t.rotation_rad - (w.start_pose[2] - sh) + math.pi) % (2 * math.pi) - math.pi)
+            )
+            worst_m, worst_deg = max(worst_m, err_m), max(worst_deg, err_deg)
+            per.append(f"{err_m:.2f} m/{err_deg:.2f} deg")
+        print(f"round {f.round} transforms: worst {worst_m:.2f} m, {worst_deg:.2f} deg ({'; '.join(per)})")
     for f in res.rounds:
         errs = [
             float(np.mean(np.hypot(*(p[:, :2] - to_ref(w.truth.poses[:, :2])).T)))

@@ -21,6 +21,7 @@ the particles whose start fits, and the best particle's start pose is the walk's
 from __future__ import annotations
 
 import math
+import multiprocessing
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, fields, replace
@@ -260,7 +261,9 @@ def run_turbo(
         ]
         results = []
         if params.processes > 1 and n > 1:
-            with ProcessPoolExecutor(max_workers=min(params.processes, n)) as pool:
+            # spawn, not fork: forking a process whose numba/OpenMP runtime is live is unsafe
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=min(params.processes, n), mp_context=ctx) as pool:
                 futures = [pool.submit(_footslam_task, t) for t in tasks]
                 try:
                     for f in futures:
