@@ -17,6 +17,7 @@ from app.engine.simulate import (
     SYMMETRIC_LAYOUT,
     InsErrorModel,
     OfficeLayout,
+    _door_corner_cut_m,
     _walk_polyline,
     office_floor,
     simulate_office,
@@ -467,8 +468,9 @@ def _placement_scores(result, mirrors: bool) -> list[dict[str, float]]:
 def test_truth_maps_fit_best_at_the_true_rotation_by_a_clear_margin():
     """Six walkers, 500 steps: every walker's truth map fits walker 0's at least 10 % better (relative
     map entropy, eqs. 35/37) at the true relative rotation than rotated by 180 or +/-90 deg or reflected
-    (the paper's Figure 14: the pi minimum is only a secondary one). Seeds 0-39 give at least 12.8 %
-    (median 42 %) for +180 deg; in the plain rectangular office the median is 1.5 %."""
+    (the paper's Figure 14: the pi minimum is only a secondary one). Over seeds 0-39 (200 pairs) the
+    +180 deg margin has median 48 % and is under 10 % for 2 pairs (7 %, both seed 8, whose walker-0
+    map scores high at every placement); in the plain rectangular office its median is -0.5 %."""
     margins = []
     for seed in (0, 1):
         for scores in _placement_scores(simulate_office(500, seed, n_walkers=6), mirrors=True):
@@ -602,6 +604,36 @@ def test_simulator_arguments_are_checked():
     assert lengths.min() >= 0.6 - 1e-9 and lengths.max() <= 0.8 + 1e-9
 
 
+def test_door_corner_cut_against_sampled_strides():
+    """Strides from a point e deep on a door's normal to the corridor centreline h from the wall, s along
+    it, with s^2 + (e + h)^2 = stride^2, cross the wall line s e / (e + h) from the door's centre."""
+    rng = np.random.default_rng(15)
+    for h, stride in ((1.0, 1.5), (0.75, 1.5), (1.0, 2.2), (1.5, 2.5), (1.0, 0.9)):
+        e = rng.uniform(0.0, stride, 200_000)
+        s = np.sqrt(np.clip(stride**2 - (e + h) ** 2, 0.0, None))
+        sampled = (s * e / (e + h)).max()
+        assert _door_corner_cut_m(h, stride) == pytest.approx(sampled, abs=2e-3)
+    assert _door_corner_cut_m(1.0, 1.5) == pytest.approx(0.173, abs=1e-3)
+
+
+def test_strides_and_corridors_that_would_cut_walls_are_refused():
+    # 2 m corridors and 1 m doors take strides up to 2 m; 1.5 m corridors need doors wider than 0.6 m
+    with pytest.raises(ValueError, match="at most 1.99 m"):
+        simulate_office(10, 1, stride_min_m=1.5, stride_max_m=2.2)
+    with pytest.raises(ValueError, match="too long"):
+        simulate_office(10, 1, layout=OfficeLayout(corridor_width_m=1.5, door_width_m=0.6))
+    for layout, lo, hi in (
+        (None, 1.8, 1.99),
+        (OfficeLayout(corridor_width_m=1.5, door_width_m=0.8), 1.2, 1.5),
+        (OfficeLayout(door_width_m=0.6), 1.2, 1.5),
+    ):
+        result = simulate_office(1400, 2, n_walkers=3, layout=layout, stride_min_m=lo, stride_max_m=hi)
+        for w in result.walkers:
+            xy = w.truth.positions_m()
+            clearance = _segment_wall_clearance_m(xy[:-1], xy[1:], result.floor_plan.walls)
+            assert clearance.min() > 0.02
+
+
 # -- the CLI --------------------------------------------------------------------------------------------
 
 
@@ -656,6 +688,18 @@ def test_cli_several_walkers_get_indexed_files(tmp_path, capsys):
     assert capsys.readouterr().out.count("start pose") == 3
     assert indexed_path("a/b.c.csv", 2, 5) == "a/b.c_2.csv" and indexed_path("x.csv", 1, 1) == "x.csv"
     assert indexed_path("noext", 4, 9) == "noext_4"
+
+
+def test_cli_symmetric_office_and_plan_kinds(tmp_path, capsys):
+    plain, default = tmp_path / "plain.json", tmp_path / "default.json"
+    assert main(["simulate", "--steps", "80", "--seed", "4", "--symmetric", "--plan-out", str(plain)]) == 0
+    assert main(["simulate", "--steps", "80", "--seed", "4", "--plan-out", str(default)]) == 0
+    a, b = json.loads(plain.read_text()), json.loads(default.read_text())
+    assert np.array(a["walls_m"])[..., 0].max() == 60.0 and np.array(b["walls_m"])[..., 0].max() == 75.0
+    assert a["corridor_kinds"] == ["loop"] * 4 and b["corridor_kinds"][-2:] == ["cross", "wing"]
+    sym = simulate_office(80, 4, layout=SYMMETRIC_LAYOUT)
+    assert a["walkers"][0]["start_pose"]["heading_rad"] == sym.start_pose[2]
+    assert "walker 1: start pose" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -508,11 +508,14 @@ class _Graph:
 class _RouteBuilder:
     """Appends corridor travel and room visits to a waypoint polyline, drawing choices from ``rng``.
 
-    The walker follows corridor centrelines (with small lateral offsets) from junction to junction;
-    at each junction it picks a next edge (never straight back unless at a dead end), taking the
-    cross corridor or the wing with probability ``p_feature`` where offered; a feature unused for
-    ``overdue_m`` of route is headed for by the shortest way. On each edge it enters each door's room
-    with probability ``p_room`` (``p_room_wing`` in the wing) and sometimes turns round part way.
+    The walker follows corridor centrelines (lateral offsets up to ``corridor_offset_max_m`` every
+    3-6 m) from junction to junction. At a junction it picks the next corridor, never straight back
+    unless at a dead end: the cross corridor or the wing with probability ``p_feature`` where offered,
+    otherwise evenly. A corridor not walked for ``overdue_m`` (its kind's) of route is headed for by the
+    shortest way, so every walker uses the cross corridor and the wing within every ~300 steps and keeps
+    lapping the whole loop (revisits for FootSLAM). Along each corridor it enters each door's room with
+    probability ``p_room`` (``p_room_wing`` in the wing) and, unless hurrying to an overdue corridor,
+    turns round part way with probability ``p_turn``.
     """
 
     plan: FloorPlan
@@ -527,14 +530,15 @@ class _RouteBuilder:
     last_walked_m: np.ndarray = field(default=None)
 
     p_feature = {"cross": 0.45, "wing": 0.4}
-    p_room = 0.025
-    p_room_wing = 0.1
-    p_turn = 0.06
+    p_room = 0.015
+    p_room_wing = 0.06
+    p_turn = 0.15
     overdue_m = {"cross": 100.0, "wing": 100.0, "loop": 200.0}
     corridor_offset_max_m = 0.35
     node_spacing_m = (3.0, 6.0)
-    clear_m = 1.5  # no lateral offsets this close to junctions, doors and turning points
+    clear_m = 1.5  # no lateral offsets this close to junctions, doors and turning points (>= a stride)
     room_margin_m = 0.6
+    door_side_margin_m = 1.0  # room-interior points this far from the door's wall (strides of 1.5 m)
 
     def __post_init__(self):
         self.graph = self.graph or _Graph(self.plan)
@@ -551,14 +555,20 @@ class _RouteBuilder:
         self.points.append((float(p[0]), float(p[1])))
 
     def _along(self, t0: float, t1: float):
-        """Walk the current edge from t0 to t1 (either way), with lateral offsets away from the ends."""
+        """Walk the current edge from t0 to t1 (either way): on the centreline within ``clear_m`` of
+        either end (junctions, doors: so that strides cutting the corner there pass through the door),
+        with lateral offsets in between, at most ``corridor_offset_max_m`` and 17.5 % of the width."""
         g, e, a = self.graph, self.edge, self._from
         sign = 1.0 if t1 >= t0 else -1.0
-        t = self.clear_m
-        while t < abs(t1 - t0) - self.clear_m:
-            off = self.rng.uniform(-self.corridor_offset_max_m, self.corridor_offset_max_m)
-            self._add(g.point(e, a, t0 + sign * t, off))
-            t += self.rng.uniform(*self.node_spacing_m)
+        span = abs(t1 - t0)
+        limit = min(self.corridor_offset_max_m, 0.175 * self.plan.layout.corridor_width_m)
+        if span > 2 * self.clear_m:
+            self._add(g.point(e, a, t0 + sign * self.clear_m))
+            t = self.clear_m + self.rng.uniform(*self.node_spacing_m)
+            while t < span - self.clear_m:
+                self._add(g.point(e, a, t0 + sign * t, self.rng.uniform(-limit, limit)))
+                t += self.rng.uniform(*self.node_spacing_m)
+            self._add(g.point(e, a, t1 - sign * self.clear_m))
         if t1 != t0:
             self._add(g.point(e, a, t1))
 
@@ -570,9 +580,13 @@ class _RouteBuilder:
         inside = centre + into * min(1.5, 0.5 * min(x1 - x0, y1 - y0))
         self._add(centre)
         self._add(inside)
-        m = self.room_margin_m
+        # interior points keep door_side_margin_m from the door's wall: a stride from one of them can
+        # then only leave the room through the door (strides cut the corners of the polyline)
+        m, md = self.room_margin_m, self.door_side_margin_m
+        lo = np.array([x0, y0]) + np.where(into > 0.5, md, m)
+        hi = np.array([x1, y1]) - np.where(into < -0.5, md, m)
         for _ in range(int(self.rng.integers(2, 5))):
-            self._add((self.rng.uniform(x0 + m, x1 - m), self.rng.uniform(y0 + m, y1 - m)))
+            self._add((self.rng.uniform(lo[0], hi[0]), self.rng.uniform(lo[1], hi[1])))
         self._add(inside)
         self._add(centre)
         self._add(back_to)
@@ -595,8 +609,7 @@ class _RouteBuilder:
             turn_at = float(self.rng.uniform(self.t_m + 2 * self.clear_m, end - self.clear_m))
         stop = end if turn_at is None else turn_at
         p = self.p_room_wing if g.kinds[e] == "wing" else self.p_room
-        forward = self._doors_ahead()
-        visits = [(t, d) for t, d in forward if self.t_m < t < stop and self.rng.random() < p]
+        visits = [(t, d) for t, d in self._doors_ahead() if self.t_m < t < stop and self.rng.random() < p]
         t = self.t_m
         for t_door, room in sorted(visits):
             if room == self.last_room:
@@ -642,8 +655,11 @@ class _RouteBuilder:
             self.node, self.edge = self.graph.other(e, self.node), e
 
 
-def _start_route(plan: FloorPlan, graph: _Graph, rng, s_m: float, forward: bool) -> _RouteBuilder:
-    """A route starting s_m along the main loop (counter-clockwise from its south-west corner)."""
+def _start_route(
+    plan: FloorPlan, graph: _Graph, rng, s_m: float, forward: bool, stride_max_m: float = 1.5
+) -> _RouteBuilder:
+    """A route starting s_m along the main loop (counter-clockwise from its south-west corner); its
+    margins at doors and junctions grow with strides longer than 1.5 m."""
     cycle = graph.loop_cycle()
     for e, a in cycle:
         if s_m <= graph.length[e] or (e, a) == cycle[-1]:
@@ -652,8 +668,12 @@ def _start_route(plan: FloorPlan, graph: _Graph, rng, s_m: float, forward: bool)
     t = float(min(s_m, graph.length[e]))
     b = graph.other(e, a)
     if forward:
-        return _RouteBuilder(plan, rng, node=b, edge=e, t_m=t, graph=graph)
-    return _RouteBuilder(plan, rng, node=a, edge=e, t_m=float(graph.length[e]) - t, graph=graph)
+        route = _RouteBuilder(plan, rng, node=b, edge=e, t_m=t, graph=graph)
+    else:
+        route = _RouteBuilder(plan, rng, node=a, edge=e, t_m=float(graph.length[e]) - t, graph=graph)
+    route.clear_m = max(route.clear_m, stride_max_m)
+    route.door_side_margin_m = max(route.door_side_margin_m, 0.7 * stride_max_m)
+    return route
 
 
 def _walk_polyline(points: np.ndarray, strides_m: np.ndarray) -> np.ndarray:
@@ -697,7 +717,7 @@ class InsErrorModel:
     heading error_i = sum of i random-walk increments N(0, heading_rw_sigma_rad) + drift rate * t_i
     and the scale error N(0, scale_sigma) drawn once per walker. The defaults (0.3 deg per step,
     2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average
-    (mean error 7.8 m over 600 walkers, 5-95 % range 4.9-11.1 m).
+    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.2 m).
     """
 
     heading_rw_sigma_rad: float = math.radians(0.3)
@@ -793,6 +813,24 @@ def _apply_ins(steps_w: np.ndarray, t_s: np.ndarray, ins: InsErrorModel, rng: np
     return meas, heading_err, scale
 
 
+def _door_corner_cut_m(half_corridor_m: float, stride_m: float) -> float:
+    """How far from a door's centre a stride can cross the door's wall line when it cuts the corner
+    between the door and the corridor centreline (from a point u deep, perpendicular to the wall,
+    to the centreline half_corridor_m from it): max over u of sqrt(stride^2 - u^2) (u - h) / u."""
+    if stride_m <= half_corridor_m:
+        return 0.0
+    u = np.linspace(half_corridor_m, stride_m, 1025)
+    return float(np.max(np.sqrt(np.maximum(stride_m**2 - u**2, 0.0)) * (u - half_corridor_m) / u))
+
+
+def _stride_fits(layout: OfficeLayout, stride_m: float) -> bool:
+    """Whether strides up to stride_m keep to the corridors and doors: corner cuts at doors stay 5 cm
+    inside the door, and at 90 deg turns 10 cm clear of the inner wall corner (h sqrt 2 - stride / 2)."""
+    h = 0.5 * layout.corridor_width_m
+    door_ok = _door_corner_cut_m(h, stride_m) <= 0.5 * layout.door_width_m - 0.05
+    return door_ok and h * math.sqrt(2.0) - 0.5 * stride_m >= 0.1
+
+
 def simulate_office(
     n_steps: int,
     seed: int | np.random.Generator,
@@ -806,11 +844,12 @@ def simulate_office(
     """Simulate ``n_walkers`` walkers of ``n_steps`` strides each in the office of ``layout``.
 
     Walkers start at centreline points spread around the corridor loop, walking either way, with
-    start headings (walk-frame orientations) drawn uniformly. Strides are uniform in
-    [stride_min_m, stride_max_m] (straight-line length), step times follow at ``speed_m_per_s``
-    (about 1 s per step). All randomness comes from ``seed`` (an int or a Generator); the floor is
-    fixed by the layout. 1,400 steps take about 23 min like the paper's D6 (25.7 min) but cover about
-    1.9 km (D6: 978 m, so with pauses); the mean dead-reckoning error is then about 5-11 m.
+    start headings (walk-frame orientations) drawn uniformly; routes as in the module docstring.
+    Strides are uniform in [stride_min_m, stride_max_m] (straight-line length), step times follow at
+    ``speed_m_per_s`` (about 1 s per step). All randomness comes from ``seed`` (an int or a
+    Generator); the floor is fixed by the layout. 1,400 steps take about 23 min like the paper's D6
+    (25.7 min) but cover about 1.9 km (D6: 978 m, so with pauses); the mean dead-reckoning error is
+    then about 5-11 m.
     """
     if n_steps < 1 or n_walkers < 1:
         raise ValueError("n_steps and n_walkers must be at least 1")
@@ -818,13 +857,21 @@ def simulate_office(
         raise ValueError("strides must satisfy 0 < stride_min_m <= stride_max_m <= 3 m")
     ins = ins or InsErrorModel()
     plan = office_floor(layout)
+    if not _stride_fits(plan.layout, stride_max_m):
+        lo, hi = 0.0, stride_max_m
+        for _ in range(40):
+            lo, hi = ((lo + hi) / 2, hi) if _stride_fits(plan.layout, (lo + hi) / 2) else (lo, (lo + hi) / 2)
+        raise ValueError(
+            f"stride_max_m {stride_max_m} m is too long for this layout's corridors and doors (strides "
+            f"would cut through walls); at most {math.floor(lo * 100) / 100:.2f} m"
+        )
     graph = _Graph(plan)
     loop_length_m = float(sum(graph.length[e] for e, _ in graph.loop_cycle()))
     root = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     walkers = []
     for i, rng in enumerate(root.spawn(n_walkers)):
         start_s = (i + rng.uniform(0.1, 0.9)) / n_walkers * loop_length_m
-        route = _start_route(plan, graph, rng, start_s, rng.random() < 0.5)
+        route = _start_route(plan, graph, rng, start_s, rng.random() < 0.5, stride_max_m)
         strides = rng.uniform(stride_min_m, stride_max_m, n_steps)
         need = float(strides.sum()) * 1.2 + 20.0
         while True:
