@@ -43,6 +43,8 @@ class Settings(BaseSettings):
     db_idle_in_transaction_s: float = Field(60.0, gt=0)
     #: Responses of immutable maps' figures kept in memory per API process.
     figures_cache_size: int = Field(4096, ge=0)
+    #: How long an API process trusts a key it has verified (a revocation elsewhere takes this long).
+    key_cache_s: float = Field(2.0, ge=0)
 
 
 @lru_cache

@@ -42,6 +42,7 @@ def create_app(
     app.state.settings = settings
     app.state.session_factory = session_factory
     app.state.map_cache = MapCache(settings.figures_cache_size)
+    app.state.key_cache = auth.KeyCache(settings.key_cache_s)
     problems.install(app)
     auth.install(app)
     for router in (health.router, sites.router, walks.router, maps.router, jobs.router, keys.router):

@@ -4,8 +4,9 @@ map with 32 concurrent keep-alive clients, against a real `feetslam serve` proce
     .venv/bin/python bench/api_bench.py [--clients 32] [--duration-s 10] [--hexes 10000]
 
 The clients are raw asyncio HTTP/1.1 connections (no client library), so that on a 2-core machine the
-load generator takes as little CPU from the server as possible. Traffic goes to loopback only; the run
-is bounded by --duration-s and --max-requests and stops by itself.
+load generator takes as little CPU from the server as possible; every request carries the admin key
+the server printed (the key check is part of the measured path). Traffic goes to loopback only; the
+run is bounded by --duration-s and --max-requests and stops by itself.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from app.cli.serve import KEY_LINE_PREFIX  # noqa: E402
 from app.engine import transition_map as tm  # noqa: E402
 from app.engine.transition_map import TransitionMap  # noqa: E402
 
@@ -58,9 +60,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _client(host, port, path, stop_at, budget, latencies, errors):
+async def _client(host, port, path, key, stop_at, budget, latencies, errors):
     reader, writer = await asyncio.open_connection(host, port)
-    request = f"GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
+    request = f"GET {path} HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {key}\r\n\r\n".encode()
     try:
         while time.perf_counter() < stop_at and budget[0] > 0:
             budget[0] -= 1
@@ -83,14 +85,14 @@ async def _client(host, port, path, stop_at, budget, latencies, errors):
         writer.close()
 
 
-async def _load(host, port, path, clients, duration_s, max_requests):
+async def _load(host, port, path, key, clients, duration_s, max_requests):
     latencies: list[float] = []
     errors: list[str] = []
     budget = [max_requests]
     stop_at = time.perf_counter() + duration_s
     t0 = time.perf_counter()
     await asyncio.gather(
-        *(_client(host, port, path, stop_at, budget, latencies, errors) for _ in range(clients))
+        *(_client(host, port, path, key, stop_at, budget, latencies, errors) for _ in range(clients))
     )
     return latencies, errors, time.perf_counter() - t0
 
@@ -112,13 +114,15 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         port = _free_port()
         env = dict(os.environ, FEETSLAM_DATABASE_URL=f"sqlite:///{tmp}/bench.db")
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app", "serve", "--port", str(port), "--workers", "0"],
-            cwd=REPO,
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+        log = Path(tmp) / "serve.log"
+        with open(log, "wb") as out:
+            server = subprocess.Popen(
+                [sys.executable, "-m", "app", "serve", "--port", str(port), "--workers", "0"],
+                cwd=REPO,
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
         try:
             base = f"http://127.0.0.1:{port}"
             for _ in range(300):
@@ -127,21 +131,24 @@ def main() -> int:
                         break
                 except httpx.HTTPError:
                     time.sleep(0.1)
+            key_line = next(x for x in log.read_text().splitlines() if x.startswith(KEY_LINE_PREFIX))
+            key = key_line[len(KEY_LINE_PREFIX) :].strip()
+            auth = {"Authorization": f"Bearer {key}"}
             t0 = time.perf_counter()
             r = httpx.post(
                 f"{base}/v1/maps",
                 content=tm.dumps(tmap),
-                headers={"content-type": "application/json"},
+                headers={"content-type": "application/json"} | auth,
                 timeout=60,
             )
             r.raise_for_status()
             upload_s = time.perf_counter() - t0
             map_id = r.json()["id"]
             path = f"/v1/maps/{map_id}/entropy?units={args.units}"
-            figures = httpx.get(base + path).json()
-            asyncio.run(_load("127.0.0.1", port, path, args.clients, args.warmup_s, args.max_requests))
+            figures = httpx.get(base + path, headers=auth).json()
+            asyncio.run(_load("127.0.0.1", port, path, key, args.clients, args.warmup_s, args.max_requests))
             lat, errors, wall_s = asyncio.run(
-                _load("127.0.0.1", port, path, args.clients, args.duration_s, args.max_requests)
+                _load("127.0.0.1", port, path, key, args.clients, args.duration_s, args.max_requests)
             )
         finally:
             server.terminate()

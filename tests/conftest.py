@@ -96,6 +96,7 @@ def settings(db_url) -> Settings:
         poll_interval_s=0.05,
         max_attempts=3,
         max_upload_bytes=2_000_000,
+        key_cache_s=0.0,  # every request checks its key in the database (test_access_keys tests the cache)
     )
 
 

@@ -178,3 +178,30 @@ def test_roles_are_ordered(role, session_factory, site_id, anonymous):
     assert anonymous.delete(f"/v1/walks/{walk}", headers=_auth(key)).status_code == (
         204 if role == "admin" else 403
     )
+
+
+def test_verified_keys_are_remembered_for_key_cache_s(settings, session_factory, db_url, site_id, capsys):
+    """A key revoked through another process (here the CLI) stops working within key_cache_s; one
+    revoked through this process's API at once."""
+    import time
+
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+
+    app = create_app(settings.model_copy(update={"key_cache_s": 0.5}), session_factory)
+    admin = make_key(session_factory, None, "admin")
+    with TestClient(app) as c:
+        key, other = (make_key(session_factory, site_id, "reader") for _ in range(2))
+        for k in (key, other):
+            assert c.get("/v1/keys/current", headers=_auth(k)).status_code == 200
+        assert cli_main(["keys", "revoke", key[3:15], "--database-url", db_url]) == 0
+        revoked_at = time.monotonic()
+        first = c.get("/v1/keys/current", headers=_auth(key)).status_code
+        if time.monotonic() - revoked_at < 0.4:  # still inside the cache time: trusted
+            assert first == 200
+        time.sleep(0.6)
+        assert c.get("/v1/keys/current", headers=_auth(key)).status_code == 401
+        assert c.delete(f"/v1/keys/{other[3:15]}", headers=_auth(admin)).status_code == 200
+        assert c.get("/v1/keys/current", headers=_auth(other)).status_code == 401  # forgotten at once
+    capsys.readouterr()

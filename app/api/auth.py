@@ -5,10 +5,16 @@ A key comes as ``Authorization: Bearer fs_<id>_<secret>`` or, for the browser pa
 ``feetslam_key`` (HttpOnly, SameSite=Strict, set by ``POST /v1/session``). A state-changing request
 authenticated by the cookie must come from the service's own origin. A browser asking for a page
 without a key is sent to ``/login?next=<page>``.
+
+A verified key is remembered by the API process for ``key_cache_s`` (default 2 s), so that the hot
+read paths do not pay a database round trip per request; a key revoked through this process's API is
+forgotten at once, one revoked elsewhere (another process, `feetslam keys revoke`) within that time.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable
 from typing import Annotated
 from urllib.parse import quote, urlsplit
@@ -70,6 +76,33 @@ def _same_origin(request: Request) -> bool:
     return origin is None or urlsplit(origin).netloc == request.headers.get("host", "")
 
 
+class KeyCache:
+    """Verified keys of this process for ``ttl_s`` seconds (never failures), at most ``size`` of them."""
+
+    def __init__(self, ttl_s: float, size: int = 4096):
+        self.ttl_s, self.size = ttl_s, size
+        self._items: dict[str, tuple[Principal, float]] = {}
+        self._lock = threading.Lock()
+
+    def get(self, text: str) -> Principal | None:
+        hit = self._items.get(text)
+        if hit is None or hit[1] < time.monotonic():
+            return None
+        return hit[0]
+
+    def put(self, text: str, principal: Principal) -> None:
+        if self.ttl_s <= 0:
+            return
+        with self._lock:
+            if len(self._items) >= self.size:
+                self._items.clear()
+            self._items[text] = (principal, time.monotonic() + self.ttl_s)
+
+    def forget(self, key_id: str) -> None:
+        with self._lock:
+            self._items = {t: v for t, v in self._items.items() if v[0].key_id != key_id}
+
+
 def lookup_key(session_factory, text: str) -> Principal | None:
     with session_factory() as session:
         return key_service.authenticate(session, text)
@@ -93,9 +126,14 @@ async def authenticate(request: Request) -> Principal:
             raise _unauthorized(
                 request, "this endpoint needs an access key: send 'Authorization: Bearer fs_<id>_<secret>'"
             )
-    principal = await run_in_threadpool(lookup_key, request.app.state.session_factory, text.strip())
+    text = text.strip()
+    cache: KeyCache = request.app.state.key_cache
+    principal = cache.get(text)
     if principal is None:
-        raise _unauthorized(request, "the access key is not valid or has been revoked")
+        principal = await run_in_threadpool(lookup_key, request.app.state.session_factory, text)
+        if principal is None:
+            raise _unauthorized(request, "the access key is not valid or has been revoked")
+        cache.put(text, principal)
     if from_cookie and request.method not in _SAFE_METHODS and not _same_origin(request):
         raise ForbiddenError("a request authenticated by the key cookie must come from this service's pages")
     request.state.principal = principal

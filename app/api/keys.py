@@ -45,9 +45,11 @@ def current_key(principal: Annotated[Principal, Depends(authenticate)]) -> Curre
 
 
 @router.delete("/{key_id}", operation_id="revokeKey", responses=problems(404, 409, 422), dependencies=[Admin])
-def revoke_key(session: SessionDep, key_id: KeyIdPath) -> KeyOut:
-    """Revoke a key: its next request gets 401."""
-    return KeyOut.model_validate(service.revoke_key(session, key_id))
+def revoke_key(request: Request, session: SessionDep, key_id: KeyIdPath) -> KeyOut:
+    """Revoke a key: its next request gets 401 (from other API processes within ``key_cache_s``)."""
+    row = service.revoke_key(session, key_id)
+    request.app.state.key_cache.forget(key_id)
+    return KeyOut.model_validate(row)
 
 
 @session_router.post("", status_code=204, operation_id="createSession", responses=problems(422))
