@@ -398,7 +398,7 @@ def _longest_gap_steps(flags: np.ndarray) -> int:
 def test_every_walker_uses_the_cross_corridor_and_the_wing_regularly(runs):
     """The symmetry breakers show in every walker's map: each walker is in the cross corridor and more
     than 5 m into the wing within every 300 steps, and through the north corridor's step within every
-    400 (80 walks of 1,400 steps: longest gaps 206, 243 and 300 steps)."""
+    400 (80 walks of 1,400 steps: longest gaps 195, 224 and 274 steps)."""
     gaps = []
     for result in runs:
         plan = result.floor_plan

@@ -6,9 +6,12 @@ symmetric: Turbo FeetSLAM aligns walkers' maps, each in its own unknown frame, b
 relative map entropy (paper 5.2.2, eqs. 35/37), and a building that maps onto itself under a 180 deg
 rotation or a reflection makes the rotated placement fit about as well as the true one (Figure 14
 shows the pi minimum as a *secondary* one). So, by default: the north corridor steps 4 m south half
-way along (the loop is an L-shaped ring, not a rectangle), a cross corridor cuts the block at a third
+way along (the loop is a stepped ring, not a rectangle), a cross corridor cuts the block at a third
 of its length, a 15 m dead-end wing with rooms leaves the east corridor off-centre, and room widths and
-block depths vary. Walkers use all of these regularly, so they show in every walker's map.
+block depths vary. Walkers use all of these regularly, so they show in every walker's map. The step
+matters most: maps of truth paths shifted by a fraction of a hexagon already differ by about as much
+as a wrong placement costs, so the asymmetric part must carry much of the walking (with the cross
+corridor and wing alone the +180 deg placement still came within 10 % of the truth for some walkers).
 
 A walker follows a random route on the corridor centreline graph (:attr:`FloorPlan.graph_edges`):
 at each junction it picks a next corridor (taking the cross corridor or the wing with a set
