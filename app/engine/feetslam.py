@@ -80,7 +80,7 @@ class TurboParams:
     rounds: int = 3
     #: stop early when the merged map's entropy changes by less than this (bits) between rounds
     tolerance_bits: float = 1e-3
-    #: weight of the other walks' counts in each walk's prior map (Turbo FeetSLAM's prior weight)
+    #: weight of the prior (the mean of the other walks' maps) in each walk's FootSLAM run
     prior_weight: float = 1.0
     #: coarse rotation step of the round-0 alignment (refined to 0.5 deg around the best candidates)
     rotation_step_deg: float = 2.0
@@ -88,8 +88,8 @@ class TurboParams:
     max_shift_m: float | None = None
     #: rounds >= 1 start each walk at its estimated transform with this spread (per axis, metres, and
     #: heading, degrees); the prior map picks the start pose, which re-aligns the walk
-    start_position_sigma_m: float = 1.0
-    start_heading_sigma_deg: float = 2.0
+    start_position_sigma_m: float = 0.5
+    start_heading_sigma_deg: float = 1.0
     #: parallel FootSLAM processes per round (1: run in this process)
     processes: int = 2
     footslam: FootSlamParams = field(default_factory=FootSlamParams)
@@ -174,6 +174,19 @@ def _footslam_task(args):
     walk, params, seed, prior, prior_weight = args
     res = run_footslam(walk, params, seed=seed, prior_map=prior, prior_weight=prior_weight)
     return res.accumulated_map, res.best_path
+
+
+def other_walks_priors(common: Sequence[TransitionMap]) -> list[TransitionMap | None]:
+    """Each walk's prior: the mean of the *other* walks' maps in the common frame (never its own).
+
+    The mean, not the sum, so the prior's strength (times ``prior_weight``) does not grow with the
+    number of walks: on 6 simulated office walks the sum made round 1's paths worse than round 0's.
+    """
+    n = len(common)
+    if n < 2:
+        return [None] * n
+    w = [1.0 / (n - 1)] * (n - 1)
+    return [tm.weighted_sum([m for j, m in enumerate(common) if j != i], w) for i in range(n)]
 
 
 def _entropy_order(maps: Sequence[TransitionMap]) -> list[int]:
@@ -296,10 +309,7 @@ def run_turbo(
     figures = [_figures(0, merged, None, order, outcomes)]
     for r in range(1, params.rounds + 1):
         check()
-        common = [o.map_common() for o in outcomes]
-        priors = [
-            tm.sum_maps([m for j, m in enumerate(common) if j != i]) if n > 1 else None for i in range(n)
-        ]
+        priors = other_walks_priors([o.map_common() for o in outcomes])
         outcomes = run_round(r, [o.transform for o in outcomes], priors)
         previous = merged
         merged = tm.sum_maps([o.map_common() for o in outcomes])

@@ -67,10 +67,8 @@ def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int) -> int:
 
 
 def priors(outcomes: Sequence[WalkOutcome]) -> list[TransitionMap | None]:
-    """Each walk's prior for the next round: the sum of the *other* walks' maps in the common frame."""
-    n = len(outcomes)
-    common = [o.map_common() for o in outcomes]
-    return [tm.sum_maps([m for j, m in enumerate(common) if j != i]) if n > 1 else None for i in range(n)]
+    """Each walk's prior for the next round: the *other* walks' maps in the common frame (their mean)."""
+    return turbo.other_walks_priors([o.map_common() for o in outcomes])
 
 
 def round_runs(
