@@ -1,7 +1,8 @@
 """Job kind ``footslam``: run the FootSLAM particle filter (paper section 2) on a stored walk.
 
-Outputs: the accumulated posterior map (eq. 9) and the best particle's map as maps, the best path and
-the entropy series (map entropy eq. 26 and step entropy rate eq. 32, in bits) as job artifacts.
+Outputs: the accumulated posterior map (eq. 9), the best particle's map and, when ``snapshot_steps`` was
+set, the accumulated map at each snapshot step (role ``snapshot-<k>``) as maps; the best path, the entropy
+series (map entropy eq. 26 and step entropy rate eq. 32, in bits) and the ESS series as job artifacts.
 ``job.params`` holds the FootSLAM parameters; ``job.inputs`` the walk, seed and optional prior map.
 """
 
@@ -12,6 +13,7 @@ import math
 import re
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
@@ -94,6 +96,17 @@ def prepare(session: Session, req: FootSlamRequest) -> Prepared:
     return Prepared(site_id=walk.site_id, inputs=inputs, params=params.to_dict())
 
 
+def _ess_artifact(res, n_particles: int) -> dict:
+    """The effective sample size after each step and the steps after which the filter resampled,
+    for the job page's ESS plot."""
+    return {
+        "step": list(range(1, len(res.ess) + 1)),
+        "ess": np.asarray(res.ess, np.float64).tolist(),
+        "n_particles": int(n_particles),
+        "resample_steps": [int(s) for s in res.resample_steps],
+    }
+
+
 def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     params = FootSlamParams.from_dict(job.params)
     with session_factory() as session:
@@ -124,6 +137,17 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
                 role=role,
             )
             made[role] = row
+        for step, tmap in sorted(res.snapshots.items()):
+            map_service.add_map(
+                session,
+                tmap,
+                site_id=job.site_id,
+                name=f"FootSLAM walk {job.inputs['walk_id']} (snapshot at step {step})",
+                origin="job",
+                job_id=job.id,
+                role=f"snapshot-{step}",
+            )
+        add_artifact(session, job.id, "ess", _ess_artifact(res, params.n_particles))
         path = res.best_path
         add_artifact(
             session,
