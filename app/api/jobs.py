@@ -20,9 +20,10 @@ KINDS = ", ".join(sorted(k.name for k in REGISTRY.values() if k.request_model is
     "",
     status_code=202,
     operation_id="createJob",
-    responses=problems(404, 422),
+    responses=problems(404, 409, 422),
     dependencies=[Contributor],
-    description=f"Queue a job; kinds available: {KINDS}. Answers 202 with the job to poll.",
+    description=f"Queue a job; kinds available: {KINDS}. Answers 202 with the job to poll; 409 for a walk "
+    "whose IMU conversion is pending or failed.",
 )
 def create_job(
     body: Annotated[JobRequest, Body()], session: SessionDep, settings: SettingsDep, response: Response

@@ -61,6 +61,12 @@ class WalkOut(_Out):
     n_steps: int = Field(description="number of steps in the walk")
     length_m: float = Field(description="total horizontal distance walked, metres")
     created_at: dt.datetime
+    status: str = Field(
+        "ready",
+        description='"ready"; an IMU upload is "pending" until its imu_to_walk job has stored the steps '
+        '(n_steps and length_m are 0 until then), "failed" if that job failed',
+    )
+    job_id: int | None = Field(None, description="the imu_to_walk job converting an IMU upload")
 
 
 class WalkPage(Page):

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from app.api.auth import Admin, Contributor, Reader
-from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, Offset, SessionDep, problems
+from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
 from app.api.schemas import TEXT_PATTERN, WalkOut, WalkPage, WalkSteps
 from app.services import walks as service
 
 router = APIRouter(prefix="/v1/walks", tags=["walks"], dependencies=[Reader])
+
+
+_COLS = Form(max_length=200, pattern=r"^[^,]+,[^,]+,[^,]+$", description="three comma-separated column names")
 
 
 @router.post(
@@ -20,14 +23,39 @@ router = APIRouter(prefix="/v1/walks", tags=["walks"], dependencies=[Reader])
     operation_id="uploadWalk",
     responses=problems(404, 413, 422),
     dependencies=[Contributor],
+    description="Upload a walk file (format=walk, the default), or a raw foot-mounted IMU recording "
+    "(format=imu: CSV with a header; time in seconds, column names and units chosen by the fields "
+    "below). An IMU recording is checked at once (422 naming the line) and answers 201 with the walk "
+    'in status "pending" and its job_id: the imu_to_walk job runs the ZUPT-aided INS and stores the '
+    'steps, after which the walk is "ready" (or "failed", with the reason in the job). Pending or '
+    "failed walks answer 409 to /steps and to FootSLAM jobs.",
 )
 def upload_walk(
     session: SessionDep,
-    file: Annotated[UploadFile, File(description="walk CSV or JSON (see app/engine/walk.py)")],
+    settings: SettingsDep,
+    file: Annotated[UploadFile, File(description="walk CSV or JSON (see app/engine/walk.py), or IMU CSV")],
     site_id: Annotated[int, Form(ge=1, le=MAX_ID)],
     name: Annotated[str | None, Form(max_length=200, pattern=TEXT_PATTERN)] = None,
+    format: Annotated[Literal["walk", "imu"], Form(description="walk file or raw IMU recording")] = "walk",
+    accel_units: Annotated[Literal["m/s^2", "g"], Form(description="IMU: accelerometer unit")] = "m/s^2",
+    gyro_units: Annotated[Literal["rad/s", "deg/s"], Form(description="IMU: gyroscope unit")] = "rad/s",
+    time_col: Annotated[str, Form(max_length=100, min_length=1, description="IMU: time column, s")] = "t_s",
+    accel_cols: Annotated[str, _COLS] = "ax,ay,az",
+    gyro_cols: Annotated[str, _COLS] = "gx,gy,gz",
 ) -> WalkOut:
     data = file.file.read()
+    if format == "imu":
+        options = {
+            "time_col": time_col,
+            "accel_cols": accel_cols,
+            "gyro_cols": gyro_cols,
+            "accel_units": accel_units,
+            "gyro_units": gyro_units,
+        }
+        row = service.create_imu_walk(
+            session, site_id, data, file.filename, name, options, settings.max_attempts
+        )
+        return WalkOut.model_validate(row)
     return WalkOut.model_validate(service.create_walk(session, site_id, data, file.filename, name))
 
 
@@ -44,7 +72,7 @@ def get_walk(session: SessionDep, walk_id: IdPath) -> WalkOut:
     return WalkOut.model_validate(service.get_walk(session, walk_id))
 
 
-@router.get("/{walk_id}/steps", operation_id="getWalkSteps", responses=problems(404, 422))
+@router.get("/{walk_id}/steps", operation_id="getWalkSteps", responses=problems(404, 409, 422))
 def get_walk_steps(
     session: SessionDep,
     walk_id: IdPath,

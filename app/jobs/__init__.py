@@ -11,7 +11,7 @@ import logging
 
 from app.jobs.base import JobKind
 
-_MODULES = ["footslam", "align", "turbo_feetslam", "turbo_footslam_run", "transform_map"]
+_MODULES = ["footslam", "align", "turbo_feetslam", "turbo_footslam_run", "transform_map", "imu_to_walk"]
 
 
 def _load() -> dict[str, JobKind]:

@@ -68,6 +68,7 @@ def parse_params(params: dict) -> FootSlamParams:
 
 def prepare(session: Session, req: FootSlamRequest) -> Prepared:
     walk = walk_service.get_walk(session, req.walk_id, field="walk_id")
+    walk_service.require_ready(session, walk)
     params = parse_params(req.params)
     if req.prior_map_id is not None:
         prior = map_service.get_map(session, req.prior_map_id, field="prior_map_id")

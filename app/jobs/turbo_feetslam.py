@@ -31,6 +31,7 @@ from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot,
 from app.jobs.footslam import MAX_PARTICLES
 from app.services import maps as map_service
 from app.services import queue, scope
+from app.services import walks as walk_service
 from app.services.artifacts import add_artifact, artifact_data, drop_artifacts, put_artifact
 from app.services.errors import InvalidInputError, NotFoundError
 
@@ -75,6 +76,8 @@ def prepare(session: Session, req: TurboRequest) -> Prepared:
     missing = [i for i in req.walk_ids if i not in rows]
     if missing:
         raise NotFoundError("walk", missing[0], field="walk_ids")
+    for i in req.walk_ids:
+        walk_service.require_ready(session, rows[i])
     sites = {rows[i].site_id for i in req.walk_ids}
     if len(sites) > 1:
         raise InvalidInputError(

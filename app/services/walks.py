@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import ACTIVE_STATUSES, Job, Walk
+from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
-from app.services import scope
+from app.services import queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
 from app.services.sites import get_site
@@ -46,8 +48,86 @@ def create_walk(session: Session, site_id: int, data: bytes, filename: str | Non
     return row
 
 
+def create_imu_walk(
+    session: Session,
+    site_id: int,
+    data: bytes,
+    filename: str | None,
+    name: str | None,
+    options: dict,
+    max_attempts: int,
+) -> Walk:
+    """Check a raw IMU recording (a bad one is a 422 naming the line, nothing stored), store it as a
+    ``pending`` walk and queue its ``imu_to_walk`` job (ZUPT, app/engine/zupt.py); commits."""
+    get_site(session, site_id, field="site_id")
+    filename = (filename or "").replace("\x00", "")[:255]
+    try:
+        recording = imu_io.parse_imu_csv(data, **options)
+        zupt._check_units(recording)  # g read as m/s^2, deg/s as rad/s: refuse at upload, not in the job
+    except imu_io.ImuFormatError as exc:
+        raise InvalidInputError(
+            f"invalid IMU recording: {exc}", field=_imu_field(str(exc)), line=_line(exc)
+        ) from None
+    row = Walk(
+        site_id=site_id,
+        name=(name or filename)[:200],
+        filename=filename,
+        n_steps=0,
+        length_m=0.0,
+        walk_json="",
+        status="pending",
+        imu_csv=data.decode("utf-8-sig"),
+    )
+    session.add(row)
+    session.flush()
+    job = queue.enqueue(
+        session,
+        "imu_to_walk",
+        site_id=site_id,
+        inputs={"walk_id": row.id, **options},
+        params={},
+        max_attempts=max_attempts,
+    )
+    row.job_id = job.id
+    session.commit()
+    return row
+
+
+def _imu_field(message: str) -> str:
+    """The form field an IMU parse error is about: a unit or column choice, else the file."""
+    for word, field in (("accelerometer unit", "accel_units"), ("gyroscope unit", "gyro_units")):
+        if word in message:
+            return field
+    for word, field in (("accelerometer columns", "accel_cols"), ("gyroscope columns", "gyro_cols")):
+        if word in message:
+            return field
+    return "file"
+
+
+def _line(exc: Exception) -> int | None:
+    m = re.match(r"line (\d+):", str(exc))
+    return int(m.group(1)) if m else None
+
+
 def get_walk(session: Session, walk_id: int, field: str | None = None) -> Walk:
     return get_or_404(session, Walk, walk_id, "walk", field)
+
+
+def require_ready(session: Session, walk: Walk) -> None:
+    """A walk whose IMU conversion is pending or failed has no steps yet: 409 saying which."""
+    if walk.status == "ready":
+        return
+    job = session.get(Job, walk.job_id) if walk.job_id is not None else None
+    if walk.status == "failed" or (job is not None and job.status in ("failed", "cancelled")):
+        why = f": {job.error}" if job is not None and job.error else ""
+        raise ConflictError(
+            f"walk {walk.id} has no steps: the conversion of its IMU recording (job {walk.job_id}) "
+            f"{job.status if job is not None else 'failed'}{why}; upload the recording again"
+        )
+    raise ConflictError(
+        f"walk {walk.id} has no steps yet: its IMU recording is being converted by job {walk.job_id}; "
+        "retry when that job has succeeded"
+    )
 
 
 def load_walk(session: Session, walk_id: int, field: str | None = None) -> walk_io.Walk:
@@ -66,7 +146,9 @@ def list_walks(
 
 def walk_steps(session: Session, walk_id: int, limit: int, offset: int) -> dict:
     """One page of a walk's steps (dx_m, dy_m and t_s, dz_m when present) and its start pose."""
-    doc = json.loads(get_walk(session, walk_id).walk_json)
+    row = get_walk(session, walk_id)
+    require_ready(session, row)
+    doc = json.loads(row.walk_json)
     steps = doc["steps"]
     return {
         "walk_id": walk_id,
