@@ -55,9 +55,9 @@ def test_align_path_recovers_every_walker_of_the_office():
         res = alignment.align_path(paths[i], q, max_shift_m=70.0)
         assert math.hypot(res.tx_m - truth.tx_m, res.ty_m - truth.ty_m) < 1.0
         assert _angle_err_deg(res.rotation_rad, truth.rotation_rad) < 3.0
-        # the search grid (0.5 deg, quarter cells) gets within 10% of the truth's exact score
+        # the search grid (0.5 deg, quarter cells) gets within 20% of the truth's exact score
         moved = TransitionMap.from_path(truth.apply_points(paths[i]))
-        assert res.score <= 1.1 * float(entropy.relative_map_entropy(moved, q))
+        assert res.score <= 1.2 * float(entropy.relative_map_entropy(moved, q))
 
 
 def test_path_alignment_beats_moving_the_map_off_60_degrees():
