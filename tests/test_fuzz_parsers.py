@@ -11,7 +11,6 @@ was sent. Deterministic by default; FEETSLAM_FUZZ_EXAMPLES=2000 FEETSLAM_FUZZ_RA
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -280,12 +279,7 @@ def test_the_documented_statuses_are_the_upload_errors(path):
     assert _documented(path) == expected
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=csv.Error,
-    reason="found by the random fuzz run: a bare carriage return inside a row makes csv.reader raise "
-    "csv.Error out of imu_io.parse_imu_csv instead of ImuFormatError (app/engine/imu_io.py)",
-)
 def test_imu_parser_turns_a_bare_carriage_return_into_an_imu_format_error():
-    with pytest.raises(imu_io.ImuFormatError):
+    """Found by the random fuzz run: a bare carriage return inside a row."""
+    with pytest.raises(imu_io.ImuFormatError, match="line 2"):
         imu_io.parse_imu_csv(b"t_s,ax,ay,az,gx,gy,gz\n0,1,2,3\r4,5,6,7\n")

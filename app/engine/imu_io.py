@@ -166,9 +166,12 @@ def parse_imu_csv(
     gyr_scale = _unit_scale(gyro_units, GYRO_UNITS, "gyroscope")
 
     reader = csv.reader(io.StringIO(data))
-    header = next(reader, None)
-    while header is not None and not any(h.strip() for h in header):
+    try:
         header = next(reader, None)
+        while header is not None and not any(h.strip() for h in header):
+            header = next(reader, None)
+    except csv.Error as exc:
+        raise ImuFormatError(f"line {reader.line_num}: not a valid CSV header ({exc})") from None
     if header is None:
         raise ImuFormatError("the recording is empty: expected a header row")
     header_line = reader.line_num
@@ -185,7 +188,10 @@ def parse_imu_csv(
     if fast is not None:
         values, lines = fast
     else:
-        values, lines = _slow_body(reader, idx, wanted)
+        try:
+            values, lines = _slow_body(reader, idx, wanted)
+        except csv.Error as exc:  # e.g. a bare carriage return inside a row
+            raise ImuFormatError(f"line {reader.line_num}: not a valid CSV row ({exc})") from None
     if values.shape[0] < min_samples:
         raise ImuFormatError(
             f"too few samples: {values.shape[0]} data row(s), need at least {min_samples}"
