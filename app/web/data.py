@@ -33,6 +33,7 @@ from app.engine import transition_map as tm
 from app.engine.transition_map import TransitionMap
 from app.services import jobs as job_service
 from app.services import maps as map_service
+from app.services import scope
 from app.services.maps import MapCache
 from app.web import colours
 from app.web.svg_map import HexLayer, MapPath
@@ -153,14 +154,17 @@ def site_counts(session: Session, site_ids: list[int]) -> dict[int, dict[str, in
     out = {sid: {"walks": 0, "maps": 0, "jobs": 0} for sid in site_ids}
     for name, model in (("walks", Walk), ("maps", Map), ("jobs", Job)):
         stmt = select(model.site_id, func.count()).where(model.site_id.in_(site_ids)).group_by(model.site_id)
+        if model is Job:
+            stmt = stmt.where(Job.parent_id.is_(None))
         for sid, n in session.execute(stmt):
             out[sid][name] = int(n)
     return out
 
 
 def site_jobs(session: Session, site_id: int | None, limit: int = 200) -> tuple[list[Job], int]:
-    """A site's jobs, newest first (``None``: every site)."""
-    stmt = select(Job).order_by(Job.id.desc())
+    """A site's jobs the caller may see, newest first (``None``: every site), without the child jobs of
+    a Turbo FeetSLAM job (kind ``turbo_footslam_run``: internal steps, shown through their parent)."""
+    stmt = scope.restrict(select(Job).where(Job.parent_id.is_(None)).order_by(Job.id.desc()), Job.site_id)
     if site_id is not None:
         stmt = stmt.where(Job.site_id == site_id)
     total = session.scalar(select(func.count()).select_from(stmt.order_by(None).subquery()))
@@ -168,8 +172,9 @@ def site_jobs(session: Session, site_id: int | None, limit: int = 200) -> tuple[
 
 
 def unsited_maps(session: Session, limit: int = 200) -> list[Map]:
-    """Maps uploaded without a site."""
-    return list(session.scalars(select(Map).where(Map.site_id.is_(None)).order_by(Map.id).limit(limit)))
+    """Maps uploaded without a site (none for a site key: they are global keys' rows)."""
+    stmt = scope.restrict(select(Map).where(Map.site_id.is_(None)).order_by(Map.id), Map.site_id)
+    return list(session.scalars(stmt.limit(limit)))
 
 
 def get_job(session: Session, job_id: int) -> Job:

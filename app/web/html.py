@@ -61,8 +61,10 @@ def pretty_json(data) -> str:
     return f'<pre class="json">{esc(json.dumps(data, indent=2, sort_keys=True))}</pre>'
 
 
-def page(title: str, body: str, crumbs: Sequence[tuple[str, str]] = ()) -> str:
-    """A whole page: header with breadcrumbs, the body, the shared style sheet and script."""
+def page(title: str, body: str, crumbs: Sequence[tuple[str, str]] = (), logout: bool = True) -> str:
+    """A whole page: header with breadcrumbs (and a "log out" button unless ``logout`` is False: the
+    login page), the body, the shared style sheet and script."""
+    out = '<button type="button" class="logout" data-action="logout">log out</button>' if logout else ""
     trail = " / ".join([link("/", "feetslam")] + [link(href, text) for href, text in crumbs])
     return (
         "<!doctype html>"
@@ -74,7 +76,7 @@ def page(title: str, body: str, crumbs: Sequence[tuple[str, str]] = ()) -> str:
         f'<script src="/static/web.js?v={STATIC_VERSION}" defer></script>'
         "</head><body>"
         f'<header><nav class="crumbs">{trail}</nav>'
-        '<span class="links"><a href="/docs">API docs</a></span></header>'
+        f'<span class="links"><a href="/docs">API docs</a>{out}</span></header>'
         f'<main><h1>{esc(title)}</h1><div id="flash" role="alert" hidden></div>{body}</main>'
         "</body></html>"
     )

@@ -117,6 +117,27 @@ def site_page(request: Request, session: SessionDep, site_id: IdPath, units: Uni
     return _html(request, lambda: site_html(session, site_id, units))
 
 
+# -- login ----------------------------------------------------------------------------------------------
+LOGIN_FORM = (
+    '<form class="card login" data-action="login" method="post" action="/login">'
+    "<h3>Log in with an access key</h3>"
+    '<p class="note">The key (<code>fs_&lt;id&gt;_&lt;secret&gt;</code>) is kept in an HttpOnly cookie of '
+    "this browser until you log out. A fresh database's first admin key is printed by "
+    "<code>feetslam serve</code>; admins make more with <code>feetslam keys</code>.</p>"
+    '<label>access key <input type="password" name="key" required autocomplete="current-password" '
+    'spellcheck="false"></label>'
+    '<button type="submit">log in</button></form>'
+)
+
+
+@router.get("/login")
+def login_page(request: Request) -> Response:
+    """The login form (public): the page script posts the key to /v1/session, which sets the cookie,
+    then goes on to ``next`` (a path of this site only)."""
+    body = html.page("Log in", f'<div class="forms">{LOGIN_FORM}</div>', logout=False)
+    return send(request, body, "text/html; charset=utf-8", headers={"Content-Security-Policy": CSP})
+
+
 # -- maps -----------------------------------------------------------------------------------------------
 def drawn_map(request: Request, session: Session, row, units: str, shade: str, detail: bool = True):
     """(layer, overlay, svg) of a stored map, the SVG cached per app (maps never change)."""

@@ -12,13 +12,15 @@ from urllib.parse import urlencode
 
 import numpy as np
 
+from app.db.models import ACTIVE_STATUSES
 from app.web import colours
 from app.web.data import MapOverlay
 from app.web.html import entropy_value, esc, link, pretty_json, progress_bar, table, when
 from app.web.plots import Series, VLine, line_plot
 from app.web.svg_map import HexLayer, hex_map_svg, legend_html
 
-ACTIVE = ("queued", "running")
+#: not finished: the job page polls and offers "cancel" (a "waiting" Turbo parent runs its child jobs)
+ACTIVE = ACTIVE_STATUSES
 NATS_PER_BIT = math.log(2.0)
 SHADE_NAMES = {
     "visits": "edge crossings",

@@ -3,15 +3,22 @@
 "use strict";
 
 const POLL_MS = 500;
-const ACTIVE = ["queued", "running"];
+// not finished: "waiting" is a Turbo FeetSLAM job whose child jobs (its FootSLAM runs) are running
+const ACTIVE = ["queued", "running", "waiting"];
+const LOGIN = "/login";
+const SESSION = "/v1/session";
 
-// The one place where the pages talk to the server. Adding an API key later (an Authorization
-// header) is a change to this function only.
+// The one place where the pages talk to the server. The access key travels in the HttpOnly cookie set
+// by POST /v1/session; a 401 from the API (no key, revoked key) sends the browser to the login page,
+// which brings it back here. Errors carry the HTTP status in `status`.
 async function request(path, options = {}) {
-  const opts = Object.assign({}, options);
+  const opts = Object.assign({ credentials: "same-origin" }, options);
   opts.headers = Object.assign({}, options.headers || {});
   const response = await fetch(path, opts);
   if (!response.ok) {
+    if (response.status === 401 && path.startsWith("/v1/") && !path.startsWith(SESSION)) {
+      location.assign(loginUrl());
+    }
     let detail = `${response.status} ${response.statusText}`;
     try {
       const problem = await response.json();
@@ -19,9 +26,22 @@ async function request(path, options = {}) {
     } catch (e) {
       // not a problem+json body: keep the status line
     }
-    throw new Error(detail);
+    const error = new Error(detail);
+    error.status = response.status;
+    throw error;
   }
   return response;
+}
+
+function loginUrl() {
+  return `${LOGIN}?next=${encodeURIComponent(location.pathname + location.search + location.hash)}`;
+}
+
+// Where to go after logging in: a path of this site only: "/x", never "//host" or "/\\host", and no
+// control characters (the URL parser drops tabs and newlines, so "/\t/host" would be "//host").
+function safeNext(next) {
+  const ok = typeof next === "string" && /^\/(?![\/\\])/.test(next) && !/[\u0000-\u001f\u007f]/.test(next);
+  return ok ? next : "/";
 }
 
 async function api(path, options) {
@@ -51,6 +71,20 @@ function stepList(text) {
 }
 
 const ACTIONS = {
+  async login(form) {
+    const key = form.elements.key.value.trim();
+    try {
+      await request(SESSION, {
+        method: "POST",
+        headers: { "content-type": "application/json" },
+        body: JSON.stringify({ key }),
+      });
+    } catch (err) {
+      if (err.status === 401) throw new Error("not a valid key");
+      throw err;
+    }
+    location.assign(safeNext(new URLSearchParams(location.search).get("next")));
+  },
   async "create-site"(form) {
     const site = await postJson("/v1/sites", {
       name: form.elements.name.value,
@@ -123,6 +157,18 @@ function initForms(root) {
       } catch (err) {
         flash(err.message);
         if (button) button.disabled = false;
+      }
+    });
+  }
+  for (const button of root.querySelectorAll("button[data-action=logout]")) {
+    button.addEventListener("click", async () => {
+      button.disabled = true;
+      try {
+        await api(SESSION, { method: "DELETE" });
+        location.assign(LOGIN);
+      } catch (err) {
+        flash(err.message);
+        button.disabled = false;
       }
     });
   }
