@@ -1,5 +1,6 @@
 """End to end in real headless Chromium (Debian's package, driven by Playwright): the real server and
-worker (`feetslam serve`), a simulated walk uploaded through the site page's form, a FootSLAM job
+worker (`feetslam serve`), the browser logged in through the login page with the admin key that
+`serve` prints on a fresh database, a simulated walk uploaded through the site page's form, a FootSLAM job
 started from the page, its progress bar watched to 100%, the map page checked against the API, and a
 20,000-hexagon map timed from request to painted page. Screenshots go to test-artifacts/browser/.
 """
@@ -44,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts" / "browser"
 #: the issue's budget for a 20,000-hexagon map page: server generation + browser load and paint
 RENDER_BUDGET_S = 2.0
+KEY_LINE = re.compile(r"^admin key: (fs_\S+)$", re.M)
 TWO_FRAMES = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
 
 
@@ -55,7 +57,8 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """`feetslam serve` with one worker on a fresh SQLite database; yields its base URL."""
+    """`feetslam serve` with one worker on a fresh SQLite database; yields its base URL (the admin key
+    it printed is in ``server_log``)."""
     if not os.path.exists(CHROMIUM):
         reason = f"{CHROMIUM} is missing (apt-get install chromium); the browser tests are skipped"
         print(reason)
@@ -103,6 +106,21 @@ def server(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def admin_key(server) -> str:
+    """The first admin key, read from the line `feetslam serve` printed for it."""
+    found = KEY_LINE.findall((ARTIFACTS / "server.log").read_text())
+    assert len(found) == 1, "serve must print the admin key of a fresh database exactly once"
+    return found[0]
+
+
+@pytest.fixture(scope="module")
+def api(server, admin_key):
+    """The JSON API with the admin key, to check what the pages show."""
+    with httpx.Client(base_url=server, headers={"Authorization": f"Bearer {admin_key}"}, timeout=60) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
 def browser(server, tmp_path_factory):
     """One Chromium with a fresh profile for the module."""
     from playwright.sync_api import sync_playwright
@@ -132,6 +150,17 @@ def page(browser):
     assert errors == [], errors
 
 
+def log_in(page, server: str, key: str, path: str) -> None:
+    """Ask for ``path``, get sent to the login page, type the key, land on ``path``."""
+    page.goto(f"{server}{path}")
+    page.wait_for_url(re.compile(r"/login\?next="))
+    assert page.locator("header button[data-action=logout]").count() == 0
+    page.fill("form[data-action=login] input[name=key]", key)
+    page.click("form[data-action=login] button[type=submit]")
+    page.wait_for_url(f"{server}{path}")
+    assert page.locator("header button[data-action=logout]").is_visible()
+
+
 def _shot(page, name: str) -> None:
     page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
 
@@ -140,13 +169,46 @@ def _rgb(css: str) -> tuple[int, int, int]:
     return tuple(int(v) for v in re.findall(r"\d+", css)[:3])
 
 
-def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
+def test_the_login_page_refuses_a_bad_key_and_logs_in_and_out(server, admin_key, page):
+    page.goto(f"{server}/sites/1?units=nats")
+    page.wait_for_url(f"{server}/login?next=/sites/1%3Funits%3Dnats")
+    assert page.locator("input[type=password][name=key]").count() == 1
+    _shot(page, "0-login")
+    page.fill(
+        "form[data-action=login] input[name=key]", admin_key[:-1] + ("A" if admin_key[-1] != "A" else "B")
+    )
+    page.click("form[data-action=login] button[type=submit]")
+    page.locator("#flash").wait_for(state="visible")
+    assert page.inner_text("#flash") == "not a valid key" and "/login?next=" in page.url
+    # the browser reports the refused POST /v1/session itself; nothing else may be in the console
+    assert [e for e in page.errors if "status of 401" not in e] == [] and len(page.errors) == 1
+    page.errors.clear()
+    assert page.context.cookies() == []
+
+    # a next pointing at another host is not followed
+    page.goto(f"{server}/login?next=//example.com/x")
+    page.fill("form[data-action=login] input[name=key]", admin_key)
+    page.click("form[data-action=login] button[type=submit]")
+    page.wait_for_url(f"{server}/")
+    (cookie,) = page.context.cookies()
+    assert (cookie["name"], cookie["value"], cookie["httpOnly"]) == ("feetslam_key", admin_key, True)
+    assert cookie["sameSite"] == "Strict"
+    assert page.evaluate("() => document.cookie") == ""  # HttpOnly: the page script cannot read the key
+
+    page.click("header button[data-action=logout]")
+    page.wait_for_url(f"{server}/login")
+    assert page.context.cookies() == []
+    log_in(page, server, admin_key, "/?units=nats")  # back in, through the login page
+
+
+def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, page, tmp_path):
     walk = simulate_office(500, 4).walk
     walk_file = tmp_path / "office-walk.csv"
     walk_file.write_text(walk_to_csv(walk))
 
-    # a site, then the walk through the site page's upload form
-    page.goto(f"{server}/")
+    # logged in through the login page, a site, then the walk through the site page's upload form
+    page.context.clear_cookies()
+    log_in(page, server, admin_key, "/")
     page.fill("form[data-action=create-site] input[name=name]", "Office, 2nd floor")
     page.click("form[data-action=create-site] button[type=submit]")
     page.wait_for_url(re.compile(r"/sites/\d+$"))
@@ -156,7 +218,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     page.click("form[data-action=upload-walk] button[type=submit]")
     page.wait_for_url(re.compile(r"\?uploaded=\d+#walk-\d+$"))
     walk_id = int(re.search(r"uploaded=(\d+)", page.url).group(1))
-    (walk_row,) = httpx.get(f"{server}/v1/walks?site_id={site_id}").json()["items"]
+    (walk_row,) = api.get(f"/v1/walks?site_id={site_id}").json()["items"]
     assert walk_row["id"] == walk_id and walk_row["n_steps"] == 500 and walk_row["name"] == "simulated walk"
     row = page.locator(f"tr:has(#walk-{walk_id})")
     assert "simulated walk" in row.inner_text() and "500" in row.inner_text()
@@ -185,7 +247,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     assert any(0 < v < 100 for v in seen), f"no progress between 0 and 100 % was shown: {sorted(set(seen))}"
     assert page.inner_text(".job-head .pct") == "100%"
     assert page.inner_text(".job-head [data-role=status]") == "succeeded"
-    job = httpx.get(f"{server}/v1/jobs/{job_id}").json()
+    job = api.get(f"/v1/jobs/{job_id}").json()
     assert job["status"] == "succeeded" and job["progress"] == 1.0
     assert job["params"]["n_particles"] == 1000 and job["params"]["snapshot_steps"] == [50, 100]
     page.wait_for_function("() => document.querySelectorAll('img[data-loaded]').length > 0")
@@ -195,15 +257,15 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     # the map page: every hexagon drawn, the entropy box shows the API's values
     page.click(f"#job-results .caption a[href='/maps/{acc_id}?units=bits']")
     page.wait_for_url(re.compile(rf"/maps/{acc_id}\?units=bits$"))
-    api = httpx.get(f"{server}/v1/maps/{acc_id}/entropy").json()
-    assert page.locator("svg.hexmap .hexes path[data-q]").count() == api["hexes"] == job_hexes(server, acc_id)
+    fig = api.get(f"/v1/maps/{acc_id}/entropy").json()
+    assert page.locator("svg.hexmap .hexes path[data-q]").count() == fig["hexes"] == job_hexes(api, acc_id)
     for ident, key in (
         (f"#map-entropy-{acc_id}", "map_entropy"),
         (f"#step-entropy-rate-{acc_id}", "step_entropy_rate"),
     ):
         box = page.locator(ident)
-        assert float(box.get_attribute("data-value")) == api[key]
-        assert box.inner_text() == f"{api[key]:.4f} bits"
+        assert float(box.get_attribute("data-value")) == fig[key]
+        assert box.inner_text() == f"{fig[key]:.4f} bits"
     assert (
         page.locator("svg.hexmap .walk-path").count() == 1
         and page.locator("svg.hexmap path.start").count() == 1
@@ -211,9 +273,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     _shot(page, "4-map")
 
     # hovering the start hexagon shows its six counts
-    counts = {
-        (h["q"], h["r"]): h["counts"] for h in httpx.get(f"{server}/v1/maps/{acc_id}/file").json()["hexes"]
-    }
+    counts = {(h["q"], h["r"]): h["counts"] for h in api.get(f"/v1/maps/{acc_id}/file").json()["hexes"]}
     page.locator("svg.hexmap path[data-q='0'][data-r='0']").hover(force=True)
     tip = page.locator(".map-viewer .hex-tip")
     tip.wait_for(state="visible")
@@ -266,12 +326,12 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     # nats: the box follows the API in nats
     page.click(".entropy-box .units-switch a:text('nats')")
     page.wait_for_url(re.compile(r"units=nats"))
-    nats = httpx.get(f"{server}/v1/maps/{acc_id}/entropy?units=nats").json()
+    nats = api.get(f"/v1/maps/{acc_id}/entropy?units=nats").json()
     assert float(page.get_attribute(f"#map-entropy-{acc_id}", "data-value")) == nats["map_entropy"]
     assert page.inner_text(f"#map-entropy-{acc_id}") == f"{nats['map_entropy']:.4f} nats"
 
     # the PNG (without the path), decoded by Chromium's own decoder: the right size, the start hexagon red
-    svg_doc = httpx.get(f"{server}/v1/maps/{acc_id}/render.svg?paths=false").text  # the PNG's view box
+    svg_doc = api.get(f"/v1/maps/{acc_id}/render.svg?paths=false").text  # the PNG's view box
     box_m = re.search(r'viewBox="([-\d.]+) ([-\d.]+) ([\d.]+) ([\d.]+)"', svg_doc).groups()
     x0, y0, w_m, h_m = (float(v) for v in box_m)
     x, y = 0.0, 0.0  # the start hexagon's centre
@@ -304,7 +364,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
         "#job-results[data-loaded=succeeded], .job-head[data-status=succeeded]", timeout=120_000
     )
     page.wait_for_selector("svg.plot#align-rotation")
-    align = httpx.get(f"{server}/v1/jobs/{align_id}").json()
+    align = api.get(f"/v1/jobs/{align_id}").json()
     assert align["kind"] == "align" and align["inputs"] == {"map_id": best_id, "reference_map_id": acc_id}
     assert align["params"]["rotation_step_deg"] == 10.0 and align["params"]["max_shift_m"] == 4.0
     assert page.locator("svg.plot").count() == 3
@@ -313,20 +373,20 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, page, tmp_path):
     _shot(page, "8-alignment-job")
 
 
-def job_hexes(server: str, map_id: int) -> int:
-    return httpx.get(f"{server}/v1/maps/{map_id}").json()["hexes"]
+def job_hexes(api, map_id: int) -> int:
+    return api.get(f"/v1/maps/{map_id}").json()["hexes"]
 
 
-def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, page):
+def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, admin_key, api, page):
     tmap = disc_map(20_000, np.random.default_rng(20000))
     body = tm.dumps(tmap)
     ids = []
     for _ in range(2):  # two copies: two cold loads (nothing of either map is cached by the server)
-        r = httpx.post(
-            f"{server}/v1/maps", content=body, headers={"content-type": "application/json"}, timeout=60
-        )
+        r = api.post("/v1/maps", content=body, headers={"content-type": "application/json"})
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
+    if not page.context.cookies():
+        log_in(page, server, admin_key, "/")
     figures = []
     for map_id in ids:
         t0 = time.perf_counter()
