@@ -398,7 +398,7 @@ def _longest_gap_steps(flags: np.ndarray) -> int:
 def test_every_walker_uses_the_cross_corridor_and_the_wing_regularly(runs):
     """The symmetry breakers show in every walker's map: each walker is in the cross corridor and more
     than 5 m into the wing within every 300 steps, and through the north corridor's step within every
-    400 (80 walks of 1,400 steps: longest gaps 195, 224 and 274 steps)."""
+    400 (80 walks of 1,400 steps: longest gaps 205, 221 and 327 steps)."""
     gaps = []
     for result in runs:
         plan = result.floor_plan
@@ -469,8 +469,9 @@ def test_truth_maps_fit_best_at_the_true_rotation_by_a_clear_margin():
     """Six walkers, 500 steps: every walker's truth map fits walker 0's at least 10 % better (relative
     map entropy, eqs. 35/37) at the true relative rotation than rotated by 180 or +/-90 deg or reflected
     (the paper's Figure 14: the pi minimum is only a secondary one). Over seeds 0-39 (200 pairs) the
-    +180 deg margin has median 48 % and is under 10 % for 2 pairs (7 %, both seed 8, whose walker-0
-    map scores high at every placement); in the plain rectangular office its median is -0.5 %."""
+    +180 deg margin has median 50 %; 198 pairs clear 10 % against every alternative, one is -6 % (seed 6
+    walker 1, whose true placement scores 2,369 bits: its lattice residual) and one 4 % (a reflection).
+    In the plain rectangular office the +180 deg median is -0.3 %."""
     margins = []
     for seed in (0, 1):
         for scores in _placement_scores(simulate_office(500, seed, n_walkers=6), mirrors=True):

@@ -531,6 +531,8 @@ class _RouteBuilder:
     length_m: float = 0.0
     graph: _Graph = field(default=None)
     last_walked_m: np.ndarray = field(default=None)
+    _calm_next: bool = False  # the centreline stretch after a door goes on along the next edge
+    _last_offset: tuple | None = None  # (waypoint index, its centreline point) of the last offset
 
     p_feature = {"cross": 0.45, "wing": 0.4}
     p_room = 0.015
@@ -557,26 +559,45 @@ class _RouteBuilder:
         self.length_m += math.hypot(p[0] - q[0], p[1] - q[1])
         self.points.append((float(p[0]), float(p[1])))
 
-    def _along(self, t0: float, t1: float):
-        """Walk the current edge from t0 to t1 (either way): on the centreline within ``clear_m`` of
-        either end (junctions, doors: so that strides cutting the corner there pass through the door),
-        with lateral offsets in between, at most ``corridor_offset_max_m`` and 17.5 % of the width."""
+    def _along(self, t0: float, t1: float, calm_start: bool = False, calm_end: bool = False):
+        """Walk the current edge from t0 to t1 (either way), with lateral offsets (at most
+        ``corridor_offset_max_m`` and 17.5 % of the width) at least ``clear_m`` from either end. Next
+        to a door (calm end) the walk keeps to the centreline for ``clear_m``, continuing onto the next
+        edge if this one ends sooner: strides that cut the corner there then pass through the door
+        (:func:`_door_corner_cut_m`)."""
         g, e, a = self.graph, self.edge, self._from
         sign = 1.0 if t1 >= t0 else -1.0
         span = abs(t1 - t0)
         limit = min(self.corridor_offset_max_m, 0.175 * self.plan.layout.corridor_width_m)
-        if span > 2 * self.clear_m:
-            self._add(g.point(e, a, t0 + sign * self.clear_m))
-            t = self.clear_m + self.rng.uniform(*self.node_spacing_m)
-            while t < span - self.clear_m:
-                self._add(g.point(e, a, t0 + sign * t, self.rng.uniform(-limit, limit)))
-                t += self.rng.uniform(*self.node_spacing_m)
+        calm_start = calm_start or self._calm_next
+        t = self.clear_m
+        if calm_start and t < span:
+            self._add(g.point(e, a, t0 + sign * t))
+            t += self.rng.uniform(*self.node_spacing_m)
+        while t < span - self.clear_m:
+            self._add(g.point(e, a, t0 + sign * t, self.rng.uniform(-limit, limit)))
+            self._last_offset = (len(self.points) - 1, g.point(e, a, t0 + sign * t))
+            t += self.rng.uniform(*self.node_spacing_m)
+        if calm_end and span > self.clear_m:
             self._add(g.point(e, a, t1 - sign * self.clear_m))
         if t1 != t0:
             self._add(g.point(e, a, t1))
+        self._calm_next = calm_start and span <= self.clear_m
+
+    def _calm_before_door(self):
+        """At a door: if the way out of the last offset waypoint came within ``clear_m`` of it (a door
+        just past a junction), put that waypoint back on the centreline."""
+        if self._last_offset is None:
+            return
+        idx, centre = self._last_offset
+        tail = np.asarray(self.points[idx + 1 :])
+        if len(tail) < 2 or np.hypot(*np.diff(tail, axis=0).T).sum() < self.clear_m:
+            self.points[idx] = centre
+        self._last_offset = None
 
     def _visit(self, room: int, back_to):
         """Enter the room straight through its door, wander 2-4 interior points, leave the same way."""
+        self._calm_before_door()
         centre = self.plan.doors[room].mean(axis=0)
         into = self.plan.door_inward[room]
         x0, y0, x1, y1 = self.plan.rooms[room]
@@ -613,14 +634,14 @@ class _RouteBuilder:
         stop = end if turn_at is None else turn_at
         p = self.p_room_wing if g.kinds[e] == "wing" else self.p_room
         visits = [(t, d) for t, d in self._doors_ahead() if self.t_m < t < stop and self.rng.random() < p]
-        t = self.t_m
+        t, at_door = self.t_m, False
         for t_door, room in sorted(visits):
             if room == self.last_room:
                 continue
-            self._along(t, t_door)
+            self._along(t, t_door, calm_start=at_door, calm_end=True)
             self._visit(room, g.point(e, self._from, t_door))
-            t = t_door
-        self._along(t, stop)
+            t, at_door = t_door, True
+        self._along(t, stop, calm_start=at_door)
         if turn_at is not None:  # back to where the edge was entered; the next edge is chosen there
             self._along(turn_at, 0.0)
             self.node = self._from
@@ -720,7 +741,7 @@ class InsErrorModel:
     heading error_i = sum of i random-walk increments N(0, heading_rw_sigma_rad) + drift rate * t_i
     and the scale error N(0, scale_sigma) drawn once per walker. The defaults (0.3 deg per step,
     2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average
-    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.2 m).
+    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.4 m).
     """
 
     heading_rw_sigma_rad: float = math.radians(0.3)
