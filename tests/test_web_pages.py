@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import random_walk_steps, steps_csv
+from conftest import make_key, random_walk_steps, steps_csv
 from test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
 
 from app.engine import alignment, hexgrid
@@ -480,3 +480,93 @@ def test_large_pages_are_compressed(client):
     zipped = client.get(f"/maps/{map_id}", headers={"accept-encoding": "gzip"})
     assert "content-encoding" not in plain.headers and zipped.headers["content-encoding"] == "gzip"
     assert zipped.text == plain.text and int(zipped.headers["content-length"]) < len(plain.content) / 3
+
+
+# -- access keys: the login page, redirects, what a site key's pages list ---------------------------------
+def test_login_page_is_public_and_pages_without_a_valid_key_go_to_it(anonymous, client, site_id):
+    r = anonymous.get("/login")
+    assert r.status_code == 200 and "script-src 'self'" in r.headers["content-security-policy"]
+    assert '<form class="card login" data-action="login"' in r.text
+    assert re.findall(r"<input[^>]*>", r.text) == [
+        '<input type="password" name="key" required autocomplete="current-password" spellcheck="false">'
+    ]
+    assert 'data-action="logout"' not in r.text and "<script>" not in r.text
+    assert anonymous.get("/static/web.js").status_code == 200
+    browser = {"accept": "text/html,application/xhtml+xml"}
+    for path, target in (
+        ("/", "/login?next=/"),
+        (f"/sites/{site_id}?units=nats", f"/login?next=/sites/{site_id}%3Funits%3Dnats"),
+        ("/maps/3", "/login?next=/maps/3"),
+    ):
+        r = anonymous.get(path, headers=browser, follow_redirects=False)
+        assert (r.status_code, r.headers["location"]) == (303, target)
+    anonymous.cookies.set("feetslam_key", "fs_000000000000_" + "A" * 43)
+    r = anonymous.get("/", headers=browser, follow_redirects=False)
+    assert (r.status_code, r.headers["location"]) == (303, "/login?next=/")
+    assert anonymous.get("/v1/sites").status_code == 401  # the API itself answers 401, not a redirect
+    page = client.get(f"/sites/{site_id}")
+    assert page.status_code == 200
+    assert '<button type="button" class="logout" data-action="logout">log out</button>' in page.text
+
+
+def test_the_login_cookie_opens_the_pages_and_logging_out_closes_them(app, admin_key):
+    from fastapi.testclient import TestClient
+
+    browser = {"accept": "text/html"}
+    with TestClient(app) as c:
+        assert c.post("/v1/session", json={"key": admin_key + "x"}).status_code == 401
+        assert c.get("/", headers=browser, follow_redirects=False).status_code == 303
+        r = c.post("/v1/session", json={"key": admin_key})
+        assert r.status_code == 204 and "httponly" in r.headers["set-cookie"].lower()
+        assert c.get("/", headers=browser).status_code == 200
+        assert c.delete("/v1/session").status_code == 204
+        assert c.get("/", headers=browser, follow_redirects=False).status_code == 303
+
+
+def test_page_script_polls_every_unfinished_status_and_keeps_one_fetch(anonymous):
+    from app.db.models import ACTIVE_STATUSES
+
+    js = anonymous.get("/static/web.js").text
+    active = re.search(r"const ACTIVE = \[([^\]]*)\];", js).group(1)
+    assert re.findall(r'"(\w+)"', active) == list(ACTIVE_STATUSES)
+    assert len(re.findall(r"\bfetch\(", js)) == 1
+    assert 'request(SESSION, {\n        method: "POST",' in js
+
+
+def test_job_lists_hide_turbo_child_jobs_and_a_site_key_sees_its_own_site_only(
+    client, app, session_factory, site_id
+):
+    from fastapi.testclient import TestClient
+
+    other = client.post("/v1/sites", json={"name": "other building"}).json()["id"]
+    with session_factory() as s:
+        parent = queue.enqueue(
+            s, "turbo_feetslam", site_id=site_id, inputs={"walk_ids": [1, 2]}, params={}, max_attempts=1
+        )
+        s.flush()
+        parent.status = "waiting"
+        child = queue.enqueue(
+            s, "turbo_footslam_run", site_id=site_id, inputs={}, params={}, max_attempts=1,
+            parent_id=parent.id,
+        )  # fmt: skip
+        foreign = queue.enqueue(s, "transform_map", site_id=other, inputs={}, params={}, max_attempts=1)
+        s.commit()
+        ids = parent.id, child.id, foreign.id
+    p_id, c_id, f_id = ids
+    listed = client.get(f"/v1/jobs?parent_id={p_id}").json()["items"]
+    assert [j["id"] for j in listed] == [c_id]  # the child exists, the pages just do not list it
+    for path in ("/", f"/sites/{site_id}"):
+        page = client.get(path).text
+        assert f'<a href="/jobs/{p_id}">' in page and f'<a href="/jobs/{c_id}">' not in page
+    row = re.search(rf'<a href="/sites/{site_id}">.*?</tr>', client.get("/").text).group(0)
+    assert re.findall(r"<td>(\d+)</td>", row) == ["0", "0", "1"]  # walks, maps, jobs (the parent only)
+    head = client.get(f"/jobs/{p_id}").text
+    assert 'data-status="waiting"' in head and 'data-action="cancel-job"' in head
+
+    loose_id = upload_map(client, TransitionMap.empty())  # a map of no site: global keys' only
+    reader = make_key(session_factory, site_id, "reader")
+    with TestClient(app, headers={"Authorization": f"Bearer {reader}"}) as c:
+        index = c.get("/").text
+        assert f'<a href="/jobs/{p_id}">' in index and f'<a href="/jobs/{f_id}">' not in index
+        assert f'<a href="/sites/{other}">' not in index and f"/maps/{loose_id}?units" not in index
+        assert c.get(f"/sites/{other}").status_code == 404
