@@ -420,15 +420,17 @@ def ess_section(ess: dict | None, result: dict, n_particles: int | None) -> str:
             vlines=marks[:200],
             plot_id="plot-ess",
         )
-        return f'<div class="plots">{plot}</div>'
+    else:
+        plot = ""
     final = result.get("final_ess")
     of = f" of {n_particles:,} particles" if n_particles else ""
     text = "not recorded" if final is None else f"{final:,.1f}{of}"
-    return (
+    note = "" if plot else " The per-step series is shown when the job stores its <code>ess</code> artifact."
+    line = (
         f'<p class="ess">Effective sample size after the last step: <span id="final-ess">{esc(text)}</span>; '
-        f"{int(result.get('resamples', 0))} resampling(s). The per-step series is shown when the job "
-        "stores its <code>ess</code> artifact.</p>"
+        f"{int(result.get('resamples', 0))} resampling(s).{note}</p>"
     )
+    return f'{line}<div class="plots">{plot}</div>' if plot else line
 
 
 def snapshots_section(snaps: Sequence[tuple[int, object]], best_map_id: int | None, units: str) -> str:
