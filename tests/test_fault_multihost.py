@@ -40,7 +40,8 @@ from app.engine.walk import parse_walk, walk_to_csv
 from app.services import keys
 
 REPO = Path(__file__).resolve().parents[1]
-N_WALKS, N_STEPS, N_PARTICLES, SEED = 6, 200, 300, 17
+# runs long enough (seconds each) that "early in a run" is still true when the fault strikes
+N_WALKS, N_STEPS, N_PARTICLES, SEED = 6, 300, 6000, 17
 PARAMS = {
     "rounds": 1,
     "rotation_step_deg": 15.0,
