@@ -24,13 +24,13 @@ import math
 import multiprocessing
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from app.engine import alignment, entropy
 from app.engine import transition_map as tm
-from app.engine.footslam import FootSlamParams, run_footslam
+from app.engine.footslam import FootSlamParams
 from app.engine.hexgrid import hex_to_point
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import Walk
@@ -170,12 +170,6 @@ class TurboResult:
         return [w.transform for w in self.walks]
 
 
-def _footslam_task(args):
-    walk, params, seed, prior, prior_weight = args
-    res = run_footslam(walk, params, seed=seed, prior_map=prior, prior_weight=prior_weight)
-    return res.accumulated_map, res.best_path
-
-
 def other_walks_priors(common: Sequence[TransitionMap]) -> list[TransitionMap | None]:
     """Each walk's prior: the mean of the *other* walks' maps in the common frame (never its own).
 
@@ -232,16 +226,18 @@ def run_turbo(
 ) -> TurboResult:
     """Run Turbo FeetSLAM on several walks of one building (see the module docstring).
 
-    Deterministic for a seed: every FootSLAM run has its own seed from ``SeedSequence(seed)``.
-    ``progress(fraction, message)`` is called after every run; ``cancelled()`` is checked between
-    runs and raises :class:`Cancelled`.
+    The rounds are the steps of :mod:`app.engine.turbo_steps` (which the service fans out as child
+    jobs), run here with the FootSLAM runs of a round in parallel processes. Deterministic for a
+    seed: every run has its own seed from ``SeedSequence(seed)``. ``progress(fraction, message)`` is
+    called after every run; ``cancelled()`` is checked between runs and raises :class:`Cancelled`.
     """
+    from app.engine import turbo_steps as steps  # imports this module: a function-level import
+
     params = params or TurboParams()
     params.validate()
     if len(walks) < 1:
         raise ValueError("Turbo FeetSLAM needs at least one walk")
     n = len(walks)
-    seeds = np.random.SeedSequence(seed).spawn(n * (params.rounds + 1))
     total = n * (params.rounds + 1) + 1
     done = 0
 
@@ -253,73 +249,48 @@ def run_turbo(
         if cancelled is not None and cancelled():
             raise Cancelled()
 
-    fs_later = replace(
-        params.footslam,
-        initial_position_sigma_m=params.start_position_sigma_m,
-        initial_heading_sigma_rad=math.radians(params.start_heading_sigma_deg),
-    )
-    reference = -1  # the walk whose frame is the common frame; it keeps its known start pose
-
-    def run_round(r: int, starts: list[Transform], priors: list[TransitionMap | None]) -> list[WalkOutcome]:
+    def run_round(runs) -> list:
         nonlocal done
-        tasks = [
-            (
-                w.with_start(starts[i].tx_m, starts[i].ty_m, starts[i].rotation_rad) if r else w,
-                fs_later if r and i != reference else params.footslam,
-                int(seeds[r * n + i].generate_state(1)[0]),
-                priors[i],
-                params.prior_weight,
-            )
-            for i, w in enumerate(walks)
-        ]
+        tasks = [(walks[x.index], x, params) for x in runs]
         results = []
         if params.processes > 1 and n > 1:
             # spawn, not fork: forking a process whose numba/OpenMP runtime is live is unsafe
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=min(params.processes, n), mp_context=ctx) as pool:
-                futures = [pool.submit(_footslam_task, t) for t in tasks]
+                futures = [pool.submit(_run_task, t) for t in tasks]
                 try:
                     for f in futures:
                         results.append(f.result())
                         done += 1
-                        report(f"round {r}: FootSLAM {len(results)}/{n}")
+                        report(f"round {runs[0].round}: FootSLAM {len(results)}/{n}")
                         check()
                 finally:
                     for f in futures:
                         f.cancel()
         else:
             for t in tasks:
-                results.append(_footslam_task(t))
+                results.append(_run_task(t))
                 done += 1
-                report(f"round {r}: FootSLAM {len(results)}/{n}")
+                report(f"round {runs[0].round}: FootSLAM {len(results)}/{n}")
                 check()
-        if not r:
-            return [WalkOutcome(m, p) for m, p in results]
-        # rounds >= 1 ran in the common frame: the best particle's start pose is the walk's transform
-        return [
-            WalkOutcome(m, p, Transform(float(p[0, 2]), float(p[0, 0]), float(p[0, 1])), native=True)
-            for m, p in results
-        ]
+        return results
 
-    outcomes = run_round(0, [Transform()] * n, [None] * n)
-    merged, transforms, order = merge_round0(outcomes, params)
-    for o, t in zip(outcomes, transforms, strict=True):
-        o.transform = t
-    reference = order[0]
-    figures = [_figures(0, merged, None, order, outcomes)]
-    for r in range(1, params.rounds + 1):
+    state = outcomes = None
+    while state is None or not state.finished:
         check()
-        priors = other_walks_priors([o.map_common() for o in outcomes])
-        outcomes = run_round(r, [o.transform for o in outcomes], priors)
-        previous = merged
-        merged = tm.sum_maps([o.map_common() for o in outcomes])
-        order = [reference] + [i for i in _entropy_order([o.map for o in outcomes]) if i != reference]
-        figures.append(_figures(r, merged, previous, order, outcomes))
-        if abs(figures[-1].map_entropy_bits - figures[-2].map_entropy_bits) < params.tolerance_bits:
-            break
+        state, outcomes = steps.merge(
+            params, state, run_round(steps.round_runs(n, params, seed, state, outcomes))
+        )
     done = total
     report("done")
-    return TurboResult(merged, outcomes, figures, reference)
+    return steps.result(state, outcomes)
+
+
+def _run_task(args):
+    from app.engine import turbo_steps as steps
+
+    walk, run_, params = args
+    return steps.run(walk, run_, params)
 
 
 class Cancelled(Exception):
