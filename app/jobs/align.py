@@ -3,15 +3,23 @@ relative entropy (paper 4.2 / 5.2.2: eq. 35 with corrected eq. 37, or eq. 40), a
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
 from app.engine import alignment
 from app.engine.transition_map import MapMismatchError
-from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot, Prepared, validate_params
+from app.jobs.base import (
+    DbId,
+    JobFailed,
+    JobInterrupted,
+    JobKind,
+    JobSnapshot,
+    PivotM,
+    Prepared,
+    validate_params,
+)
 from app.services import maps as map_service
 from app.services.artifacts import add_artifact
 from app.services.errors import InvalidInputError
@@ -23,15 +31,8 @@ class AlignParams(BaseModel):
     metric: Literal["relative_map_entropy", "relative_step_entropy_rate"] = "relative_map_entropy"
     rotation_step_deg: float = Field(1.0, gt=0, le=90)
     max_shift_m: float = Field(20.0, gt=0, le=200)
-    pivot_m: tuple[float, float] = (0.0, 0.0)
+    pivot_m: PivotM = (0.0, 0.0)
     units: Literal["bits", "nats"] = "bits"
-
-    @field_validator("pivot_m")
-    @classmethod
-    def _finite_pivot(cls, v):
-        if not all(math.isfinite(c) and abs(c) <= 1e6 for c in v):
-            raise ValueError("pivot_m must be two finite numbers within 1e6 m")
-        return v
 
 
 class AlignRequest(BaseModel):

@@ -81,3 +81,8 @@ def validate_params(model: type[BaseModel], params: dict) -> BaseModel:
 
 #: A database id as accepted in request bodies (fits a 32-bit INTEGER on every dialect).
 DbId = Annotated[int, Field(ge=1, le=2**31 - 1)]
+#: A pivot point (x_m, y_m) of a rigid transform: two finite coordinates within 1e6 m.
+PivotM = tuple[
+    Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+    Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)],
+]

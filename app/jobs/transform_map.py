@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
-from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, Prepared, validate_params
+from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, PivotM, Prepared, validate_params
 from app.services import maps as map_service
 
 
@@ -18,14 +18,7 @@ class TransformParams(BaseModel):
     rotation_rad: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi)
     tx_m: float = Field(0.0, ge=-1e6, le=1e6)
     ty_m: float = Field(0.0, ge=-1e6, le=1e6)
-    pivot_m: tuple[float, float] = (0.0, 0.0)
-
-    @field_validator("pivot_m")
-    @classmethod
-    def _finite_pivot(cls, v):
-        if not all(math.isfinite(c) and abs(c) <= 1e6 for c in v):
-            raise ValueError("pivot_m must be two finite numbers within 1e6 m")
-        return v
+    pivot_m: PivotM = (0.0, 0.0)
 
 
 class TransformMapRequest(BaseModel):
