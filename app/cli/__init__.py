@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 
 COMMANDS = [
@@ -29,6 +30,22 @@ COMMANDS = [
 
 class UsageError(Exception):
     """A problem with the user's input: printed as one line, exit code 2."""
+
+
+def print_figures(doc: dict, as_json: bool) -> None:
+    """Print a command's figures: the JSON document, or one ``name: value unit`` line each.
+
+    ``doc`` holds counts (ints), figures (floats, printed to 6 decimals with ``doc["units"]``) and
+    ``units`` itself, which the text form folds into each figure's line.
+    """
+    if as_json:
+        print(json.dumps(doc))
+        return
+    for key, value in doc.items():
+        if key == "units":
+            continue
+        label = key.replace("_", " ")
+        print(f"{label}: {value}" if isinstance(value, int) else f"{label}: {value:.6f} {doc['units']}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
-from app.cli import UsageError
+from app.cli import UsageError, print_figures
 from app.cli.entropy import UNITS_HELP, load_map
 
 
@@ -29,16 +27,11 @@ def run(args) -> int:
         rel_rate = entropy.relative_step_entropy_rate(p, q, args.units)
     except MapMismatchError as exc:
         raise UsageError(f"{args.p} vs {args.q}: {exc}") from None
-    if args.json:
-        doc = {
-            "common_hexes": len(keys),
-            "relative_map_entropy": float(rel_h),
-            "relative_step_entropy_rate": float(rel_rate),
-            "units": args.units,
-        }
-        print(json.dumps(doc))
-    else:
-        print(f"common hexes: {len(keys)}")
-        print(f"relative map entropy: {float(rel_h):.6f} {args.units}")
-        print(f"relative step entropy rate: {float(rel_rate):.6f} {args.units}")
+    doc = {
+        "common_hexes": len(keys),
+        "relative_map_entropy": float(rel_h),
+        "relative_step_entropy_rate": float(rel_rate),
+        "units": args.units,
+    }
+    print_figures(doc, args.json)
     return 0

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
-from app.cli import UsageError
+from app.cli import UsageError, print_figures
 
 UNITS_HELP = "unit of the entropies: bits (default) or nats"
 
@@ -44,16 +42,11 @@ def run(args) -> int:
         raise UsageError(
             f"{args.map}: the map has no hexagons; its map entropy and step entropy rate are undefined"
         ) from None
-    if args.json:
-        doc = {
-            "hexes": tmap.n_hexes,
-            "map_entropy": float(map_h),
-            "step_entropy_rate": float(rate),
-            "units": args.units,
-        }
-        print(json.dumps(doc))
-    else:
-        print(f"hexes: {tmap.n_hexes}")
-        print(f"map entropy: {float(map_h):.6f} {args.units}")
-        print(f"step entropy rate: {float(rate):.6f} {args.units}")
+    doc = {
+        "hexes": tmap.n_hexes,
+        "map_entropy": float(map_h),
+        "step_entropy_rate": float(rate),
+        "units": args.units,
+    }
+    print_figures(doc, args.json)
     return 0
