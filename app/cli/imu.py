@@ -26,35 +26,69 @@ def add_parser(subparsers) -> None:
         description=__doc__.splitlines()[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("recording", metavar="RECORDING.csv",
-                   help="CSV with a header row: time (s), 3 accelerometer and 3 gyroscope axes")
-    p.add_argument("--walk-out", required=True, metavar="WALK.csv",
-                   help="where to write the walk (t_s,dx_m,dy_m,dz_m, one row per stride)")
-    p.add_argument("--trajectory-out", metavar="TRAJ.csv",
-                   help="also write the full-rate trajectory (t_s,x_m,y_m,z_m,...,zv)")
-    p.add_argument("--accel-units", choices=["m/s^2", "g"], default="m/s^2",
-                   help="unit of the accelerometer columns")
-    p.add_argument("--gyro-units", choices=["rad/s", "deg/s"], default="rad/s",
-                   help="unit of the gyroscope columns")
+    p.add_argument(
+        "recording",
+        metavar="RECORDING.csv",
+        help="CSV with a header row: time (s), 3 accelerometer and 3 gyroscope axes",
+    )
+    p.add_argument(
+        "--walk-out",
+        required=True,
+        metavar="WALK.csv",
+        help="where to write the walk (t_s,dx_m,dy_m,dz_m, one row per stride)",
+    )
+    p.add_argument(
+        "--trajectory-out",
+        metavar="TRAJ.csv",
+        help="also write the full-rate trajectory (t_s,x_m,y_m,z_m,...,zv)",
+    )
+    p.add_argument(
+        "--accel-units", choices=["m/s^2", "g"], default="m/s^2", help="unit of the accelerometer columns"
+    )
+    p.add_argument(
+        "--gyro-units", choices=["rad/s", "deg/s"], default="rad/s", help="unit of the gyroscope columns"
+    )
     p.add_argument("--time-col", default=imu_io.DEFAULT_TIME_COL, help="time column (seconds)")
-    p.add_argument("--accel-cols", default=",".join(imu_io.DEFAULT_ACCEL_COLS),
-                   help="accelerometer x,y,z column names")
-    p.add_argument("--gyro-cols", default=",".join(imu_io.DEFAULT_GYRO_COLS),
-                   help="gyroscope x,y,z column names")
-    p.add_argument("--on-bad-time", choices=["drop", "reject"], default="drop",
-                   help="what to do with rows whose time does not increase")
-    p.add_argument("--threshold", type=float, default=_DEFAULTS.threshold,
-                   help="SHOE zero-velocity threshold (statistic below it = foot at rest)")
-    p.add_argument("--window", type=int, default=_DEFAULTS.window_samples,
-                   help="SHOE window length in samples")
-    p.add_argument("--detector-mode", choices=["sliding", "block"],
-                   default=_DEFAULTS.detector_mode,
-                   help="SHOE windows centred on each sample, or PyShoe's non-overlapping blocks")
-    p.add_argument("--timing", choices=["timestamps", "nominal"], default=_DEFAULTS.timing,
-                   help="integrate over each pair of timestamps, or over their mean interval "
-                        "(for jittery stamps of a steadily clocked IMU)")
-    p.add_argument("--min-stride-m", type=float, default=_DEFAULTS.min_stride_m,
-                   help="shorter strides are merged into the next one")
+    p.add_argument(
+        "--accel-cols", default=",".join(imu_io.DEFAULT_ACCEL_COLS), help="accelerometer x,y,z column names"
+    )
+    p.add_argument(
+        "--gyro-cols", default=",".join(imu_io.DEFAULT_GYRO_COLS), help="gyroscope x,y,z column names"
+    )
+    p.add_argument(
+        "--on-bad-time",
+        choices=["drop", "reject"],
+        default="drop",
+        help="what to do with rows whose time does not increase",
+    )
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=_DEFAULTS.threshold,
+        help="SHOE zero-velocity threshold (statistic below it = foot at rest)",
+    )
+    p.add_argument(
+        "--window", type=int, default=_DEFAULTS.window_samples, help="SHOE window length in samples"
+    )
+    p.add_argument(
+        "--detector-mode",
+        choices=["sliding", "block"],
+        default=_DEFAULTS.detector_mode,
+        help="SHOE windows centred on each sample, or PyShoe's non-overlapping blocks",
+    )
+    p.add_argument(
+        "--timing",
+        choices=["timestamps", "nominal"],
+        default=_DEFAULTS.timing,
+        help="integrate over each pair of timestamps, or over their mean interval "
+        "(for jittery stamps of a steadily clocked IMU)",
+    )
+    p.add_argument(
+        "--min-stride-m",
+        type=float,
+        default=_DEFAULTS.min_stride_m,
+        help="shorter strides are merged into the next one",
+    )
     p.set_defaults(func=run)
 
 
@@ -77,13 +111,22 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"cannot read {args.recording}: {exc.strerror}") from None
     params = dataclasses.replace(
-        _DEFAULTS, threshold=args.threshold, window_samples=args.window,
-        detector_mode=args.detector_mode, min_stride_m=args.min_stride_m, timing=args.timing,
+        _DEFAULTS,
+        threshold=args.threshold,
+        window_samples=args.window,
+        detector_mode=args.detector_mode,
+        min_stride_m=args.min_stride_m,
+        timing=args.timing,
     )
     try:
         rec = imu_io.parse_imu_csv(
-            data, time_col=args.time_col, accel_cols=args.accel_cols, gyro_cols=args.gyro_cols,
-            accel_units=args.accel_units, gyro_units=args.gyro_units, on_bad_time=args.on_bad_time,
+            data,
+            time_col=args.time_col,
+            accel_cols=args.accel_cols,
+            gyro_cols=args.gyro_cols,
+            accel_units=args.accel_units,
+            gyro_units=args.gyro_units,
+            on_bad_time=args.on_bad_time,
             min_samples=max(imu_io.MIN_SAMPLES, args.window),
         )
         steps, traj = zupt.process_recording(rec, params)
@@ -104,14 +147,20 @@ def run(args: argparse.Namespace) -> int:
     if rec.dropped_lines:
         shown = ", ".join(map(str, rec.dropped_lines[:5]))
         more = " ..." if len(rec.dropped_lines) > 5 else ""
-        print(f"warning: dropped {len(rec.dropped_lines)} row(s) whose time did not increase "
-              f"(line {shown}{more})", file=sys.stderr)
+        print(
+            f"warning: dropped {len(rec.dropped_lines)} row(s) whose time did not increase "
+            f"(line {shown}{more})",
+            file=sys.stderr,
+        )
     for gap in rec.gaps[:5]:
-        print(f"warning: {gap.duration_s:.3f} s gap in the timestamps before line {gap.line}",
-              file=sys.stderr)
+        print(
+            f"warning: {gap.duration_s:.3f} s gap in the timestamps before line {gap.line}", file=sys.stderr
+        )
     if len(rec.gaps) > 5:
         print(f"warning: {len(rec.gaps) - 5} more gap(s)", file=sys.stderr)
     length_m = float(np.hypot(steps.d_m[:, 0], steps.d_m[:, 1]).sum())
-    print(f"{rec.n_samples} samples at {rec.sample_rate_hz:.1f} Hz over {rec.duration_s:.1f} s; "
-          f"{len(steps)} strides, {length_m:.2f} m walked; wrote {args.walk_out}")
+    print(
+        f"{rec.n_samples} samples at {rec.sample_rate_hz:.1f} Hz over {rec.duration_s:.1f} s; "
+        f"{len(steps)} strides, {length_m:.2f} m walked; wrote {args.walk_out}"
+    )
     return 0
