@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.special import logsumexp, softmax
 
 from app.engine import resampling as rs
@@ -70,3 +72,35 @@ def test_bad_weights_and_scheme_rejected():
             rs.systematic(bad, 3, rng)
     with pytest.raises(ValueError, match="unknown resampling scheme"):
         rs.resample("bogus", [1.0], 1, rng)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(0.0, 1.0), min_size=1, max_size=40),
+    st.lists(st.floats(0.0, 1.0, exclude_max=True), min_size=1, max_size=60),
+)
+def test_inverse_cdf_matches_searchsorted(w, u):
+    """The linear-merge kernel gives np.searchsorted's indices, never a zero-weight particle."""
+    W = np.array(w)
+    if W.sum() == 0:
+        W[0] = 1.0
+    su = np.sort(np.array(u + [np.nextafter(1.0, 0.0)]))
+    cs = np.cumsum(W)
+    want = np.minimum(np.searchsorted(cs, su * cs[-1], side="right"), np.flatnonzero(W)[-1])
+    got = rs.inverse_cdf(su, W)
+    assert np.array_equal(got, want)
+    assert np.all(W[got] > 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 29), min_size=30, max_size=30))
+def test_survivors_in_place_keeps_the_multiset_and_the_survivors(drawn):
+    anc = np.sort(np.array(drawn))
+    out = rs.survivors_in_place(anc)
+    assert np.array_equal(np.sort(out), anc)
+    drawn_set = set(anc.tolist())
+    for i in range(30):
+        assert (out[i] == i) == (i in drawn_set)
+    dropped = [i for i in range(30) if i not in drawn_set]
+    extras = out[dropped]
+    assert np.all(np.diff(extras) >= 0)  # extra copies fill the dropped slots in increasing order

@@ -74,15 +74,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
+import mmap
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-
-# OpenMP worker threads sleep between parallel regions instead of spinning: on a shared 2-core
-# machine their spinning took the CPU from the sequential parts (set before numba starts OpenMP;
-# an explicit OMP_WAIT_POLICY in the environment wins).
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numba
 import numpy as np
@@ -107,6 +102,7 @@ _KEY_SCALE = np.int64(2**32)
 MAX_COUNT = 65535  #: counts are uint16: at most this many crossings of one edge by one particle
 CHUNK_PARTICLES = 128  #: particles per chunk of the parallel step (fixed: results do not depend on threads)
 MAX_CHUNKS = 64
+DEAL_RUN = 64  #: free rows are dealt to the chunks in runs of this many (no two threads write one cache line)
 
 
 # -- parameters, status and result ------------------------------------------------------------------
@@ -299,9 +295,9 @@ def _root_slot(root_keys, m, bkey):
 
 
 @njit(cache=True, inline="always")
-def _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys):
-    """Number of distinct blocks the 2n count writes of this step would add to particle m's root."""
-    seen = np.empty(2 * n, np.int64)
+def _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys, seen):
+    """Number of distinct blocks the 2n count writes of this step would add to particle m's root
+    (``seen``: scratch of at least 2n entries)."""
     count = 0
     for j in range(2 * n):
         hq = bq[j // 2]
@@ -324,8 +320,8 @@ def _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys):
 
 @njit(cache=True, parallel=True)
 def _step_kernel(
-    bounds, resume, status, cap, dx, dy, zh, zx, zy, sig_h, sig_n, radius, alpha, log_ref,
-    x, y, th, sc, q, r, logw, tok, root_keys, root_vals, root_n,
+    bounds, resume, status, cross, dx, dy, zh, zx, zy, sig_h, sig_n, radius, alpha, log_ref,
+    x, y, th, hc, hs, sc, q, r, logw, tok, root_keys, root_vals, root_n,
     node_child, node_owner, node_free, node_top, leaf_counts, leaf_owner, leaf_key, leaf_free, leaf_top,
     prior_keys, prior_rows, prior_counts, prior_tot, off_q, off_r,
     pose_xyt, pose_parent, pose_free, pose_top, cur, stats,
@@ -356,9 +352,11 @@ def _step_kernel(
     pmask = prior_keys.shape[0] - 1
     for c in prange(n_chunks):
         if status[c] != 0:
-            bq = np.empty(cap, np.int64)
-            br = np.empty(cap, np.int64)
-            bk = np.empty(cap, np.int64)
+            cap = cross.shape[2] // 2  # crossings per step at most; the scratch takes 2 per crossing
+            bq = cross[c, 0, :cap]
+            br = cross[c, 1, :cap]
+            bk = cross[c, 2, :cap]
+            seen = cross[c, 3]
             stop = 0
             m = resume[c]
             while m < bounds[c + 1]:
@@ -376,7 +374,7 @@ def _step_kernel(
                 elif node_top[c] < 2 * n or leaf_top[c] < 2 * n:
                     stop = 1
                 elif root_n[m] + 2 * n > half:
-                    if root_n[m] + _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys) > half:
+                    if root_n[m] + _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys, seen) > half:
                         stop = 2
                 if stop != 0:
                     break
@@ -478,6 +476,8 @@ def _step_kernel(
                 x[m] = x1
                 y[m] = y1
                 th[m] = t
+                hc[m] = cs
+                hs[m] = sn
                 q[m] = qe
                 r[m] = re
                 logw[m] += math.log(prod) + n * log_ref
@@ -492,17 +492,18 @@ def _step_kernel(
             status[c] = stop
 
 
-@njit(cache=True, parallel=True)
-def _normalise_kernel(bounds, logw, x, y, th, w_out):
+@njit(cache=True)
+def _normalise_kernel(bounds, logw, x, y, hc, hs, w_out):
     """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index.
 
-    Parallel over the filter's fixed chunks; the partial sums are combined in chunk order, so the
-    result does not depend on the number of threads. The best index is the first maximum.
+    Sequential (about 0.1 ms at 10 000 particles; as three parallel regions it took 0.5 ms, the
+    cost of waking the worker threads), summed per chunk and the partial sums combined in chunk
+    order. The best index is the first maximum.
     """
     n_chunks = bounds.shape[0] - 1
     cmax = np.empty(n_chunks)
     cbest = np.empty(n_chunks, np.int64)
-    for c in prange(n_chunks):
+    for c in range(n_chunks):
         top = -np.inf
         best = bounds[c]
         for m in range(bounds[c], bounds[c + 1]):
@@ -518,7 +519,7 @@ def _normalise_kernel(bounds, logw, x, y, th, w_out):
             top = cmax[c]
             best = cbest[c]
     part = np.zeros((n_chunks, 6))
-    for c in prange(n_chunks):
+    for c in range(n_chunks):
         tot = 0.0
         sq = 0.0
         mx = 0.0
@@ -532,8 +533,8 @@ def _normalise_kernel(bounds, logw, x, y, th, w_out):
             sq += w * w
             mx += w * x[m]
             my += w * y[m]
-            ms += w * math.sin(th[m])
-            mc += w * math.cos(th[m])
+            ms += w * hs[m]
+            mc += w * hc[m]
         part[c, 0] = tot
         part[c, 1] = sq
         part[c, 2] = mx
@@ -545,21 +546,23 @@ def _normalise_kernel(bounds, logw, x, y, th, w_out):
         for i in range(6):
             sums[i] += part[c, i]
     total = sums[0]
-    for c in prange(n_chunks):
+    for c in range(n_chunks):
         for m in range(bounds[c], bounds[c + 1]):
             w_out[m] /= total
     return total * total / sums[1], sums[2] / total, sums[3] / total, math.atan2(sums[4], sums[5]), best
 
 
 @njit(cache=True)
-def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur):
+def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur, state_f, state_i):
     """In-place resampling of roots, tokens and path heads for ancestors that keep survivors in place.
 
     ``anc[m] == m`` for every surviving particle (``resampling.survivors_in_place``), so only the
     slots of dropped particles are overwritten with a copy of their ancestor's root (the sources
     are survivors, never overwritten). A particle that is its ancestor's only copy keeps the token
     (it still owns that lineage's patches); all copies of an ancestor drawn twice or more get fresh
-    tokens, so each of them copies a patch before writing to it. Returns the next free token.
+    tokens, so each of them copies a patch before writing to it. The per-particle state rows
+    (``state_f``, ``state_i``: (k, n) float and integer) are resampled in place alike. Returns the
+    next free token.
     """
     n_part, cap = root_keys.shape
     offspring = np.zeros(n_part, np.int64)
@@ -573,6 +576,10 @@ def _resample_kernel(anc, root_keys, root_vals, root_n, tok, next_token, cur):
                 root_keys[m, s] = root_keys[a, s]
                 root_vals[m, s] = root_vals[a, s]
             cur[m] = cur[a]
+            for i in range(state_f.shape[0]):
+                state_f[i, m] = state_f[i, a]
+            for i in range(state_i.shape[0]):
+                state_i[i, m] = state_i[i, a]
         if offspring[a] > 1:
             tok[m] = next_token
             next_token += 1
@@ -795,19 +802,26 @@ class FootSlam:
         self._log_ref = -math.log(params.crossing_reference_prob)
         self._setup_prior(prior_map, prior_weight)
 
-        # particle state (struct of arrays)
-        self._x = np.full(n, start[0])
-        self._y = np.full(n, start[1])
+        # particle state (struct of arrays): float rows x, y, heading offset and its cos and sin, scale
+        # error; integer rows q, r (the current hexagon). Resampling gathers the rows in place.
+        self._sf = np.empty((6, n))
+        self._si = np.empty((2, n), np.int64)
+        self._x, self._y, self._th, self._hc, self._hs, self._sc = self._sf
+        self._q, self._r = self._si
+        self._x[:] = start[0]
+        self._y[:] = start[1]
         q0, r0 = hexgrid.point_to_hex(start[0], start[1], self._radius)
         self._start_qr = (int(q0), int(r0))
         if params.initial_position_sigma_m > 0:
             self._x += params.initial_position_sigma_m * self._rng.standard_normal(n)
             self._y += params.initial_position_sigma_m * self._rng.standard_normal(n)
         q, r = hexgrid.point_to_hex(self._x, self._y, self._radius)
-        self._q = np.asarray(q, np.int64).copy()
-        self._r = np.asarray(r, np.int64).copy()
-        self._th = params.initial_heading_sigma_rad * self._rng.standard_normal(n)
-        self._sc = params.scale_sigma_frac * self._rng.standard_normal(n)
+        self._q[:] = q
+        self._r[:] = r
+        self._th[:] = params.initial_heading_sigma_rad * self._rng.standard_normal(n)
+        self._hc[:] = np.cos(self._th)
+        self._hs[:] = np.sin(self._th)
+        self._sc[:] = params.scale_sigma_frac * self._rng.standard_normal(n)
         self._logw = np.zeros(n)
         self._W = np.full(n, 1.0 / n)
         self._tok = np.arange(n, dtype=np.int64)
@@ -821,11 +835,15 @@ class FootSlam:
         self._resume = np.zeros(n_chunks, np.int64)
         self._status = np.zeros(n_chunks, np.int64)
         self._stats = np.zeros((n_chunks, 4), np.int64)  # node new, node copy, leaf new, leaf copy
+        # per-chunk buffers (crossings q, r, edge and a scratch): allocated here, not per particle in
+        # the kernel (an allocation per particle-step cost ~0.1 us, and 3x the time with tracemalloc on)
+        self._cross = np.empty((n_chunks, 4, 2 * self._cap), np.int64)
 
         # map pools: per-particle roots, global nodes and leaves with per-chunk free stacks
         self._root_keys = np.full((n, 16), EMPTY_KEY, np.int64)
         self._root_vals = np.full((n, 16), -1, np.int32)
         self._root_n = np.zeros(n, np.int64)
+        self._reserved: dict[str, np.ndarray] = {}
         self._node_child = np.empty((0, NODE_CHILDREN), np.int32)
         self._node_owner = np.empty(0, np.int64)
         self._leaf_counts = np.empty((0, LEAF_LEN), np.uint16)
@@ -910,15 +928,15 @@ class FootSlam:
         want_nodes = max(nodes_wanted, 2 * live_nodes + floor)
         if len(node_live) < want_nodes:
             size = max(want_nodes, 2 * len(node_live))
-            self._node_child = _grown(self._node_child, size)
-            self._node_owner = _grown(self._node_owner, size)
+            self._grow("_node_child", size)
+            self._grow("_node_owner", size)
             node_live = np.concatenate([node_live, np.zeros(size - len(node_live), np.bool_)])
         want_leaves = max(leaves_wanted, 2 * live_leaves + floor)
         if len(leaf_live) < want_leaves:
             size = max(want_leaves, 2 * len(leaf_live))
-            self._leaf_counts = _grown(self._leaf_counts, size)
-            self._leaf_owner = _grown(self._leaf_owner, size)
-            self._leaf_key = _grown(self._leaf_key, size)
+            self._grow("_leaf_counts", size)
+            self._grow("_leaf_owner", size)
+            self._grow("_leaf_key", size)
             leaf_live = np.concatenate([leaf_live, np.zeros(size - len(leaf_live), np.bool_)])
         self._node_free, self._node_top = _deal(np.flatnonzero(~node_live), n_chunks)
         self._leaf_free, self._leaf_top = _deal(np.flatnonzero(~leaf_live), n_chunks)
@@ -939,12 +957,25 @@ class FootSlam:
     def _grow_poses(self, extra: int) -> None:
         old = len(self._pose_parent)
         for name in ("_pose_xyt", "_pose_parent"):
-            setattr(self, name, _grown(getattr(self, name), old + extra))
+            self._grow(name, old + extra)
         free = np.empty(old + extra, np.int32)
         free[:extra] = np.arange(old + extra - 1, old - 1, -1, dtype=np.int32)
         free[extra : extra + self._pose_top] = self._pose_free[: self._pose_top]
         self._pose_free = free
         self._pose_top += extra
+
+    def _grow(self, name: str, n: int) -> None:
+        """Give pool array ``name`` n rows, keeping its rows. A pool is a prefix of a reservation of 4x
+        the rows asked for in anonymous memory whose pages cost nothing until written, so growing
+        mostly copies nothing (and the pools get no transparent huge pages: faulting those in stalled
+        for about 4 ms per MiB on the benchmark machine, 0.2-0.4 s per growth)."""
+        arr = getattr(self, name)
+        full = self._reserved.get(name)
+        if full is None or len(full) < n:
+            full = _reserve(4 * n, arr.shape[1:], arr.dtype)
+            full[: len(arr)] = arr
+            self._reserved[name] = full
+        setattr(self, name, full[:n])
 
     def _grow_roots(self) -> None:
         n, cap = self._root_keys.shape
@@ -979,9 +1010,10 @@ class FootSlam:
         while True:
             with numba.parallel_chunksize(2):  # dynamic: a descheduled thread holds 2 chunks only
                 _step_kernel(
-                    self._bounds, self._resume, self._status, self._cap, dx, dy, z[0], z[1], z[2],
+                    self._bounds, self._resume, self._status, self._cross, dx, dy, z[0], z[1], z[2],
                     p.heading_rw_sigma_rad, p.step_noise_sigma_m, self._radius, self._alpha, self._log_ref,
-                    self._x, self._y, self._th, self._sc, self._q, self._r, self._logw, self._tok,
+                    self._x, self._y, self._th, self._hc, self._hs, self._sc, self._q, self._r,
+                    self._logw, self._tok,
                     self._root_keys, self._root_vals, self._root_n,
                     self._node_child, self._node_owner, self._node_free, self._node_top,
                     self._leaf_counts, self._leaf_owner, self._leaf_key, self._leaf_free, self._leaf_top,
@@ -999,6 +1031,7 @@ class FootSlam:
                 )
             if np.any(self._status == 3):
                 self._cap *= 2  # a step crossed more edges than the buffer holds
+                self._cross = np.empty((len(self._bounds) - 1, 4, 2 * self._cap), np.int64)
             if np.any(self._status == 2):
                 self._grow_roots()
             if np.any(self._status == 1):
@@ -1007,10 +1040,9 @@ class FootSlam:
                 self._timings["collect"] += time.perf_counter() - tc
             self._status[self._status != 0] = -1
         self._pose_top -= n
-        with numba.parallel_chunksize(2):
-            ess, mx, my, mth, best = _normalise_kernel(
-                self._bounds, self._logw, self._x, self._y, self._th, self._W
-            )
+        ess, mx, my, mth, best = _normalise_kernel(
+            self._bounds, self._logw, self._x, self._y, self._hc, self._hs, self._W
+        )
         self._best = int(best)
         self._ess[k] = ess
         self._mean[k + 1] = (mx, my, _wrap_rad(self._headings[k + 1] + mth))
@@ -1032,10 +1064,8 @@ class FootSlam:
         anc = rs.survivors_in_place(drawn)
         self._next_token = _resample_kernel(
             anc, self._root_keys, self._root_vals, self._root_n, self._tok, self._next_token,
-            self._cur,
+            self._cur, self._sf, self._si,
         )  # fmt: skip
-        for name in ("_x", "_y", "_th", "_sc", "_q", "_r"):
-            setattr(self, name, getattr(self, name)[anc])
         self._logw[:] = 0.0
         self._W[:] = 1.0 / self.params.n_particles
         # The best particle survives in its own slot (W_best >= 1/n gives it a copy with systematic
@@ -1156,16 +1186,20 @@ def _series_row(k: int, acc: TransitionMap) -> tuple:
 
 
 def _deal(free: np.ndarray, n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
-    """Split free indices into n_chunks equal contiguous stacks (a few left over until the next sweep)."""
-    per = len(free) // n_chunks
-    stacks = np.ascontiguousarray(free[: per * n_chunks].reshape(n_chunks, per)[:, ::-1], dtype=np.int32)
+    """Deal free indices round-robin to n_chunks equal stacks, lowest on top (a few left over until the
+    next sweep): every chunk reuses the lowest free rows first, so the rows in use stay few and warm
+    in the cache and the pools' untouched tails are never paged in."""
+    per = len(free) // (n_chunks * DEAL_RUN) * DEAL_RUN
+    runs = free[: per * n_chunks].reshape(per // DEAL_RUN, n_chunks, DEAL_RUN).transpose(1, 0, 2)
+    stacks = np.ascontiguousarray(runs.reshape(n_chunks, per)[:, ::-1], dtype=np.int32)
     return stacks, np.full(n_chunks, per, np.int64)
 
 
-def _grown(arr: np.ndarray, n: int) -> np.ndarray:
-    out = np.empty((n, *arr.shape[1:]), arr.dtype)
-    out[: len(arr)] = arr
-    return out
+def _reserve(n: int, row_shape: tuple, dtype) -> np.ndarray:
+    """An (n, *row_shape) array of fresh anonymous memory (zeros; a page is only backed once written)."""
+    dtype = np.dtype(dtype)
+    buf = mmap.mmap(-1, max(1, n * math.prod(row_shape) * dtype.itemsize))
+    return np.frombuffer(buf, dtype, count=n * math.prod(row_shape)).reshape(n, *row_shape)
 
 
 def _build_hash(keys: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:

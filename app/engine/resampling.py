@@ -11,6 +11,7 @@ Zero-weight particles are never drawn.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def _check_weights(W) -> np.ndarray:
@@ -44,10 +45,32 @@ def ess(W) -> float:
 
 def inverse_cdf(su, W) -> np.ndarray:
     """Indices A with cumsum(W)[A-1] <= su * sum(W) < cumsum(W)[A] for sorted uniforms ``su`` in [0, 1)."""
-    cs = np.cumsum(W)
-    idx = np.searchsorted(cs, np.asarray(su) * cs[-1], side="right")
-    # Guard against su * total rounding up onto the last cumulative value: the last drawable index.
-    return np.minimum(idx, np.flatnonzero(W)[-1]).astype(np.int64)
+    su = np.ascontiguousarray(su, np.float64)
+    out = np.empty(len(su), np.int64)
+    _inverse_cdf_kernel(su, np.ascontiguousarray(W, np.float64), out)
+    return out
+
+
+@njit(cache=True)
+def _inverse_cdf_kernel(su, W, out):
+    """One linear merge of the sorted points with the running sum of W (what searchsorted does in
+    O(m log n)); cumulative sums in numpy's order, so the indices are those of ``np.searchsorted``."""
+    n = W.shape[0]
+    cs = np.empty(n)
+    acc = 0.0
+    last = 0
+    for i in range(n):
+        acc += W[i]
+        cs[i] = acc
+        if W[i] > 0:
+            last = i
+    j = 0
+    for i in range(su.shape[0]):
+        target = su[i] * acc
+        while j < n and cs[j] <= target:
+            j += 1
+        # Guard against su * total rounding up onto the last cumulative value: the last drawable index.
+        out[i] = min(j, last)
 
 
 def systematic(W, m: int, rng: np.random.Generator) -> np.ndarray:
@@ -87,14 +110,30 @@ def survivors_in_place(ancestors) -> np.ndarray:
     were not drawn, in increasing order. The multiset of ancestors is unchanged, so the resampled
     population is the same; a filter then only has to overwrite the slots of dropped particles.
     """
-    anc = np.asarray(ancestors, np.int64)
+    anc = np.ascontiguousarray(ancestors, np.int64)
     n = len(anc)
     if n and (anc.min() < 0 or anc.max() >= n):
         raise ValueError("ancestor indices must be in 0..n-1")
-    offspring = np.bincount(anc, minlength=n)
-    out = np.arange(n, dtype=np.int64)
-    out[offspring == 0] = np.repeat(np.arange(n, dtype=np.int64), np.maximum(offspring - 1, 0))
+    out = np.empty(n, np.int64)
+    _survivors_kernel(anc, out)
     return out
+
+
+@njit(cache=True)
+def _survivors_kernel(anc, out):
+    n = anc.shape[0]
+    offspring = np.zeros(n, np.int64)
+    for i in range(n):
+        offspring[anc[i]] += 1
+    src = 0  # next ancestor with an extra copy to place
+    for i in range(n):
+        if offspring[i] > 0:
+            out[i] = i
+            continue
+        while offspring[src] < 2:
+            src += 1
+        out[i] = src
+        offspring[src] -= 1
 
 
 SCHEMES = {
