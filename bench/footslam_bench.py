@@ -37,8 +37,13 @@ def main() -> int:
         numba.set_num_threads(args.threads)
     walk = simulate_office(args.steps, args.seed).walkers[0].walk
     params = FootSlamParams(n_particles=args.particles)
-    for _ in FootSlam(walk.dx_m[:30].reshape(-1, 1).repeat(2, 1) * 0 + 0.7, params, seed=0):
-        pass  # warm-up: numba kernels compiled / loaded from cache
+    # warm-up: every kernel compiled / loaded from numba's cache (a walk back and forth revisits, so
+    # it resamples too), then the measured run
+    back_and_forth = np.tile([[0.7, 0.0]] * 6 + [[-0.7, 0.0]] * 6, (6, 1))
+    warm = FootSlam(back_and_forth, FootSlamParams(n_particles=500, step_noise_sigma_m=0.1), seed=0)
+    for _ in warm:
+        pass
+    assert len(warm.result().resample_steps) > 0
     if not args.no_tracemalloc:
         tracemalloc.start()
     t0 = time.perf_counter()

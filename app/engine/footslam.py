@@ -38,7 +38,8 @@ keeps the token; copies of an ancestor drawn twice or more get fresh tokens. So 
 whole map, a step costs O(crossings) whatever the walk's length, and memory is the union of the
 distinct versions of patches (about particles x patches written since lineages split), not
 particles x full map. Unreachable nodes and leaves are reclaimed by mark-and-sweep from the roots
-when a free stack runs dry (a pool grows when more than half of it is live). Paths are shared the
+when a free stack runs dry (the node pool grows when more than a quarter of it is live, the
+others at half: nodes ran dry first and set the number of sweeps). Paths are shared the
 same way: a pool of poses with parent links, the particle holding its newest pose; the poses on
 no particle's path are swept when the pool runs out.
 
@@ -57,11 +58,11 @@ nodes naming it, and the accumulated counts the sum over live leaves of weight x
 patch coordinate. Its hexagons are those with positive accumulated counts plus the start hexagon
 (the hexagons visited up to that step, Figs. 9-10). The entropy time series (map entropy eq. 26/28
 and step entropy rate eq. 32, in bits, see erratum 1 of the reference README) is computed this way
-every ``entropy_stride_steps`` steps (default 20: at 10 000 particles one point costs about
-7 ms, about one step of the filter, so 20 keeps the series near 10 % of the filter's time; 10 was
-measured at 18-24 %), at step 0 (the unvisited start hexagon: -7.0403 bits and log2 6 bits)
-and at the last step; snapshots (Fig. 11) likewise at the requested
-steps. Weights used: the normalised weights after the step's update, before resampling.
+every ``entropy_stride_steps`` steps (default 40: at 10 000 particles one point costs about
+12 ms, three to four steps of the filter, so 40 keeps the series near 10 % of the filter's time;
+20 was measured at 21 %), at step 0 (the unvisited start hexagon: -7.0403 bits and log2 6 bits)
+and at the last step; snapshots (Fig. 11) likewise at the requested steps. Weights used: the
+normalised weights after the step's update, before resampling.
 
 Headings: the walk's measured heading of step k is the direction of its step vector (a zero-length
 step keeps the previous one); a particle's pose heading is that plus its offset ``theta``. The
@@ -140,7 +141,7 @@ class FootSlamParams:
     #: resampling scheme (see app.engine.resampling.SCHEMES)
     resampling: str = "systematic"
     #: the entropy time series is computed every this many steps (and at step 0 and the last step)
-    entropy_stride_steps: int = 20
+    entropy_stride_steps: int = 40
     #: steps at which to keep a snapshot of the accumulated map (0 = before the first step)
     snapshot_steps: tuple[int, ...] = ()
 
@@ -853,7 +854,7 @@ class FootSlam:
         self._node_w = np.zeros(0)  # scratch of the accumulated map, zero between uses
         self._leaf_w = np.zeros(0)
         self._live = (0, 0)
-        self._collect(nodes_wanted=max(256, 2 * n), leaves_wanted=max(1024, 8 * n))  # grows as needed
+        self._collect(nodes_wanted=max(256, 8 * n), leaves_wanted=max(1024, 8 * n))  # grows as needed
         # pose tree (reference counted): one shared start pose
         self._pose_xyt = np.empty((0, 3))  # x_m, y_m, heading offset_rad
         self._pose_parent = np.empty(0, np.int32)
@@ -925,7 +926,7 @@ class FootSlam:
         floor = n_chunks * (8 * self._cap + 16)  # every chunk can always finish one particle
         live_nodes, live_leaves = int(node_live.sum()), int(leaf_live.sum())
         self._live = (live_nodes, live_leaves)
-        want_nodes = max(nodes_wanted, 2 * live_nodes + floor)
+        want_nodes = max(nodes_wanted, 4 * live_nodes + floor)
         if len(node_live) < want_nodes:
             size = max(want_nodes, 2 * len(node_live))
             self._grow("_node_child", size)
