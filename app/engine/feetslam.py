@@ -256,7 +256,10 @@ def run_turbo(
         if params.processes > 1 and n > 1:
             # spawn, not fork: forking a process whose numba/OpenMP runtime is live is unsafe
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(params.processes, n), mp_context=ctx) as pool:
+            workers = min(params.processes, n)
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=_share_cores, initargs=(workers,)
+            ) as pool:
                 futures = [pool.submit(_run_task, t) for t in tasks]
                 try:
                     for f in futures:
@@ -284,6 +287,16 @@ def run_turbo(
     done = total
     report("done")
     return steps.result(state, outcomes)
+
+
+def _share_cores(workers: int) -> None:
+    """Give each pool process its share of the cores for numba's threads: oversubscribed, OpenMP
+    threads that spin between parallel regions take the CPU from the other processes."""
+    import os
+
+    import numba
+
+    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // workers)))
 
 
 def _run_task(args):
