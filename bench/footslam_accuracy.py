@@ -53,15 +53,32 @@ def main() -> int:
         by = y0 + math.sin(h0) * cx + math.cos(h0) * cy
         mass = acc.counts.sum(axis=1)
         inside = float((sim.floor_plan.contains(bx, by) * mass).sum() / mass.sum())
+        rot_deg, resid = _rotation_about_start(res.best_path[:, :2], truth)
         rows.append((best, dr))
         print(f"seed {seed}: best path {best:.2f} m, weighted mean path {mean:.2f} m, dead reckoning "
-              f"{dr:.2f} m, ratio {best / dr:.2f}, map in plan {100 * inside:.1f}%, "
+              f"{dr:.2f} m, ratio {best / dr:.2f}, map in plan {100 * inside:.1f}%; best path rotated "
+              f"{rot_deg:+.2f} deg about the start, {resid:.2f} m without that rotation; "
               f"{walker.walk.length_m:.0f} m walked, {dt:.1f} s", flush=True)  # fmt: skip
     best = np.array(rows)
     ok = (best[:, 0] < 1.5) & (best[:, 0] <= best[:, 1] / 3)
-    print(f"mean over seeds: best path {best[:, 0].mean():.2f} m, dead reckoning {best[:, 1].mean():.2f} m; "
-          f"{int(ok.sum())}/{len(ok)} seeds under 1.5 m and <= 1/3 of dead reckoning")  # fmt: skip
+    m_best, m_dr = best[:, 0].mean(), best[:, 1].mean()
+    print(f"mean over seeds: best path {m_best:.2f} m, dead reckoning {m_dr:.2f} m, "
+          f"ratio {m_best / m_dr:.2f} "
+          f"({'meets' if m_best < 1.5 and m_best <= m_dr / 3 else 'misses'} < 1.5 m and <= 1/3); "
+          f"{int(ok.sum())}/{len(ok)} seeds each under 1.5 m and <= 1/3 of dead reckoning")  # fmt: skip
     return 0
+
+
+def _rotation_about_start(path_xy, truth_xy):
+    """The rotation about the start that best fits the path to the truth (least squares), in degrees,
+    and the mean error left after it: the share of the error that is one rigid turn of the whole map,
+    which a single walk cannot observe (its early heading error before the first revisit)."""
+    import numpy as np
+
+    zp = (path_xy[:, 0] - path_xy[0, 0]) + 1j * (path_xy[:, 1] - path_xy[0, 1])
+    zt = (truth_xy[:, 0] - truth_xy[0, 0]) + 1j * (truth_xy[:, 1] - truth_xy[0, 1])
+    turn = np.angle(np.vdot(zt, zp))
+    return float(np.degrees(turn)), float(np.abs(zp - np.exp(1j * turn) * zt).mean())
 
 
 if __name__ == "__main__":
