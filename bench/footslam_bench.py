@@ -9,6 +9,7 @@ The walk is a simulated office walk (app.engine.simulate). A warm-up run on a sh
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import sys
@@ -24,6 +25,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=1400)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
+    ap.add_argument("--param", action="append", default=[], help="key=value (JSON value)")
     ap.add_argument("--no-tracemalloc", action="store_true", help="time without tracemalloc's overhead")
     args = ap.parse_args()
 
@@ -36,7 +38,8 @@ def main() -> int:
     if args.threads:
         numba.set_num_threads(args.threads)
     walk = simulate_office(args.steps, args.seed).walkers[0].walk
-    params = FootSlamParams(n_particles=args.particles)
+    overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
+    params = FootSlamParams.from_dict({"n_particles": args.particles, **overrides})
     # warm-up: every kernel compiled / loaded from numba's cache (a walk back and forth revisits, so
     # it resamples too), then the measured run
     back_and_forth = np.tile([[0.7, 0.0]] * 6 + [[-0.7, 0.0]] * 6, (6, 1))
@@ -44,6 +47,9 @@ def main() -> int:
     for _ in warm:
         pass
     assert len(warm.result().resample_steps) > 0
+    warm._collect()  # the sweeps' kernels too (a short walk never fills a pool)
+    warm._collect_poses()
+    warm._grow_roots()
     if not args.no_tracemalloc:
         tracemalloc.start()
     t0 = time.perf_counter()
