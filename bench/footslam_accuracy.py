@@ -54,10 +54,12 @@ def main() -> int:
         mass = acc.counts.sum(axis=1)
         inside = float((sim.floor_plan.contains(bx, by) * mass).sum() / mass.sum())
         rot_deg, resid = _rotation_about_start(res.best_path[:, :2], truth)
-        rows.append((best, dr))
+        _, dr_resid = _rotation_about_start(walker.walk.positions_m(), truth)
+        rows.append((best, dr, resid, dr_resid))
         print(f"seed {seed}: best path {best:.2f} m, weighted mean path {mean:.2f} m, dead reckoning "
               f"{dr:.2f} m, ratio {best / dr:.2f}, map in plan {100 * inside:.1f}%; best path rotated "
-              f"{rot_deg:+.2f} deg about the start, {resid:.2f} m without that rotation; "
+              f"{rot_deg:+.2f} deg about the start, {resid:.2f} m without that rotation (dead reckoning "
+              f"{dr_resid:.2f} m); "
               f"{walker.walk.length_m:.0f} m walked, {dt:.1f} s", flush=True)  # fmt: skip
     best = np.array(rows)
     ok = (best[:, 0] < 1.5) & (best[:, 0] <= best[:, 1] / 3)
@@ -65,6 +67,10 @@ def main() -> int:
     print(f"mean over seeds: best path {m_best:.2f} m, dead reckoning {m_dr:.2f} m, "
           f"ratio {m_best / m_dr:.2f} "
           f"({'meets' if m_best < 1.5 and m_best <= m_dr / 3 else 'misses'} < 1.5 m and <= 1/3); "
+          f"{int(ok.sum())}/{len(ok)} seeds each under 1.5 m and <= 1/3 of dead reckoning")  # fmt: skip
+    ok = (best[:, 2] < 1.5) & (best[:, 2] <= best[:, 3] / 3)
+    print(f"with each path turned about the start to fit (trajectory error up to the rotation one walk "
+          f"cannot observe): best path {best[:, 2].mean():.2f} m, dead reckoning {best[:, 3].mean():.2f} m; "
           f"{int(ok.sum())}/{len(ok)} seeds each under 1.5 m and <= 1/3 of dead reckoning")  # fmt: skip
     return 0
 
