@@ -224,9 +224,10 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
     assert "simulated walk" in row.inner_text() and "500" in row.inner_text()
     _shot(page, "1-site-with-walk")
 
-    # start FootSLAM from the page, then watch the progress bar
+    # start FootSLAM from the page, then watch the progress bar (20 000 particles: a run of seconds, so
+    # the bar is seen between 0 and 100 %)
     form = f"form[data-action=run-footslam][data-walk-id='{walk_id}']"
-    page.fill(f"{form} input[name=n_particles]", "1000")
+    page.fill(f"{form} input[name=n_particles]", "20000")
     page.fill(f"{form} input[name=snapshot_steps]", "50, 100")
     page.click(f"{form} button[type=submit]")
     page.wait_for_url(re.compile(r"/jobs/\d+$"))
@@ -249,7 +250,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
     assert page.inner_text(".job-head [data-role=status]") == "succeeded"
     job = api.get(f"/v1/jobs/{job_id}").json()
     assert job["status"] == "succeeded" and job["progress"] == 1.0
-    assert job["params"]["n_particles"] == 1000 and job["params"]["snapshot_steps"] == [50, 100]
+    assert job["params"]["n_particles"] == 20000 and job["params"]["snapshot_steps"] == [50, 100]
     page.wait_for_function("() => document.querySelectorAll('img[data-loaded]').length > 0")
     _shot(page, "3-job-done")
     acc_id = job["result"]["maps"]["accumulated"]

@@ -570,3 +570,51 @@ def test_job_lists_hide_turbo_child_jobs_and_a_site_key_sees_its_own_site_only(
         assert f'<a href="/jobs/{p_id}">' in index and f'<a href="/jobs/{f_id}">' not in index
         assert f'<a href="/sites/{other}">' not in index and f"/maps/{loose_id}?units" not in index
         assert c.get(f"/sites/{other}").status_code == 404
+
+
+def _form_fields(page: str, action: str) -> dict[str, dict]:
+    """Name -> {"default": value or selected option, "options": [...]} of a form's inputs and selects."""
+    form = re.search(rf'<form[^>]*data-action="{action}".*?</form>', page, re.S).group(0)
+    fields = {}
+    for m in re.finditer(r'<input ([^>]*)>', form):
+        attrs = dict(re.findall(r'(\w+)="([^"]*)"', m.group(1)))
+        if attrs.get("type") not in ("file", "hidden"):
+            fields[attrs["name"]] = {"default": attrs.get("value"), "options": None}
+    for m in re.finditer(r'<select name="(\w+)">(.*?)</select>', form, re.S):
+        options = re.findall(r'<option value="([^"]*)"', m.group(2))
+        selected = re.search(r'<option value="([^"]*)" selected>', m.group(2)).group(1)
+        fields[m.group(1)] = {"default": selected, "options": options}
+    return fields
+
+
+def test_upload_walk_form_offers_the_apis_imu_fields_and_its_defaults_work(client, worker, site_id):
+    """The page's form fields are the uploadWalk operation's, with its defaults and choices, and a raw IMU
+    recording sent with those defaults becomes a ready walk."""
+    from app.engine import zupt
+
+    fields = _form_fields(client.get(f"/sites/{site_id}").text, "upload-walk")
+    op = client.app.openapi()["paths"]["/v1/walks"]["post"]
+    ref = op["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"].rsplit("/", 1)[1]
+    props = client.app.openapi()["components"]["schemas"][ref]["properties"]
+    imu = {"time_col", "accel_cols", "accel_units", "gyro_cols", "gyro_units"}
+    assert set(fields) == {"name", "format"} | imu
+    for name, f in fields.items():
+        assert name in props
+        if name != "name":
+            assert f["default"] == props[name]["default"], name
+        if f["options"] is not None:
+            assert f["options"] == props[name]["enum"], name
+
+    sim = zupt.simulate_walk_imu(np.random.default_rng(4), 5)
+    cols = np.column_stack((sim.t_s, sim.accel_mps2, sim.gyro_radps))
+    header = ",".join(fields[c]["default"] for c in ("time_col", "accel_cols", "gyro_cols"))
+    csv = header + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in cols) + "\n"
+    form = {k: f["default"] for k, f in fields.items() if f["default"] is not None}
+    form.update(site_id=site_id, format="imu")
+    r = client.post("/v1/walks", data=form, files={"file": ("rec.csv", csv)})
+    assert r.status_code == 201, r.text
+    walk = r.json()
+    assert walk["status"] == "pending"
+    assert worker.run_once() == walk["job_id"]
+    done = client.get(f"/v1/walks/{walk['id']}").json()
+    assert done["status"] == "ready" and done["n_steps"] == 5

@@ -174,11 +174,23 @@ def create_site_form() -> str:
 
 
 def upload_walk_form(site_id: int) -> str:
+    """A walk file or a raw IMU recording (``format=imu``: the ZUPT-aided INS turns it into steps);
+    the fields are the ``uploadWalk`` operation's form fields, with its defaults."""
     return (
         f'<form class="card" data-action="upload-walk" data-site-id="{site_id}"><h3>Upload a walk</h3>'
-        "<label>walk file (CSV <code>dx_m,dy_m</code> or JSON) "
+        "<label>file (walk CSV <code>dx_m,dy_m</code> or JSON, or a raw IMU CSV) "
         '<input type="file" name="file" accept=".csv,.json,text/csv,application/json" required></label>'
         '<label>name <input name="name" maxlength="200"></label>'
+        '<label>format <select name="format"><option value="walk" selected>walk (steps)</option>'
+        '<option value="imu">raw foot-mounted IMU recording</option></select></label>'
+        "<details><summary>IMU recording: columns and units</summary>"
+        '<label>time column, s <input name="time_col" value="t_s" maxlength="100" required></label>'
+        '<label>accelerometer columns <input name="accel_cols" value="ax,ay,az" required></label>'
+        '<label>accelerometer unit <select name="accel_units"><option value="m/s^2" selected>m/s²</option>'
+        '<option value="g">g</option></select></label>'
+        '<label>gyroscope columns <input name="gyro_cols" value="gx,gy,gz" required></label>'
+        '<label>gyroscope unit <select name="gyro_units"><option value="rad/s" selected>rad/s</option>'
+        '<option value="deg/s">deg/s</option></select></label></details>'
         '<button type="submit">upload walk</button></form>'
     )
 
