@@ -18,8 +18,9 @@ told apart, and revisits still reward matching transitions. An optional prior ma
 FeetSLAM) adds ``prior_weight`` times its counts to C_ij and C_i in that formula; it is not part of
 the maps the filter outputs. Log-weights; systematic resampling when the effective sample size
 drops below ``ess_threshold_frac * n_particles``. All randomness comes from one seeded
-``numpy.random.Generator``, drawn vectorised per step outside the kernels, so a seed gives the same
-map and path whatever the number of numba threads.
+``numpy.random.Generator``, drawn vectorised per step outside the kernels (the per-step noise as
+raw 64-bit words, which the kernel turns into normals: :mod:`app.engine.normal`), so a seed gives
+the same map and path whatever the number of numba threads.
 
 Map sharing (gmapping's ``harray2d`` as a three-level persistent tree, copy-on-write):
 
@@ -86,6 +87,7 @@ from numba import njit, prange
 
 from app.engine import entropy, hexgrid
 from app.engine import resampling as rs
+from app.engine.normal import normal_from_word
 from app.engine.transition_map import DEFAULT_ALPHA, MapMismatchError, TransitionMap
 
 # -- map tree geometry ----------------------------------------------------------------------------------
@@ -321,7 +323,7 @@ def _new_blocks(m, bq, br, bk, n, off_q, off_r, root_keys, seen):
 
 @njit(cache=True, parallel=True)
 def _step_kernel(
-    bounds, resume, status, cross, dx, dy, zh, zx, zy, sig_h, sig_n, radius, alpha, log_ref,
+    bounds, resume, status, cross, dx, dy, words, sig_h, sig_n, radius, alpha, log_ref,
     x, y, th, hc, hs, sc, q, r, logw, tok, root_keys, root_vals, root_n,
     node_child, node_owner, node_free, node_top, leaf_counts, leaf_owner, leaf_key, leaf_free, leaf_top,
     prior_keys, prior_rows, prior_counts, prior_tot, off_q, off_r,
@@ -361,14 +363,14 @@ def _step_kernel(
             stop = 0
             m = resume[c]
             while m < bounds[c + 1]:
-                t = th[m] + sig_h * zh[m]
+                t = th[m] + sig_h * normal_from_word(words[0, m])
                 cs = math.cos(t)
                 sn = math.sin(t)
                 f = 1.0 + sc[m]
                 x0 = x[m]
                 y0 = y[m]
-                x1 = x0 + f * (cs * dx - sn * dy) + sig_n * zx[m]
-                y1 = y0 + f * (sn * dx + cs * dy) + sig_n * zy[m]
+                x1 = x0 + f * (cs * dx - sn * dy) + sig_n * normal_from_word(words[1, m])
+                y1 = y0 + f * (sn * dx + cs * dy) + sig_n * normal_from_word(words[2, m])
                 n, qe, re = hexgrid.crossings_kernel(q[m], r[m], x0, y0, x1, y1, radius, bq, br, bk)
                 if n < 0:
                     stop = 3
@@ -1003,7 +1005,9 @@ class FootSlam:
         k = self.steps_done
         dx, dy = self._steps[k]
         t0 = time.perf_counter()
-        z = self._rng.standard_normal((3, n))
+        # three N(0, 1) per particle (heading walk, step noise x, y): raw words of the seeded generator,
+        # made normal in the parallel kernel (app/engine/normal.py)
+        words = self._rng.bit_generator.random_raw(3 * n).reshape(3, n)
         if self._pose_top < n:
             self._collect_poses()
         self._resume[:] = self._bounds[:-1]
@@ -1011,7 +1015,7 @@ class FootSlam:
         while True:
             with numba.parallel_chunksize(2):  # dynamic: a descheduled thread holds 2 chunks only
                 _step_kernel(
-                    self._bounds, self._resume, self._status, self._cross, dx, dy, z[0], z[1], z[2],
+                    self._bounds, self._resume, self._status, self._cross, dx, dy, words,
                     p.heading_rw_sigma_rad, p.step_noise_sigma_m, self._radius, self._alpha, self._log_ref,
                     self._x, self._y, self._th, self._hc, self._hs, self._sc, self._q, self._r,
                     self._logw, self._tok,
