@@ -80,6 +80,14 @@ def main() -> None:
             worst_m, worst_deg = max(worst_m, err_m), max(worst_deg, err_deg)
             per.append(f"{err_m:.2f} m/{err_deg:.2f} deg")
         print(f"round {f.round} transforms: worst {worst_m:.2f} m, {worst_deg:.2f} deg ({'; '.join(per)})")
+        # how much of that is one similarity of the whole common frame (the reference walk's own map
+        # turned and scaled against the truth, which one walk cannot observe)
+        zt = np.array([complex(*to_ref(np.array([w.start_pose[:2]]))[0]) for w in sim.walkers])
+        ze = np.array([complex(t.tx_m, t.ty_m) for t in f.transforms])
+        a = np.vdot(zt, ze) / np.vdot(zt, zt)
+        print(f"  common frame against the truth: turned {math.degrees(np.angle(a)):+.2f} deg, scaled "
+              f"{abs(a):.4f}; start errors left after that: "
+              f"{', '.join(f'{v:.2f}' for v in np.abs(ze - a * zt))} m")  # fmt: skip
     for f in res.rounds:
         errs = [
             float(np.mean(np.hypot(*(p[:, :2] - to_ref(w.truth.poses[:, :2])).T)))
