@@ -13,6 +13,7 @@ walk's map over the same hexagons (5.1.2).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import resource
 import time
@@ -37,7 +38,9 @@ def main() -> None:
     ap.add_argument("--prior-weight", type=float, default=TurboParams.prior_weight)
     ap.add_argument("--start-sigma-m", type=float, default=TurboParams.start_position_sigma_m)
     ap.add_argument("--start-sigma-deg", type=float, default=TurboParams.start_heading_sigma_deg)
+    ap.add_argument("--param", action="append", default=[], help="FootSLAM key=value (JSON value)")
     args = ap.parse_args()
+    overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
 
     sim = simulate_office(args.steps, args.seed, n_walkers=args.walkers)
     walks = [w.walk for w in sim.walkers]
@@ -48,7 +51,7 @@ def main() -> None:
         prior_weight=args.prior_weight,
         start_position_sigma_m=args.start_sigma_m,
         start_heading_sigma_deg=args.start_sigma_deg,
-        footslam=FootSlamParams(n_particles=args.particles),
+        footslam=FootSlamParams.from_dict({"n_particles": args.particles, **overrides}),
     )
     t0 = time.perf_counter()
     res = run_turbo(walks, params, seed=args.seed)
