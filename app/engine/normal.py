@@ -72,16 +72,23 @@ def _unit(word):
 
 
 @njit(cache=True, inline="always")
-def normal_from_word(word):
-    """One N(0, 1) deviate from one raw 64-bit word (uint64); deterministic. The accepted-at-once
-    path is inlined into the caller, the rare rest is :func:`_rejected`."""
+def _layer(word):
+    """Layer, abscissa x (signed) and whether it is accepted at once, from one word."""
     idx = np.int64(word & np.uint64(0xFF))
     r = word >> np.uint64(8)
     rabs = (r >> np.uint64(1)) & _MASK52
     x = float(rabs) * WI[idx]
     if (r & np.uint64(1)) != 0:
         x = -x
-    if rabs < KI[idx]:
+    return idx, x, rabs < KI[idx]
+
+
+@njit(cache=True, inline="always")
+def normal_from_word(word):
+    """One N(0, 1) deviate from one raw 64-bit word (uint64); deterministic. The accepted-at-once
+    path is inlined into the caller, the rare rest is :func:`_rejected`."""
+    idx, x, accepted = _layer(word)
+    if accepted:
         return x
     return _rejected(word, idx, x)
 
@@ -104,13 +111,8 @@ def _rejected(word, idx, x):
             return x
         # rejected in the wedge: a fresh layer, sign and abscissa from the sequence
         state, word = _splitmix(state)
-        idx = np.int64(word & np.uint64(0xFF))
-        r = word >> np.uint64(8)
-        rabs = (r >> np.uint64(1)) & _MASK52
-        x = float(rabs) * WI[idx]
-        if (r & np.uint64(1)) != 0:
-            x = -x
-        if rabs < KI[idx]:
+        idx, x, accepted = _layer(word)
+        if accepted:
             return x
 
 
