@@ -27,6 +27,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from _http import read_response  # noqa: E402  (bench/ is the script's directory)
+
 from app.cli.serve import KEY_LINE_PREFIX  # noqa: E402
 from app.engine import transition_map as tm  # noqa: E402
 from app.engine.transition_map import TransitionMap  # noqa: E402
@@ -68,16 +70,7 @@ async def _client(host, port, path, key, stop_at, budget, latencies, errors):
             budget[0] -= 1
             t0 = time.perf_counter()
             writer.write(request)
-            status = await reader.readline()
-            length = 0
-            while True:
-                line = await reader.readline()
-                if line in (b"\r\n", b""):
-                    break
-                name, _, value = line.partition(b":")
-                if name.lower() == b"content-length":
-                    length = int(value)
-            body = await reader.readexactly(length)
+            status, body = await read_response(reader)
             latencies.append(time.perf_counter() - t0)
             if not status.startswith(b"HTTP/1.1 200") or not body.startswith(b'{"map_id"'):
                 errors.append(status.decode(errors="replace").strip())

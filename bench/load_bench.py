@@ -32,6 +32,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from _http import read_response  # noqa: E402  (bench/ is the script's directory)
+
 from app.cli.serve import KEY_LINE_PREFIX  # noqa: E402
 from app.engine import transition_map as tm  # noqa: E402
 from app.engine.transition_map import TransitionMap  # noqa: E402
@@ -87,16 +89,7 @@ def walk_request(key: str, site_id: int, csv: bytes, name: str) -> bytes:
 
 async def _send(reader, writer, raw: bytes) -> tuple[int, bytes]:
     writer.write(raw)
-    status = await reader.readline()
-    length = 0
-    while True:
-        line = await reader.readline()
-        if line in (b"\r\n", b""):
-            break
-        name, _, value = line.partition(b":")
-        if name.lower() == b"content-length":
-            length = int(value)
-    body = await reader.readexactly(length)
+    status, body = await read_response(reader)
     return int(status.split()[1]), body
 
 
