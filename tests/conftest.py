@@ -183,6 +183,18 @@ def steps_csv(steps_m: np.ndarray) -> str:
     return "dx_m,dy_m\n" + "".join(f"{dx!r},{dy!r}\n" for dx, dy in steps_m.tolist())
 
 
+def upload_walks(client, site_id: int, walks) -> list[int]:
+    """Upload walks (``app.engine.walk.Walk``) to a site as walk CSV files; their ids, in order."""
+    from app.engine.walk import walk_to_csv
+
+    ids = []
+    for i, w in enumerate(walks):
+        r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w))})
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+    return ids
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)

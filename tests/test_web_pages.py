@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import make_key, random_walk_steps, steps_csv
+from conftest import make_key, random_walk_steps, steps_csv, upload_walks
 from test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
 
 from app.engine import alignment, hexgrid
@@ -349,15 +349,9 @@ def test_turbo_feetslam_job_page_draws_each_walk_in_its_colour_and_the_rounds(cl
     if "turbo_feetslam" not in REGISTRY:
         pytest.skip("the turbo_feetslam job kind is not available (its engine is missing)")
     from app.engine.simulate import simulate_office
-    from app.engine.walk import walk_to_csv
 
     sim = simulate_office(70, 11, n_walkers=2)
-    ids = []
-    for i, w in enumerate(sim.walkers):
-        r = client.post(
-            "/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w.walk))}
-        )
-        ids.append(r.json()["id"])
+    ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])
     params = {
         "rounds": 1,
         "processes": 1,

@@ -4,7 +4,7 @@ engine functions called directly with the same inputs."""
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_walk_steps
+from conftest import random_walk_steps, upload_walks
 
 from app.engine import alignment, entropy
 from app.engine import feetslam as turbo
@@ -64,12 +64,7 @@ def test_align_rejects_bad_params_and_other_radii(client, site_id, rng):
 
 def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings, site_id):
     sim = simulate_office(120, seed=4, n_walkers=2)
-    ids = []
-    for i, w in enumerate(sim.walkers):
-        r = client.post(
-            "/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w.walk))}
-        )
-        ids.append(r.json()["id"])
+    ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])
     params = {
         "rounds": 1,
         "processes": 1,
