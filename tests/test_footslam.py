@@ -78,6 +78,34 @@ def test_log_weights_are_eq18_over_each_particles_own_path(ref_prob):
     assert np.ptp(fs._logw) > 1.0
 
 
+def test_log_evidence_is_the_mean_weight_product_over_resampling_epochs():
+    """Without resampling it is log mean_j exp(eq. 18 log-weight_j); resampling at every step estimates the
+    same marginal likelihood (a product of per-step mean incremental weights), within Monte Carlo error."""
+    from scipy.special import logsumexp
+
+    meas, truth = _loop_walk(laps=2, seed=4)
+    prior = TransitionMap.from_path(truth)
+    never = FootSlam(meas, _params(n_particles=30_000, ess_threshold_frac=0.0), seed=2, prior_map=prior)
+    for _ in never:
+        pass
+    paths = [never.particle_path(m)[:, :2] for m in range(0, 30_000, 500)]
+    sub = [
+        _brute_force_logw(pth, 0.5, never.params.alpha, prior, 1.0, never.params.crossing_reference_prob)
+        for pth in paths
+    ]
+    assert never._logw[::500] == pytest.approx(sub, rel=1e-12, abs=1e-9)
+    expected = float(logsumexp(never._logw) - math.log(30_000))
+    assert never.result().log_evidence_nats == pytest.approx(expected, rel=1e-12)
+    always = run_footslam(meas, _params(n_particles=3000, ess_threshold_frac=1.0), seed=2, prior_map=prior)
+    assert len(always.resample_steps) >= len(meas) - 3  # every step that changed a weight
+    # (over seeds both estimates spread by about 0.1 nats here)
+    assert always.log_evidence_nats == pytest.approx(expected, abs=0.5)
+    # a prior that does not fit (the loop mirrored) makes the same steps far less likely
+    mirrored = TransitionMap.from_path(truth * [1.0, -1.0])
+    worse = run_footslam(meas, _params(n_particles=3000), seed=2, prior_map=mirrored)
+    assert worse.log_evidence_nats < expected - 20.0
+
+
 def test_prior_map_counts_times_weight_enter_eq18():
     meas, truth = _loop_walk(laps=1, seed=1)
     prior = TransitionMap.from_path(truth)

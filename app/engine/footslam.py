@@ -260,6 +260,11 @@ class FootSlamResult:
     steps_done: int
     n_steps: int
     resample_steps: np.ndarray
+    #: log of the filter's estimate of the marginal likelihood of the steps (nats): the product over
+    #: resampling epochs of the mean unnormalised weight. Its weights are eq. 18 factors divided by
+    #: ``crossing_reference_prob``, so it is a likelihood ratio against a uniform random walk; runs of
+    #: one walk with one prior but different start poses compare by it (Turbo FeetSLAM's candidates).
+    log_evidence_nats: float = 0.0
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -500,7 +505,8 @@ def _step_kernel(
 
 @njit(cache=True)
 def _normalise_kernel(bounds, logw, x, y, hc, hs, w_out):
-    """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index.
+    """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index,
+    and log of the mean unnormalised weight (this epoch's factor of the marginal likelihood).
 
     Sequential (about 0.1 ms at 10 000 particles; as three parallel regions it took 0.5 ms, the
     cost of waking the worker threads), summed per chunk and the partial sums combined in chunk
@@ -555,7 +561,9 @@ def _normalise_kernel(bounds, logw, x, y, hc, hs, w_out):
     for c in range(n_chunks):
         for m in range(bounds[c], bounds[c + 1]):
             w_out[m] /= total
-    return total * total / sums[1], sums[2] / total, sums[3] / total, math.atan2(sums[4], sums[5]), best
+    log_mean = top + math.log(total / logw.shape[0])
+    mth = math.atan2(sums[4], sums[5])
+    return total * total / sums[1], sums[2] / total, sums[3] / total, mth, best, log_mean
 
 
 @njit(cache=True)
@@ -830,6 +838,7 @@ class FootSlam:
         self._sc[:] = params.scale_sigma_frac * self._rng.standard_normal(n)
         self._logw = np.zeros(n)
         self._W = np.full(n, 1.0 / n)
+        self._log_evidence = self._log_mean = 0.0
         self._tok = np.arange(n, dtype=np.int64)
         self._next_token = n
         longest = float(np.max(np.hypot(self._steps[:, 0], self._steps[:, 1])))
@@ -1048,7 +1057,7 @@ class FootSlam:
                 self._timings["collect"] += time.perf_counter() - tc
             self._status[self._status != 0] = -1
         self._pose_top -= n
-        ess, mx, my, mth, best = _normalise_kernel(
+        ess, mx, my, mth, best, self._log_mean = _normalise_kernel(
             self._bounds, self._logw, self._x, self._y, self._hc, self._hs, self._W
         )
         self._best = int(best)
@@ -1067,6 +1076,11 @@ class FootSlam:
         self._timings["resample"] += t3 - t2
         return StepStatus(k + 1, self.n_steps, float(ess), bool(resampled))
 
+    @property
+    def log_evidence_nats(self) -> float:
+        """Log marginal likelihood estimate of the steps done so far (see :class:`FootSlamResult`)."""
+        return self._log_evidence + self._log_mean
+
     def _resample(self) -> None:
         drawn = rs.resample(self.params.resampling, self._W, self.params.n_particles, self._rng)
         anc = rs.survivors_in_place(drawn)
@@ -1074,6 +1088,8 @@ class FootSlam:
             anc, self._root_keys, self._root_vals, self._root_n, self._tok, self._next_token,
             self._cur, self._sf, self._si,
         )  # fmt: skip
+        self._log_evidence += self._log_mean  # the epoch's factor, before the weights are reset
+        self._log_mean = 0.0
         self._logw[:] = 0.0
         self._W[:] = 1.0 / self.params.n_particles
         # The best particle survives in its own slot (W_best >= 1/n gives it a copy with systematic
@@ -1182,6 +1198,7 @@ class FootSlam:
             steps_done=k,
             n_steps=self.n_steps,
             resample_steps=np.array(self._resampled, np.int64),
+            log_evidence_nats=self.log_evidence_nats,
             timings_s=dict(self._timings),
         )
 
