@@ -360,6 +360,25 @@ def test_symmetric_corridor_has_secondary_minimum_near_pi():
     assert local > 1.1 * result.score  # but only a secondary minimum
 
 
+def test_align_path_keeps_the_secondary_minimum_near_pi_as_a_candidate():
+    """The corridor path: best candidate at the true angle; among the others, one half a turn away,
+    each re-scored exactly (Turbo FeetSLAM tries the close ones in round 1)."""
+    b = _corridor(3)
+    q = TransitionMap.from_path(_corridor_walk(b, np.random.default_rng(1)))
+    theta = math.radians(25.0)
+    path = _in_frame(_corridor_walk(b, np.random.default_rng(2)), theta, (0.0, 0.0))
+    res = al.align_path(path, q, max_shift_m=10.0)
+    assert res.candidates[0] == (res.rotation_rad, res.tx_m, res.ty_m, res.score)
+    assert _rotation_error_deg(res.rotation_rad, theta) <= 2.0
+    scores = [c[3] for c in res.candidates]
+    assert scores[0] == min(scores) and len(res.candidates) == 4 + 2  # refine_top + secondary_minima
+    flips = [c for c in res.candidates[1:] if _rotation_error_deg(c[0], theta + math.pi) <= 3.0]
+    assert flips and flips[0][3] > res.score
+    a, x, y, score = flips[0]
+    moved = TransitionMap.from_path(al._moved_path(path, a, np.zeros(2), np.array([x, y])))
+    assert score == pytest.approx(float(entropy.relative_map_entropy(moved, q, "bits")), rel=1e-9)
+
+
 # -- profiles, grid, search space ------------------------------------------------------------------------
 def test_profiles_pass_through_optimum_and_match_definition(office_pair):
     p, q = office_pair

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from app.engine import alignment, entropy
+from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
 from app.engine.feetslam import Cancelled, Transform, TurboParams, run_turbo
 from app.engine.footslam import FootSlamParams
@@ -35,6 +36,15 @@ def test_transform_inverse_and_poses():
     np.testing.assert_allclose(moved[:, 2], 0.7)
     # rotation about the walk start (the origin), then translation
     np.testing.assert_allclose(t.apply_points(np.zeros((1, 2))), [[3.0, -2.0]])
+
+
+def test_transform_compose_applies_the_right_one_first():
+    a, b = Transform(0.7, 3.0, -2.0), Transform(-2.1, 0.5, 4.0)
+    xy = np.random.default_rng(1).normal(size=(10, 2))
+    np.testing.assert_allclose(a.compose(b).apply_points(xy), a.apply_points(b.apply_points(xy)), atol=1e-12)
+    assert a.compose(b).rotation_rad == pytest.approx(0.7 - 2.1)
+    ident = b.inverse().compose(b)
+    assert (ident.rotation_rad, ident.tx_m, ident.ty_m) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
 
 
 def test_transform_of_a_simulated_walk_matches_the_truth_frames():
@@ -85,7 +95,20 @@ def test_small_turbo_run_outputs(small_turbo):
     assert len(res.rounds) == 2 and [f.round for f in res.rounds] == [0, 1]
     assert res.rounds[0].relative_map_entropy_bits is None
     assert res.rounds[1].relative_map_entropy_bits > 0
-    assert res.walks[res.reference_walk].transform == Transform()
+    # reported in the reference walk's frame: its transform is the identity, its path starts at the
+    # origin facing x, and every round's figures are in that frame too
+    ref = res.walks[res.reference_walk]
+    t = ref.transform
+    assert (t.rotation_rad, t.tx_m, t.ty_m) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    np.testing.assert_allclose(ref.best_path[0], [0.0, 0.0, 0.0], atol=1e-9)
+    for f in res.rounds:
+        r = f.transforms[res.reference_walk]
+        assert (r.rotation_rad, r.tx_m, r.ty_m) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+        np.testing.assert_allclose(f.paths_common[res.reference_walk][0], [0.0, 0.0, 0.0], atol=1e-9)
+    for o, tf, p in zip(res.walks, res.rounds[-1].transforms, res.rounds[-1].paths_common, strict=True):
+        assert o.transform == tf and np.array_equal(o.best_path, p)
+        t = o.transform
+        np.testing.assert_allclose(o.best_path[0], [t.tx_m, t.ty_m, t.rotation_rad], atol=1e-9)
     assert seen == sorted(seen) and seen[-1] == 1.0
     # the merged map is the sum of the walks' maps in the common frame
     merged = tm.sum_maps([o.map_common() for o in res.walks])
@@ -130,3 +153,52 @@ def test_params_from_dict_rejects_unknown_and_bad_values():
         TurboParams.from_dict({"rounds": -1})
     with pytest.raises(ValueError, match="prior_weight"):
         TurboParams.from_dict({"prior_weight": 0})
+
+
+def test_round1_keeps_the_likeliest_of_a_walks_candidates():
+    """A walk whose round-0 transform is replaced by its half-turn (the Figure 14 minimum) and that keeps
+    the true one as an alternative: round 1 runs both and keeps the one whose steps the prior explains."""
+    from dataclasses import replace
+
+    from app.engine import turbo_steps as steps
+
+    sim = simulate_office(300, 4, n_walkers=3)
+    walks = [w.walk for w in sim.walkers]
+    params = TurboParams(rounds=1, processes=1, footslam=FootSlamParams(n_particles=2000))
+    results = [steps.run(walks[x.index], x, params) for x in steps.round_runs(3, params, 1, None)]
+    state, outcomes = steps.merge(params, None, results)
+    i = next(j for j in range(3) if j != state.reference)
+    good = state.transforms[i]
+    truth = _truth_transform(sim, i, state.reference)
+    assert math.hypot(good.tx_m - truth.tx_m, good.ty_m - truth.ty_m) < 3.0
+    flipped = Transform(good.rotation_rad + math.pi, good.tx_m, good.ty_m)
+    transforms = list(state.transforms)
+    transforms[i] = flipped
+    alternatives = [[] for _ in range(3)]
+    alternatives[i] = [good]
+    state = replace(state, transforms=transforms, alternatives=alternatives)
+    runs = steps.round_runs(3, params, 1, state, outcomes)
+    assert [(x.index, x.candidate) for x in runs] == [(0, 0), (1, 0), (2, 0), (i, 1)]
+    assert runs[3].start == good and runs[3].seed == runs[i].seed
+    results = [steps.run(walks[x.index], x, params) for x in runs]
+    assert results[3].log_evidence_nats > results[i].log_evidence_nats + 50.0
+    new, outcomes = steps.merge(params, state, results)
+    t = new.transforms[i]
+    assert math.hypot(t.tx_m - good.tx_m, t.ty_m - good.ty_m) < 3.0
+    assert _angle_err_deg(t.rotation_rad, good.rotation_rad) < 20.0
+    assert np.array_equal(outcomes[i].best_path, results[3].best_path)
+
+
+def test_alternatives_are_far_close_scoring_minima():
+    params = TurboParams()  # spread 1 m, 8 deg: alternatives lie beyond 3 m or 24 deg of the best
+    cands = (
+        (0.0, 0.0, 0.0, 100.0),
+        (math.pi, 0.5, 0.0, 103.0),  # far in angle, close in score: kept
+        (0.2, 1.0, 0.0, 101.0),  # within the start spread: the best's run covers it
+        (0.0, 10.0, 0.0, 104.9),  # far in position, close in score: kept
+        (2.0, 0.0, 0.0, 106.0),  # far but 6 % worse: dropped
+    )
+    res = alignment.PathAlignment(0.0, 0.0, 0.0, 100.0, "bits", np.zeros(1), np.zeros(1), cands)
+    assert turbo._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(0.0, 10.0, 0.0)]
+    assert turbo._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
+    assert turbo._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []

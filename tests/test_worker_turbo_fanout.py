@@ -73,6 +73,7 @@ def test_the_parents_record_round_trips_through_json():
     state, _ = turbo_steps.merge(params, None, results)
     back = state_of(json.loads(json.dumps(state_doc(state))))
     assert back.merged.equals(state.merged) and back.transforms == state.transforms
+    assert back.frame == state.frame and back.alternatives == state.alternatives
     assert (back.round, back.reference, back.finished) == (state.round, state.reference, state.finished)
     assert [(f.map_entropy_bits, f.merge_order, f.transforms) for f in back.figures] == [
         (f.map_entropy_bits, f.merge_order, f.transforms) for f in state.figures
@@ -118,7 +119,11 @@ def test_a_waiting_parent_is_claimed_only_when_every_child_has_finished(
     assert progress == pytest.approx(3 / 7)  # 3 of the 2 * 3 runs (+1 for storing) done
     assert one.run_once() == parent  # all three finished: the merge step, round 1 fanned out
     assert client.get(f"/v1/jobs/{parent}").json()["status"] == "waiting"
-    assert client.get("/v1/jobs", params={"parent_id": parent}).json()["total"] == 6
+    kids = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()
+    r1 = [k["inputs"] for k in kids["items"] if k["inputs"]["round"] == 1]
+    # round 1: one run per walk, plus one per round-0 alignment alternative of a walk
+    assert sorted(x["walk_index"] for x in r1 if x["candidate"] == 0) == [0, 1, 2]
+    assert kids["total"] == 3 + len(r1) and all(x["spread_start"] for x in r1)
 
 
 def test_a_child_that_keeps_failing_fails_the_parent(client, session_factory, settings, site_id):
@@ -180,7 +185,9 @@ def test_three_workers_at_once_give_run_turbos_result_with_each_result_written_o
     job = client.get(f"/v1/jobs/{parent}").json()
     assert job["status"] == "succeeded", job
     children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
-    assert len(children) == 9 and {c["status"] for c in children} == {"succeeded"}
+    alternative_runs = [c for c in children if c["inputs"]["candidate"] > 0]  # round-0 alternatives
+    assert {c["inputs"]["round"] for c in alternative_runs} <= {1}
+    assert len(children) == 9 + len(alternative_runs) and {c["status"] for c in children} == {"succeeded"}
     assert {c["site_id"] for c in children} == {site_id}
     with session_factory() as s:
         counts = dict(

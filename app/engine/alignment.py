@@ -562,6 +562,9 @@ class PathAlignment:
     #: best score per coarse rotation (the rotation profile, Figure 14)
     coarse_rotations_rad: np.ndarray
     coarse_scores: np.ndarray
+    #: every refined distinct candidate as (rotation_rad, tx_m, ty_m, score), best first (the first is
+    #: the result); the others are the secondary minima, e.g. the paper's near pi (Figure 14)
+    candidates: tuple[tuple[float, float, float, float], ...] = ()
 
 
 def _moved_path(xy: np.ndarray, rotation_rad: float, pivot, shift) -> np.ndarray:
@@ -578,6 +581,7 @@ def align_path(
     max_shift_m: float = 20.0,
     pivot_m=(0.0, 0.0),
     refine_top: int = 4,
+    secondary_minima: int = 2,
     refine_span_deg: float = 1.5,
     refine_step_deg: float = 0.5,
     coarse_sub_cells: int = 2,
@@ -591,9 +595,11 @@ def align_path(
     of 60 deg; moving the *path* and counting its crossings again gives exactly the map that walk would
     have made in the new frame, so the true transform scores as low as the data allow. Coarse pass:
     every ``rotation_step_deg`` x ``coarse_sub_cells``^2 sub-lattice pre-shifts x every lattice shift
-    (FFT). Fine pass around the ``refine_top`` best distinct coarse candidates: +/- ``refine_span_deg``
-    at ``refine_step_deg``, ``sub_cells``^2 pre-shifts, lattice shifts within 2 hexagons. The result
-    is re-scored exactly. ``rotations_rad`` replaces the coarse rotations (a local search).
+    (FFT). Fine pass around the ``refine_top`` best distinct coarse candidates and the best of up to
+    ``secondary_minima`` further local minima of the rotation profile (30 deg or more from those):
+    +/- ``refine_span_deg`` at ``refine_step_deg``, ``sub_cells``^2 pre-shifts, lattice shifts within
+    2 hexagons. Every refined candidate is re-scored exactly (``candidates``), the best is the result.
+    ``rotations_rad`` replaces the coarse rotations (a local search).
     """
     xy = np.asarray(path_xy_m, np.float64).reshape(-1, 2)
     if len(xy) < 2 or not np.all(np.isfinite(xy)):
@@ -643,13 +649,32 @@ def align_path(
             seeds.append((ang, t))
         if len(seeds) >= int(refine_top):
             break
+    # and the best cell of each further local minimum of the rotation profile (such as Figure 14's
+    # near pi), which the overall best cells, all in the best basin, leave out
+    n_inner = scores.inner.shape[1] * scores.inner.shape[2]
+    if n_inner:
+        flat = scores.inner.reshape(len(coarse), n_inner)
+        cell = np.argmin(flat, axis=1)
+        local = (per_rot <= np.roll(per_rot, 1)) & (per_rot <= np.roll(per_rot, -1)) & np.isfinite(per_rot)
+        for r in np.argsort(per_rot):
+            if len(seeds) >= int(refine_top) + int(secondary_minima) or not np.isfinite(per_rot[r]):
+                break
+            ang = float(rotations[r])
+            gaps = [abs((ang - a0 + math.pi) % (2 * math.pi) - math.pi) for a0, _ in seeds]
+            if min(gaps) < math.radians(30.0) or not local[r]:
+                continue
+            c = r * n_off + int(np.argmin(per_cand[r * n_off : (r + 1) * n_off]))
+            i, j = divmod(int(cell[c]), scores.inner.shape[2])
+            cell_m = np.array(hexgrid.hex_to_point(dq[i + scores.i0], dr[j + scores.j0], radius))
+            seeds.append((ang, coarse_off[c % n_off] + cell_m))
 
     # fine pass
     sub = offsets(int(sub_cells))
     n_fine = int(round(2 * refine_span_deg / refine_step_deg)) + 1
     fdq, fdr, fmask = lattice_shifts(2.0 * hexgrid.SQRT3 * radius, radius)
-    best = (math.inf, 0.0, np.zeros(2))
+    refined = []
     for a0, t0 in seeds:
+        best = (math.inf, 0.0, np.zeros(2))
         for da in np.linspace(-refine_span_deg, refine_span_deg, n_fine):
             ang = a0 + math.radians(da)
             s2 = _fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric)
@@ -657,13 +682,20 @@ def align_path(
             val = float(s2.at(ci, i, j))
             if val < best[0]:
                 best = (val, ang, t0 + sub[ci] + np.array(hexgrid.hex_to_point(fdq[i], fdr[j], radius)))
-    _, ang, t = best
+        refined.append(best)
+    refined.sort(key=lambda b: b[0])
+    candidates = tuple(
+        (float(ang % (2 * math.pi)), float(t[0]), float(t[1]), exact_score(build(ang, t), q, metric, units))
+        for _, ang, t in refined
+    )
+    ang, tx, ty, score = candidates[0]
     return PathAlignment(
-        rotation_rad=float(ang % (2 * math.pi)),
-        tx_m=float(t[0]),
-        ty_m=float(t[1]),
-        score=exact_score(build(ang, t), q, metric, units),
+        rotation_rad=ang,
+        tx_m=tx,
+        ty_m=ty,
+        score=score,
         units=units,
         coarse_rotations_rad=rotations,
         coarse_scores=_to_units(per_rot, units),
+        candidates=candidates,
     )

@@ -16,6 +16,19 @@ transformed into the walk's frame", expressed in the other frame: the same filte
 map moved. Re-alignment in rounds >= 1: each walk starts at its transform with a spread of start
 poses (``start_position_sigma_m``, ``start_heading_sigma_deg``); the others' map as prior selects
 the particles whose start fits, and the best particle's start pose is the walk's new transform.
+
+The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
+turned (and bent) by that walk's early heading error, which nothing in one walk observes (on the
+office walks by up to 6 deg). Against the other walks' consensus its own start pose is found again,
+and results are reported in the frame of that pose: the reference walk's own frame, as the transform
+truth is defined. The working frame of the rounds (priors, start poses) stays the first map's, so no
+map is moved between rounds.
+
+Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
+pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk
+lands tens of metres off. Minima within ``alternative_margin_frac`` of the best are kept, round 1
+runs the walk from each, and the run with the highest marginal likelihood of its steps under the
+prior (:attr:`FootSlamResult.log_evidence_nats`) is kept.
 """
 
 from __future__ import annotations
@@ -59,6 +72,11 @@ class Transform:
     def apply_map(self, tmap: TransitionMap) -> TransitionMap:
         return tmap.transformed(self.rotation_rad, self.tx_m, self.ty_m, (0.0, 0.0))
 
+    def compose(self, other: Transform) -> Transform:
+        """``self`` after ``other``: the transform that applies ``other`` first."""
+        (x, y), = self.apply_points(np.array([[other.tx_m, other.ty_m]]))
+        return Transform(float(_wrap(self.rotation_rad + other.rotation_rad)), float(x), float(y))
+
     def inverse(self) -> Transform:
         c, s = math.cos(-self.rotation_rad), math.sin(-self.rotation_rad)
         return Transform(
@@ -87,9 +105,15 @@ class TurboParams:
     #: largest translation searched when aligning; None: large enough for both maps' extents
     max_shift_m: float | None = None
     #: rounds >= 1 start each walk at its estimated transform with this spread (per axis, metres, and
-    #: heading, degrees); the prior map picks the start pose, which re-aligns the walk
-    start_position_sigma_m: float = 0.5
-    start_heading_sigma_deg: float = 1.0
+    #: heading, degrees); the prior map picks the start pose, which re-aligns the walk. Wide enough
+    #: for round 0's errors (up to ~3 m and ~5 deg on the office walks): with 0.5 m and 1 deg the
+    #: start poses hardly moved from round 0's (bench/turbo_accuracy.py)
+    start_position_sigma_m: float = 1.0
+    start_heading_sigma_deg: float = 8.0
+    #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
+    alternative_margin_frac: float = 0.05
+    #: ... at most this many per walk; round 1 keeps the run of highest marginal likelihood
+    max_alternatives: int = 2
     #: parallel FootSLAM processes per round (1: run in this process)
     processes: int = 2
     footslam: FootSlamParams = field(default_factory=FootSlamParams)
@@ -121,6 +145,10 @@ class TurboParams:
             raise ValueError(
                 "start_position_sigma_m must be in [0, 20] m and start_heading_sigma_deg in [0, 45]"
             )
+        if not (0 <= self.alternative_margin_frac <= 1):
+            raise ValueError("alternative_margin_frac must be in [0, 1]")
+        if not (isinstance(self.max_alternatives, int) and 0 <= self.max_alternatives <= 3):
+            raise ValueError("max_alternatives must be an integer from 0 to 3")
         if not (isinstance(self.processes, int) and 1 <= self.processes <= 64):
             raise ValueError("processes must be an integer from 1 to 64")
 
@@ -201,10 +229,16 @@ def _map_extent_m(tmap: TransitionMap) -> float:
 
 def merge_round0(
     outcomes: Sequence[WalkOutcome], params: TurboParams
-) -> tuple[TransitionMap, list[Transform], list[int]]:
-    """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame."""
+) -> tuple[TransitionMap, list[Transform], list[int], list[list[Transform]]]:
+    """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame.
+
+    Also returns each walk's alternatives: other alignment minima (beyond three start spreads of the
+    best) that score within ``alternative_margin_frac`` of it, such as the secondary minimum near pi
+    of a symmetric building (Figure 14). Round 1 runs the walk from each and keeps the likeliest.
+    """
     order = _entropy_order([o.map for o in outcomes])
     transforms: list[Transform] = [Transform()] * len(outcomes)
+    alternatives: list[list[Transform]] = [[] for _ in outcomes]
     merged = outcomes[order[0]].map
     for i in order[1:]:
         path = outcomes[i].best_path[:, :2]
@@ -213,8 +247,23 @@ def merge_round0(
             path, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift
         )
         transforms[i] = Transform(res.rotation_rad, res.tx_m, res.ty_m)
+        alternatives[i] = _alternatives(res, params)
         merged = tm.sum_maps([merged, transforms[i].apply_map(outcomes[i].map)])
-    return merged, transforms, order
+    return merged, transforms, order, alternatives
+
+
+def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:
+    """The alignment's other candidates worth a round-1 run (see :func:`merge_round0`)."""
+    a0, x0, y0, s0 = res.candidates[0]
+    out: list[Transform] = []
+    for a, x, y, score in res.candidates[1:]:
+        far = math.hypot(x - x0, y - y0) > 3 * params.start_position_sigma_m or abs(
+            math.degrees(_wrap(a - a0))
+        ) > 3 * params.start_heading_sigma_deg
+        close = score <= s0 + params.alternative_margin_frac * abs(s0)
+        if far and close and len(out) < params.max_alternatives:
+            out.append(Transform(a, x, y))
+    return out
 
 
 def run_turbo(
@@ -264,8 +313,8 @@ def run_turbo(
                 try:
                     for f in futures:
                         results.append(f.result())
-                        done += 1
-                        report(f"round {runs[0].round}: FootSLAM {len(results)}/{n}")
+                        done += n / len(runs)
+                        report(f"round {runs[0].round}: FootSLAM {len(results)}/{len(runs)}")
                         check()
                 finally:
                     for f in futures:
@@ -273,8 +322,8 @@ def run_turbo(
         else:
             for t in tasks:
                 results.append(_run_task(t))
-                done += 1
-                report(f"round {runs[0].round}: FootSLAM {len(results)}/{n}")
+                done += n / len(runs)
+                report(f"round {runs[0].round}: FootSLAM {len(results)}/{len(runs)}")
                 check()
         return results
 
@@ -310,7 +359,10 @@ class Cancelled(Exception):
     """The caller asked to stop; raised between FootSLAM runs."""
 
 
-def _figures(r, merged, previous, order, outcomes) -> RoundFigures:
+def _figures(r, merged, previous, order, outcomes, frame: Transform) -> RoundFigures:
+    """A round's figures: entropies of the merged map, transforms and paths in the reference walk's
+    frame (``frame``: its start pose in the working frame)."""
+    back = frame.inverse()
     rel = None
     if previous is not None:
         rel = float(entropy.relative_map_entropy(merged, previous))
@@ -320,6 +372,6 @@ def _figures(r, merged, previous, order, outcomes) -> RoundFigures:
         float(entropy.step_entropy_rate(merged)),
         rel,
         list(order),
-        [o.transform for o in outcomes],
-        [o.path_common() for o in outcomes],
+        [back.compose(o.transform) for o in outcomes],
+        [back.apply_poses(o.path_common()) for o in outcomes],
     )

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,16 +35,21 @@ class Run:
     start: Transform | None
     #: the other walks' maps in the common frame (rounds >= 1 with several walks), else None
     prior: TransitionMap | None
-    #: start from a spread of poses around ``start`` (rounds >= 1, every walk but the reference)
+    #: start from a spread of poses around ``start`` (rounds >= 1)
     spread_start: bool = False
+    #: 0: the walk's transform; k >= 1: its k-th round-0 alternative (round 1 only)
+    candidate: int = 0
 
 
 @dataclass(frozen=True)
 class RunResult:
-    """What a run gives the merge: the accumulated map (eq. 9) and the best particle's path."""
+    """What a run gives the merge: the accumulated map (eq. 9), the best particle's path (its start is
+    the walk's transform after rounds >= 1) and the run's marginal likelihood."""
 
     map: TransitionMap
     best_path: np.ndarray
+    #: the run's log marginal likelihood (FootSlamResult.log_evidence_nats): picks among candidates
+    log_evidence_nats: float = 0.0
 
 
 @dataclass
@@ -58,6 +63,11 @@ class TurboState:
     reference: int
     figures: list[RoundFigures]
     finished: bool
+    #: the reference walk's estimated start pose in the working frame (the first map's frame) after
+    #: this round; results are reported in the frame this pose defines (see :func:`result`)
+    frame: Transform = Transform()
+    #: each walk's round-0 alignment alternatives, tried in round 1 (see feetslam.merge_round0)
+    alternatives: list[list[Transform]] = field(default_factory=list)
 
 
 def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int) -> int:
@@ -86,17 +96,16 @@ def round_runs(
     if outcomes is None:
         raise ValueError("rounds >= 1 need the previous round's outcomes for their priors")
     prior_maps = priors(outcomes)
-    return [
-        Run(
-            r,
-            i,
-            run_seed(seed, n_walks, params.rounds, r, i),
-            state.transforms[i],
-            prior_maps[i],
-            spread_start=i != state.reference,
-        )
-        for i in range(n_walks)
-    ]
+    seeds = [run_seed(seed, n_walks, params.rounds, r, i) for i in range(n_walks)]
+    starts = state.transforms
+    runs = [Run(r, i, seeds[i], starts[i], prior_maps[i], spread_start=True) for i in range(n_walks)]
+    if r == 1:  # the alternatives after the walks' own runs, with the same seed (common random numbers)
+        runs += [
+            Run(r, i, seeds[i], alt, prior_maps[i], spread_start=True, candidate=k)
+            for i, alts in enumerate(state.alternatives)
+            for k, alt in enumerate(alts, 1)
+        ]
+    return runs
 
 
 def footslam_params(params: TurboParams, spread_start: bool) -> FootSlamParams:
@@ -116,7 +125,7 @@ def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
     placed = walk.with_start(start.tx_m, start.ty_m, start.rotation_rad) if start is not None else walk
     fs_params = footslam_params(params, run_.spread_start)
     res = run_footslam(placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress)
-    return RunResult(res.accumulated_map, res.best_path)
+    return RunResult(res.accumulated_map, res.best_path, res.log_evidence_nats)
 
 
 def merge(
@@ -130,14 +139,17 @@ def merge(
     """
     if state is None:
         outcomes = [WalkOutcome(r.map, r.best_path, Transform(), native=False) for r in results]
-        merged, transforms, order = turbo.merge_round0(outcomes, params)
+        merged, transforms, order, alternatives = turbo.merge_round0(outcomes, params)
         for o, t in zip(outcomes, transforms, strict=True):
             o.transform = t
         reference = order[0]
-        figures = [turbo._figures(0, merged, None, order, outcomes)]
-        new = TurboState(0, list(transforms), merged, reference, figures, finished=params.rounds == 0)
+        figures = [turbo._figures(0, merged, None, order, outcomes, Transform())]
+        new = TurboState(
+            0, list(transforms), merged, reference, figures, params.rounds == 0, alternatives=alternatives
+        )
         return new, outcomes
     r = state.round + 1
+    results = _likeliest(results, state.alternatives if r == 1 else [])
     # rounds >= 1 ran in the common frame: the best particle's start pose is the walk's transform
     outcomes = [
         WalkOutcome(res.map, res.best_path, _start_pose(res.best_path), native=True) for res in results
@@ -145,11 +157,27 @@ def merge(
     merged = tm.sum_maps([o.map_common() for o in outcomes])
     ordered = turbo._entropy_order([o.map for o in outcomes])
     order = [state.reference] + [i for i in ordered if i != state.reference]
-    figures = [*state.figures, turbo._figures(r, merged, state.merged, order, outcomes)]
+    frame = outcomes[state.reference].transform
+    figures = [*state.figures, turbo._figures(r, merged, state.merged, order, outcomes, frame)]
     converged = abs(figures[-1].map_entropy_bits - figures[-2].map_entropy_bits) < params.tolerance_bits
     transforms = [o.transform for o in outcomes]
-    new = TurboState(r, transforms, merged, state.reference, figures, r == params.rounds or converged)
+    finished = r == params.rounds or converged
+    new = TurboState(r, transforms, merged, state.reference, figures, finished, frame)
     return new, outcomes
+
+
+def _likeliest(results: Sequence[RunResult], alternatives: Sequence[Sequence[Transform]]) -> list[RunResult]:
+    """Per walk the run of highest marginal likelihood: its own (``results[:n]``) or an alternative's
+    (the rest, in :func:`round_runs`' order)."""
+    n = len(alternatives) if alternatives else len(results)
+    best = list(results[:n])
+    rest = iter(results[n:])
+    for i, alts in enumerate(alternatives):
+        for _ in alts:
+            res = next(rest)
+            if res.log_evidence_nats > best[i].log_evidence_nats:
+                best[i] = res
+    return best
 
 
 def _start_pose(best_path: np.ndarray) -> Transform:
@@ -157,8 +185,16 @@ def _start_pose(best_path: np.ndarray) -> Transform:
 
 
 def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:
-    """The Turbo FeetSLAM result once ``state.finished``."""
-    return TurboResult(state.merged, list(outcomes), list(state.figures), state.reference)
+    """The Turbo FeetSLAM result once ``state.finished``, in the reference walk's frame."""
+    back = state.frame.inverse()
+    walks = [
+        WalkOutcome(
+            back.apply_map(o.map_common()), back.apply_poses(o.path_common()), back.compose(o.transform), True
+        )
+        for o in outcomes
+    ]
+    merged = tm.sum_maps([o.map for o in walks])  # the walks' maps moved, summed: the merge in that frame
+    return TurboResult(merged, walks, list(state.figures), state.reference)
 
 
 def run_in_steps(walks: Sequence[Walk], params: TurboParams, seed: int = 0) -> TurboResult:

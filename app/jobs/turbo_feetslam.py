@@ -114,6 +114,8 @@ def state_doc(state: turbo_steps.TurboState) -> dict:
         "merged": tm.to_json_dict(state.merged),
         "reference": state.reference,
         "finished": state.finished,
+        "frame": transform_doc(state.frame),
+        "alternatives": [[transform_doc(t) for t in alts] for alts in state.alternatives],
         "figures": [
             {
                 "round": f.round,
@@ -148,6 +150,8 @@ def state_of(doc: dict) -> turbo_steps.TurboState:
         doc["reference"],
         figures,
         doc["finished"],
+        transform_of(doc.get("frame")) or turbo.Transform(),  # records staged before these existed
+        [[transform_of(t) for t in alts] for alts in doc.get("alternatives", [])],
     )
 
 
@@ -169,7 +173,13 @@ def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo
                 f"(job {cid}) {child.status}: {child.error or child.message}"
             )
         out = artifact_data(session, cid, RUN_ARTIFACT)
-        results.append(turbo_steps.RunResult(tm.from_json_dict(out["map"]), np.asarray(out["best_path"])))
+        results.append(
+            turbo_steps.RunResult(
+                tm.from_json_dict(out["map"]),
+                np.asarray(out["best_path"]),
+                out["log_evidence_nats"],
+            )
+        )
     return rows[child_ids[0]].inputs["round"], results
 
 
@@ -222,7 +232,8 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
                     "seed": x.seed,
                     "start": transform_doc(x.start),
                     "spread_start": x.spread_start,
-                    "progress_share": 1.0 / total,
+                    "candidate": x.candidate,
+                    "progress_share": n / (len(runs) * total),  # a round is n shares, candidates or not
                 },
                 params=job.params,
                 max_attempts=max_attempts,
@@ -236,7 +247,8 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
         record = {"state": None if state is None else state_doc(state), "children": ids}
         put_artifact(session, job.id, STATE_ARTIFACT, record)
         return queue.Wait(
-            n * r / total, f"round {r}: {n} FootSLAM runs in child jobs {ids[0]}-{ids[-1]}, 0/{n} done"
+            n * r / total,
+            f"round {r}: {len(ids)} FootSLAM runs in child jobs {ids[0]}-{ids[-1]}, 0/{len(ids)} done",
         )
 
     return write

@@ -3,7 +3,8 @@
 
 Inputs (written by the parent): the walk, its index and round, the run's seed, its start pose in the
 common frame (rounds >= 1) and, as the ``prior`` artifact, the other walks' map (eq. 18). Output: the
-``run`` artifact with the accumulated map (eq. 9) and the best path, written with the job's success,
+``run`` artifact with the accumulated map (eq. 9), the best path and the log marginal
+likelihood (which picks among a walk's round-1 candidates), written with the job's success,
 so exactly once whatever happens to the workers (the lease fence of app/services/queue.py).
 """
 
@@ -34,6 +35,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         transform_of(inputs["start"]),
         None if prior is None else tm.from_json_dict(prior),
         inputs["spread_start"],
+        inputs.get("candidate", 0),
     )
     label = f"round {run.round}, walk {inputs['walk_id']}"
 
@@ -49,7 +51,11 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             session,
             job.id,
             RUN_ARTIFACT,
-            {"map": tm.to_json_dict(res.map), "best_path": res.best_path.tolist()},
+            {
+                "map": tm.to_json_dict(res.map),
+                "best_path": res.best_path.tolist(),
+                "log_evidence_nats": res.log_evidence_nats,
+            },
         )
         queue.advance_parent(session, job.parent_id, inputs["progress_share"], f"{label}: FootSLAM done")
         return {
