@@ -190,15 +190,16 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
 
 
 def test_alternatives_are_far_close_scoring_minima():
-    params = TurboParams()  # spread 1 m, 8 deg: alternatives lie beyond 3 m or 24 deg of the best
+    params = TurboParams()  # heading spread 8 deg: alternatives are turned beyond 24 deg from the best
     cands = (
         (0.0, 0.0, 0.0, 100.0),
-        (math.pi, 0.5, 0.0, 103.0),  # far in angle, close in score: kept
+        (math.pi, 0.5, 0.0, 103.0),  # half a turn, close in score: kept
         (0.2, 1.0, 0.0, 101.0),  # within the start spread: the best's run covers it
-        (0.0, 10.0, 0.0, 104.9),  # far in position, close in score: kept
-        (2.0, 0.0, 0.0, 106.0),  # far but 6 % worse: dropped
+        (0.0, 10.0, 0.0, 101.0),  # only shifted: left to the spread and the later rounds
+        (-1.0, 3.0, 1.0, 104.9),  # turned by 57 deg, within 5 %: kept
+        (2.0, 0.0, 0.0, 106.0),  # turned but 6 % worse: dropped
     )
     res = alignment.PathAlignment(0.0, 0.0, 0.0, 100.0, "bits", np.zeros(1), np.zeros(1), cands)
-    assert turbo._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(0.0, 10.0, 0.0)]
+    assert turbo._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
     assert turbo._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
     assert turbo._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []

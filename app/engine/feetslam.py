@@ -232,9 +232,9 @@ def merge_round0(
 ) -> tuple[TransitionMap, list[Transform], list[int], list[list[Transform]]]:
     """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame.
 
-    Also returns each walk's alternatives: other alignment minima (beyond three start spreads of the
-    best) that score within ``alternative_margin_frac`` of it, such as the secondary minimum near pi
-    of a symmetric building (Figure 14). Round 1 runs the walk from each and keeps the likeliest.
+    Also returns each walk's alternatives: other alignment minima (turned beyond three start spreads
+    of the best) that score within ``alternative_margin_frac`` of it, such as the secondary minimum
+    near pi of a symmetric building (Figure 14). Round 1 runs the walk from each, keeps the likeliest.
     """
     order = _entropy_order([o.map for o in outcomes])
     transforms: list[Transform] = [Transform()] * len(outcomes)
@@ -253,15 +253,16 @@ def merge_round0(
 
 
 def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:
-    """The alignment's other candidates worth a round-1 run (see :func:`merge_round0`)."""
-    a0, x0, y0, s0 = res.candidates[0]
+    """The alignment's other candidates worth a round-1 run (see :func:`merge_round0`): turned beyond
+    three start spreads of the best. Shifted ones are left to the spread and the later rounds: on the
+    office walks a candidate 4 m along a corridor won round 1 over a best 3 m off, with neither
+    start within the spread of the truth, and the walk ended 6.7 m off instead of 0.4 m."""
+    a0, _, _, s0 = res.candidates[0]
     out: list[Transform] = []
     for a, x, y, score in res.candidates[1:]:
-        far = math.hypot(x - x0, y - y0) > 3 * params.start_position_sigma_m or abs(
-            math.degrees(_wrap(a - a0))
-        ) > 3 * params.start_heading_sigma_deg
+        turned = abs(math.degrees(_wrap(a - a0))) > 3 * params.start_heading_sigma_deg
         close = score <= s0 + params.alternative_margin_frac * abs(s0)
-        if far and close and len(out) < params.max_alternatives:
+        if turned and close and len(out) < params.max_alternatives:
             out.append(Transform(a, x, y))
     return out
 
