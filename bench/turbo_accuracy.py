@@ -1,13 +1,13 @@
 """Turbo FeetSLAM on simulated office walks: transform errors, entropies and path errors per round.
 
     .venv/bin/python bench/turbo_accuracy.py [--walkers 6] [--steps 1400] [--particles 10000]
-                                             [--rounds 2] [--seed 5]
+                                             [--rounds 3] [--seeds 5,6,7,8]
 
 Each walker starts at a different place with an unknown initial heading; the truth transform of a
 walk is its start pose relative to the reference walk's (the simulator knows both). Prints every
 walk's transform error, each round's merged-map entropy, step entropy rate, relative map entropy
 to the previous round and mean best-path error, and the merged map's entropy against every single
-walk's map over the same hexagons (5.1.2).
+walk's map over the same hexagons (5.1.2); then one line per seed with the issue's three checks.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ def main() -> None:
     ap.add_argument("--walkers", type=int, default=6)
     ap.add_argument("--steps", type=int, default=1400)
     ap.add_argument("--particles", type=int, default=10_000)
-    ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=TurboParams.rounds)
+    ap.add_argument("--seeds", default="5", help="comma-separated simulator (and Turbo) seeds")
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--prior-weight", type=float, default=TurboParams.prior_weight)
     ap.add_argument("--start-sigma-m", type=float, default=TurboParams.start_position_sigma_m)
@@ -41,8 +41,20 @@ def main() -> None:
     ap.add_argument("--param", action="append", default=[], help="FootSLAM key=value (JSON value)")
     args = ap.parse_args()
     overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
+    verdicts = [run_seed(args, overrides, int(seed)) for seed in args.seeds.split(",")]
+    print("\nseed | worst transform error, last round | merged below every single walk | path error by round")
+    for v in verdicts:
+        print(
+            f"{v['seed']:4d} | {v['worst_m']:.2f} m, {v['worst_deg']:.2f} deg "
+            f"({'within' if v['worst_m'] <= 1 and v['worst_deg'] <= 3 else 'NOT within'} 1 m and 3 deg) | "
+            f"{'yes' if v['merged_lowest'] else 'NO'} | "
+            f"{' -> '.join(f'{e:.2f}' for e in v['path_m'])} m"
+        )
 
-    sim = simulate_office(args.steps, args.seed, n_walkers=args.walkers)
+
+def run_seed(args, overrides: dict, seed: int) -> dict:
+    """One Turbo run on the office simulator for ``seed``; prints its figures, returns the checks."""
+    sim = simulate_office(args.steps, seed, n_walkers=args.walkers)
     walks = [w.walk for w in sim.walkers]
     params = TurboParams(
         rounds=args.rounds,
@@ -54,7 +66,7 @@ def main() -> None:
         footslam=FootSlamParams.from_dict({"n_particles": args.particles, **overrides}),
     )
     t0 = time.perf_counter()
-    res = run_turbo(walks, params, seed=args.seed)
+    res = run_turbo(walks, params, seed=seed)
     wall_s = time.perf_counter() - t0
 
     sx, sy, sh = sim.walkers[res.reference_walk].start_pose
@@ -67,7 +79,7 @@ def main() -> None:
 
     print(
         f"{args.walkers} walks x {args.steps} steps, {args.particles} particles, {args.rounds} rounds, "
-        f"seed {args.seed}: wall {wall_s:.1f} s, peak RSS "
+        f"seed {seed}: wall {wall_s:.1f} s, peak RSS "
         f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB (this process)"
     )
     print(f"reference walk (common frame): {res.reference_walk}")
@@ -91,6 +103,7 @@ def main() -> None:
         print(f"  common frame against the truth: turned {math.degrees(np.angle(a)):+.2f} deg, scaled "
               f"{abs(a):.4f}; start errors left after that: "
               f"{', '.join(f'{v:.2f}' for v in np.abs(ze - a * zt))} m")  # fmt: skip
+    path_m = []
     for f in res.rounds:
         errs = [
             float(np.mean(np.hypot(*(p[:, :2] - to_ref(w.truth.poses[:, :2])).T)))
@@ -106,12 +119,15 @@ def main() -> None:
             f"{f.step_entropy_rate_bits:.4f} bits{rel}; mean path error {np.mean(errs):.2f} m "
             f"(per walk {', '.join(f'{e:.2f}' for e in errs)})"
         )
+        path_m.append(float(np.mean(errs)))
     padded = tm.common_hexes([res.merged_map] + [o.map_common() for o in res.walks])
     h = [float(entropy.map_entropy(m)) for m in padded]
     print(
         f"over the {padded[0].n_hexes} common hexagons: merged {h[0]:.4f} bits; single walks "
         f"{', '.join(f'{v:.4f}' for v in h[1:])} bits"
     )
+    return dict(seed=seed, worst_m=worst_m, worst_deg=worst_deg, merged_lowest=all(h[0] < v for v in h[1:]),
+                path_m=path_m)  # fmt: skip
 
 
 if __name__ == "__main__":
