@@ -305,7 +305,11 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
                 ).all()
             )
             n_maps = s.scalar(select(func.count()).select_from(Map).where(Map.job_id == parent_id))
-        assert [c.status for c in children] == ["succeeded"] * N_WALKS * (PARAMS["rounds"] + 1)
+        assert {c.status for c in children} == {"succeeded"}
+        # one run per walk and round, plus round 1's runs from round-0 alignment alternatives
+        own = [c for c in children if c.inputs["candidate"] == 0]
+        assert len(own) == N_WALKS * (PARAMS["rounds"] + 1)
+        assert {c.inputs["round"] for c in children if c not in own} <= {1}
         assert {c.id: runs.get(c.id, 0) for c in children} == {c.id: 1 for c in children}  # exactly once
         assert n_maps == 1 + N_WALKS
         by_id = {c.id: c for c in children}
