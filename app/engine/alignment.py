@@ -567,6 +567,11 @@ class PathAlignment:
     candidates: tuple[tuple[float, float, float, float], ...] = ()
 
 
+def _angle_gap_rad(a: float, b: float) -> float:
+    """|a - b| on the circle, in [0, pi]."""
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
 def _moved_path(xy: np.ndarray, rotation_rad: float, pivot, shift) -> np.ndarray:
     c, s = math.cos(rotation_rad), math.sin(rotation_rad)
     d = xy - pivot
@@ -641,7 +646,7 @@ def align_path(
         ang = float(rotations[c // n_off])
         t = coarse_off[c % n_off] + np.array(hexgrid.hex_to_point(dq[i], dr[j], radius))
         distinct = all(
-            abs((ang - a0 + math.pi) % (2 * math.pi) - math.pi) > math.radians(4.0)
+            _angle_gap_rad(ang, a0) > math.radians(4.0)
             or np.hypot(*(t - t0)) > 1.5
             for a0, t0 in seeds
         )
@@ -651,20 +656,16 @@ def align_path(
             break
     # and the best cell of each further local minimum of the rotation profile (such as Figure 14's
     # near pi), which the overall best cells, all in the best basin, leave out
-    n_inner = scores.inner.shape[1] * scores.inner.shape[2]
-    if n_inner:
-        flat = scores.inner.reshape(len(coarse), n_inner)
-        cell = np.argmin(flat, axis=1)
+    if scores.inner.size:
         local = (per_rot <= np.roll(per_rot, 1)) & (per_rot <= np.roll(per_rot, -1)) & np.isfinite(per_rot)
         for r in np.argsort(per_rot):
             if len(seeds) >= int(refine_top) + int(secondary_minima) or not np.isfinite(per_rot[r]):
                 break
             ang = float(rotations[r])
-            gaps = [abs((ang - a0 + math.pi) % (2 * math.pi) - math.pi) for a0, _ in seeds]
-            if min(gaps) < math.radians(30.0) or not local[r]:
+            if not local[r] or min(_angle_gap_rad(ang, a0) for a0, _ in seeds) < math.radians(30.0):
                 continue
             c = r * n_off + int(np.argmin(per_cand[r * n_off : (r + 1) * n_off]))
-            i, j = divmod(int(cell[c]), scores.inner.shape[2])
+            i, j = np.unravel_index(int(np.argmin(scores.inner[c])), scores.inner.shape[1:])
             cell_m = np.array(hexgrid.hex_to_point(dq[i + scores.i0], dr[j + scores.j0], radius))
             seeds.append((ang, coarse_off[c % n_off] + cell_m))
 

@@ -177,7 +177,7 @@ def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo
             turbo_steps.RunResult(
                 tm.from_json_dict(out["map"]),
                 np.asarray(out["best_path"]),
-                out["log_evidence_nats"],
+                out.get("log_evidence_nats", 0.0),  # runs stored before it was recorded
             )
         )
     return rows[child_ids[0]].inputs["round"], results
