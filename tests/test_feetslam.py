@@ -84,7 +84,9 @@ def test_path_alignment_beats_moving_the_map_off_60_degrees():
 @pytest.fixture(scope="module")
 def small_turbo():
     sim = simulate_office(300, 2, n_walkers=3)
-    params = TurboParams(rounds=1, processes=2, tolerance_bits=0.0, footslam=FootSlamParams(n_particles=400))
+    params = TurboParams(
+        rounds=1, processes=2, tolerance_bits=0.0, runs_per_walk=2, footslam=FootSlamParams(n_particles=400)
+    )
     seen = []
     res = run_turbo([w.walk for w in sim.walkers], params, seed=7, progress=lambda f, m: seen.append(f))
     return sim, params, res, seen
@@ -95,20 +97,21 @@ def test_small_turbo_run_outputs(small_turbo):
     assert len(res.rounds) == 2 and [f.round for f in res.rounds] == [0, 1]
     assert res.rounds[0].relative_map_entropy_bits is None
     assert res.rounds[1].relative_map_entropy_bits > 0
-    # reported in the reference walk's frame: its transform is the identity, its path starts at the
-    # origin facing x, and every round's figures are in that frame too
+    # reported in the reference walk's frame: its transform is the identity, and every round's figures
+    # are in that frame too. A transform is the mean of the walk's runs' start poses, its path the
+    # likeliest run's, which starts within the runs' spread of that mean
     ref = res.walks[res.reference_walk]
     t = ref.transform
     assert (t.rotation_rad, t.tx_m, t.ty_m) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
-    np.testing.assert_allclose(ref.best_path[0], [0.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(res.rounds[0].paths_common[res.reference_walk][0], [0.0, 0.0, 0.0], atol=1e-9)
     for f in res.rounds:
         r = f.transforms[res.reference_walk]
         assert (r.rotation_rad, r.tx_m, r.ty_m) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
-        np.testing.assert_allclose(f.paths_common[res.reference_walk][0], [0.0, 0.0, 0.0], atol=1e-9)
     for o, tf, p in zip(res.walks, res.rounds[-1].transforms, res.rounds[-1].paths_common, strict=True):
         assert o.transform == tf and np.array_equal(o.best_path, p)
         t = o.transform
-        np.testing.assert_allclose(o.best_path[0], [t.tx_m, t.ty_m, t.rotation_rad], atol=1e-9)
+        assert math.hypot(o.best_path[0, 0] - t.tx_m, o.best_path[0, 1] - t.ty_m) < 2.0
+        assert _angle_err_deg(o.best_path[0, 2], t.rotation_rad) < 10.0
     assert seen == sorted(seen) and seen[-1] == 1.0
     # the merged map is the sum of the walks' maps in the common frame
     merged = tm.sum_maps([o.map_common() for o in res.walks])
@@ -164,7 +167,7 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
 
     sim = simulate_office(300, 4, n_walkers=3)
     walks = [w.walk for w in sim.walkers]
-    params = TurboParams(rounds=1, processes=1, footslam=FootSlamParams(n_particles=2000))
+    params = TurboParams(rounds=1, processes=1, runs_per_walk=1, footslam=FootSlamParams(n_particles=2000))
     results = [steps.run(walks[x.index], x, params) for x in steps.round_runs(3, params, 1, None)]
     state, outcomes = steps.merge(params, None, results)
     i = next(j for j in range(3) if j != state.reference)
@@ -203,3 +206,100 @@ def test_alternatives_are_far_close_scoring_minima():
     assert turbo._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
     assert turbo._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
     assert turbo._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []
+
+
+def test_realign_brings_a_displaced_path_back_onto_its_prior():
+    """Rounds >= 1 re-align each run's whole path to the others' map: a path 3 m and 4 deg off its
+    place (beyond what the start spread corrects) comes back within a hexagon and 1 degree, and one
+    already in place stays there."""
+    sim = simulate_office(500, 8, n_walkers=2)
+    prior = TransitionMap.from_path(sim.walkers[0].truth.poses[:, :2])
+    truth = sim.walkers[1].truth.poses
+    off = Transform(math.radians(4.0), 2.4, -1.8)  # about the origin: the path moves by up to ~6 m
+    params = TurboParams()
+    fix = turbo.realign(off.apply_poses(truth), prior, params)
+    back = fix.compose(off)  # the identity if the correction undoes the displacement
+    moved = back.apply_points(truth[:, :2])
+    assert float(np.max(np.hypot(*(moved - truth[:, :2]).T))) < 0.5
+    assert abs(math.degrees(back.rotation_rad)) < 1.0
+    stay = turbo.realign(truth, prior, params)
+    assert math.hypot(stay.tx_m, stay.ty_m) < 0.3 and abs(math.degrees(stay.rotation_rad)) < 0.6
+    assert turbo.realign(truth, prior, TurboParams(realign_rotation_deg=0, realign_shift_m=0)) == Transform()
+
+
+def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
+    """Rounds >= 1: per walk, the candidate of highest mean log evidence over its repeats; its repeats
+    averaged (start poses: mean position, circular mean heading; maps: mean counts), the likeliest
+    repeat's path kept."""
+    from dataclasses import replace
+
+    from app.engine import turbo_steps as steps
+
+    params = TurboParams(runs_per_walk=2)
+    m = TransitionMap.from_path(np.array([[0.0, 0.0], [3.0, 0.0]]))
+    state = steps.TurboState(
+        0, [Transform(), Transform(0.1, 5.0, 0.0)], m, 0, [], False,
+        alternatives=[[], [Transform(3.0, 5.0, 0.0)]],
+    )  # fmt: skip
+
+    def res(x, y, h, ev, k=1.0):
+        path = np.array([[x, y, h], [x + 1.0, y, h]])
+        return steps.RunResult(replace(m, counts=m.counts * k), path, ev)
+
+    # the order of round_runs: own starts repeat by repeat, then the alternatives repeat by repeat
+    keys = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, params, state)]
+    assert keys == [(0, 0, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1), (1, 1, 0), (1, 1, 1)]
+    results = [
+        res(0.0, 0.0, math.radians(179.0), 10.0, 1.0),
+        res(5.0, 0.0, 0.1, 50.0),
+        res(1.0, 2.0, math.radians(-179.0), 12.0, 3.0),
+        res(5.0, 0.0, 0.1, 40.0),
+        res(5.0, 1.0, 3.0, 60.0),  # the alternative: mean 45 nats against the own start's 45.0 ...
+        res(5.0, 3.0, 3.0, 31.0),  # ... plus 0.5: it wins
+    ]
+    out = steps._combine(1, params, state, results)
+    t = out[0].transform
+    assert (t.tx_m, t.ty_m) == pytest.approx((0.5, 1.0))
+    assert _angle_err_deg(t.rotation_rad, math.pi) < 1e-9  # 179 and -179 deg average to 180, not 0
+    np.testing.assert_allclose(out[0].map.counts, 2.0 * m.counts)
+    assert np.array_equal(out[0].best_path, results[2].best_path)
+    assert (out[1].transform.tx_m, out[1].transform.ty_m) == pytest.approx((5.0, 2.0))
+    assert np.array_equal(out[1].best_path, results[4].best_path)
+    with pytest.raises(ValueError, match="6 runs"):
+        steps._combine(1, params, state, results[:5])
+
+
+def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_path, capsys):
+    """`feetslam turbo W1.csv W2.csv ... --json`: the figures of run_turbo for the same seed and
+    parameters, the merged map in --map-out; a bad walk file is one line on stderr and exit 2."""
+    import json
+
+    from app.cli import main
+    from app.engine.walk import write_walk_csv
+
+    sim = simulate_office(150, 4, n_walkers=2)
+    files = []
+    for i, w in enumerate(sim.walkers):
+        files.append(str(tmp_path / f"w{i}.csv"))
+        write_walk_csv(w.walk, files[-1])
+    out = tmp_path / "merged.json"
+    argv = ["turbo", *files, "--particles", "200", "--rounds", "1", "--runs-per-walk", "2", "--seed", "3"]
+    assert main([*argv, "--processes", "1", "--map-out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    params = TurboParams(rounds=1, runs_per_walk=2, processes=1, footslam=FootSlamParams(n_particles=200))
+    direct = run_turbo([w.walk for w in sim.walkers], params, seed=3)
+    assert [f["round"] for f in doc["rounds"]] == [0, 1] and doc["units"] == "bits"
+    assert doc["rounds"][0]["relative_map_entropy_to_previous"] is None
+    for f, g in zip(doc["rounds"], direct.rounds, strict=True):
+        assert f["map_entropy"] == pytest.approx(g.map_entropy_bits, abs=1e-12)
+        assert f["step_entropy_rate"] == pytest.approx(g.step_entropy_rate_bits, abs=1e-12)
+    assert doc["reference_walk"] == files[direct.reference_walk]
+    for w, o in zip(doc["walks"], direct.walks, strict=True):
+        assert (w["rotation_rad"], w["tx_m"], w["ty_m"]) == pytest.approx(
+            (o.transform.rotation_rad, o.transform.tx_m, o.transform.ty_m), abs=1e-12
+        )
+    assert tm.load(out).equals(direct.merged_map) and doc["hexes"] == direct.merged_map.n_hexes
+    (tmp_path / "bad.csv").write_text("dx_m,dy_m\n0.5,nan\n")
+    assert main(["turbo", files[0], str(tmp_path / "bad.csv"), "--map-out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.csv" in err

@@ -15,7 +15,14 @@ at its transform as start pose, with the others' maps as prior there. That is th
 transformed into the walk's frame", expressed in the other frame: the same filtering problem, with no
 map moved. Re-alignment in rounds >= 1: each walk starts at its transform with a spread of start
 poses (``start_position_sigma_m``, ``start_heading_sigma_deg``); the others' map as prior selects
-the particles whose start fits, and the best particle's start pose is the walk's new transform.
+the particles whose start fits. Then the run's best path is aligned once more, locally (within
+``realign_rotation_deg`` and ``realign_shift_m``), to that prior by the same KL search; the path and
+map moved by the correction, their start pose is the run's estimate of the walk's transform. A start
+spread only reaches so far: on the office walks one run settled with its whole path 3.6 m off (every
+step, not just the start) and kept that offset in later rounds; the whole-path alignment brought it
+to 0.6 m and left the runs that fitted already within 0.1 m of where they were. Each walk runs
+``runs_per_walk`` times per round (own seeds): the mean of the runs' estimates is its new transform
+and the mean of their maps its map (:func:`turbo_steps._combine`).
 
 The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
 turned (and bent) by that walk's early heading error, which nothing in one walk observes (on the
@@ -110,6 +117,16 @@ class TurboParams:
     #: start poses hardly moved from round 0's (bench/turbo_accuracy.py)
     start_position_sigma_m: float = 1.0
     start_heading_sigma_deg: float = 8.0
+    #: rounds >= 1: each run's best path is re-aligned to its prior within +/- this rotation (degrees,
+    #: at 1 deg, refined to 0.5) and +/- this shift (metres) around where the run put it; 0 turns it off
+    realign_rotation_deg: float = 10.0
+    realign_shift_m: float = 5.0
+    #: rounds >= 1 run every walk this many times (own seeds) and average the runs: one run's start
+    #: pose is a single posterior draw. From the same state, the last round's worst transform error was
+    #: 0.58-1.69 m over four single runs and 0.94 m for their mean (office, seed 8; seed 7: 0.92-1.85 m
+    #: and 0.86 m). It costs that many times the rounds' time, and the errors left are mostly what no
+    #: run can see (bench/turbo_accuracy.py's perfect-prior floor), so one run is the default
+    runs_per_walk: int = 1
     #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
     alternative_margin_frac: float = 0.05
     #: ... at most this many per walk; round 1 keeps the run of highest marginal likelihood
@@ -145,6 +162,10 @@ class TurboParams:
             raise ValueError(
                 "start_position_sigma_m must be in [0, 20] m and start_heading_sigma_deg in [0, 45]"
             )
+        if not (0 <= self.realign_rotation_deg <= 45 and 0 <= self.realign_shift_m <= 20):
+            raise ValueError("realign_rotation_deg must be in [0, 45] and realign_shift_m in [0, 20] m")
+        if not (isinstance(self.runs_per_walk, int) and 1 <= self.runs_per_walk <= 8):
+            raise ValueError("runs_per_walk must be an integer from 1 to 8")
         if not (0 <= self.alternative_margin_frac <= 1):
             raise ValueError("alternative_margin_frac must be in [0, 1]")
         if not (isinstance(self.max_alternatives, int) and 0 <= self.max_alternatives <= 3):
@@ -250,6 +271,31 @@ def merge_round0(
         alternatives[i] = _alternatives(res, params)
         merged = tm.sum_maps([merged, transforms[i].apply_map(outcomes[i].map)])
     return merged, transforms, order, alternatives
+
+
+def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Transform:
+    """The correction that best aligns a run's best path (n+1, 3), already in the common frame, to its
+    prior (eq. 35/37): a local KL search about the path's centroid, the identity among the candidates."""
+    if params.realign_rotation_deg <= 0 and params.realign_shift_m <= 0:
+        return Transform()
+    xy = path[:, :2]
+    pivot = xy.mean(axis=0)
+    span = params.realign_rotation_deg
+    res = alignment.align_path(
+        xy,
+        prior,
+        rotations_rad=np.radians(np.arange(-span, span + 0.5, 1.0)),
+        max_shift_m=max(params.realign_shift_m, 2 * prior.hex_radius_m),
+        pivot_m=pivot,
+        secondary_minima=0,
+    )
+    a = res.rotation_rad
+    c, s = math.cos(a), math.sin(a)
+    # rotation about the pivot, then the shift: as a rotation about the origin, then a translation
+    return Transform(
+        a, float(pivot[0] - (c * pivot[0] - s * pivot[1]) + res.tx_m),
+        float(pivot[1] - (s * pivot[0] + c * pivot[1]) + res.ty_m),
+    )
 
 
 def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:

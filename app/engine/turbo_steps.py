@@ -39,6 +39,8 @@ class Run:
     spread_start: bool = False
     #: 0: the walk's transform; k >= 1: its k-th round-0 alternative (round 1 only)
     candidate: int = 0
+    #: which of the walk's ``runs_per_walk`` runs from that start (rounds >= 1), each with its own seed
+    repeat: int = 0
 
 
 @dataclass(frozen=True)
@@ -70,10 +72,13 @@ class TurboState:
     alternatives: list[list[Transform]] = field(default_factory=list)
 
 
-def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int) -> int:
-    """The seed of walk ``i``'s FootSLAM run in round ``r``, as :func:`feetslam.run_turbo` draws it."""
-    seeds = np.random.SeedSequence(seed).spawn(n_walks * (rounds + 1))
-    return int(seeds[r * n_walks + i].generate_state(1)[0])
+def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int, repeat: int = 0) -> int:
+    """The seed of walk ``i``'s FootSLAM run ``repeat`` in round ``r``, as :func:`feetslam.run_turbo`
+    draws it: repeat 0 from ``SeedSequence(seed).spawn(...)``, the others from that one's children."""
+    seq = np.random.SeedSequence(seed).spawn(n_walks * (rounds + 1))[r * n_walks + i]
+    if repeat:
+        seq = seq.spawn(repeat)[repeat - 1]
+    return int(seq.generate_state(1)[0])
 
 
 def priors(outcomes: Sequence[WalkOutcome]) -> list[TransitionMap | None]:
@@ -96,16 +101,25 @@ def round_runs(
     if outcomes is None:
         raise ValueError("rounds >= 1 need the previous round's outcomes for their priors")
     prior_maps = priors(outcomes)
-    seeds = [run_seed(seed, n_walks, params.rounds, r, i) for i in range(n_walks)]
-    starts = state.transforms
-    runs = [Run(r, i, seeds[i], starts[i], prior_maps[i], spread_start=True) for i in range(n_walks)]
-    if r == 1:  # the alternatives after the walks' own runs, with the same seed (common random numbers)
-        runs += [
-            Run(r, i, seeds[i], alt, prior_maps[i], spread_start=True, candidate=k)
+    return [
+        Run(r, i, run_seed(seed, n_walks, params.rounds, r, i, k), start, prior_maps[i], True, c, k)
+        for i, c, k, start in _round_keys(r, n_walks, params, state)
+    ]
+
+
+def _round_keys(r: int, n_walks: int, params: TurboParams, state: TurboState):
+    """(walk, candidate, repeat, start pose) of every run of round ``r`` >= 1, in the order of the runs:
+    the walks' own starts first, repeat by repeat, then round 1's alternatives the same way. A walk's
+    repeats and its candidates' share seeds (common random numbers: candidates differ by start only)."""
+    keys = [(i, 0, k, state.transforms[i]) for k in range(params.runs_per_walk) for i in range(n_walks)]
+    if r == 1:
+        keys += [
+            (i, c, k, alt)
+            for k in range(params.runs_per_walk)
             for i, alts in enumerate(state.alternatives)
-            for k, alt in enumerate(alts, 1)
+            for c, alt in enumerate(alts, 1)
         ]
-    return runs
+    return keys
 
 
 def footslam_params(params: TurboParams, spread_start: bool) -> FootSlamParams:
@@ -120,12 +134,18 @@ def footslam_params(params: TurboParams, spread_start: bool) -> FootSlamParams:
 
 
 def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
-    """One FootSLAM run, from the run's start pose (if any) with its prior; ``progress(status)`` per step."""
+    """One FootSLAM run, from the run's start pose (if any) with its prior, its best path then re-aligned
+    to the prior (:func:`feetslam.realign`); ``progress(status)`` per step."""
     start = run_.start
     placed = walk.with_start(start.tx_m, start.ty_m, start.rotation_rad) if start is not None else walk
     fs_params = footslam_params(params, run_.spread_start)
     res = run_footslam(placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress)
-    return RunResult(res.accumulated_map, res.best_path, res.log_evidence_nats)
+    tmap, path = res.accumulated_map, res.best_path
+    if run_.prior is not None:  # rounds >= 1: re-align the whole path to the others' map (feetslam docs)
+        fix = turbo.realign(path, run_.prior, params)
+        if fix != Transform():
+            tmap, path = fix.apply_map(tmap), fix.apply_poses(path)
+    return RunResult(tmap, path, res.log_evidence_nats)
 
 
 def merge(
@@ -149,11 +169,7 @@ def merge(
         )
         return new, outcomes
     r = state.round + 1
-    results = _likeliest(results, state.alternatives if r == 1 else [])
-    # rounds >= 1 ran in the common frame: the best particle's start pose is the walk's transform
-    outcomes = [
-        WalkOutcome(res.map, res.best_path, _start_pose(res.best_path), native=True) for res in results
-    ]
+    outcomes = _combine(r, params, state, results)
     merged = tm.sum_maps([o.map_common() for o in outcomes])
     ordered = turbo._entropy_order([o.map for o in outcomes])
     order = [state.reference] + [i for i in ordered if i != state.reference]
@@ -166,22 +182,37 @@ def merge(
     return new, outcomes
 
 
-def _likeliest(results: Sequence[RunResult], alternatives: Sequence[Sequence[Transform]]) -> list[RunResult]:
-    """Per walk the run of highest marginal likelihood: its own (``results[:n]``) or an alternative's
-    (the rest, in :func:`round_runs`' order)."""
-    n = len(alternatives) if alternatives else len(results)
-    best = list(results[:n])
-    rest = iter(results[n:])
-    for i, alts in enumerate(alternatives):
-        for _ in alts:
-            res = next(rest)
-            if res.log_evidence_nats > best[i].log_evidence_nats:
-                best[i] = res
-    return best
+def _combine(
+    r: int, params: TurboParams, state: TurboState, results: Sequence[RunResult]
+) -> list[WalkOutcome]:
+    """Each walk's outcome of round ``r`` >= 1 from its runs (in :func:`round_runs`' order).
 
-
-def _start_pose(best_path: np.ndarray) -> Transform:
-    return Transform(float(best_path[0, 2]), float(best_path[0, 0]), float(best_path[0, 1]))
+    Of a walk's candidates (round 1) the one of highest mean log marginal likelihood over its repeats.
+    Its repeats sample the same posterior, so they are averaged: the transform is the mean of their
+    (re-aligned) start poses, the map the mean of their maps (eq. 9 over all their particles), the path
+    the likeliest repeat's. One run's start pose is a single draw (the filter's paths coalesce early):
+    on the office walks its error was 0.6-1.7 m, the mean of four runs' 0.9 m (bench/turbo_accuracy.py).
+    """
+    keys = _round_keys(r, len(state.transforms), params, state)
+    if len(results) != len(keys):
+        raise ValueError(f"round {r} has {len(keys)} runs, got {len(results)} results")
+    groups: dict[tuple[int, int], list[RunResult]] = {}
+    for (i, c, _, _), res in zip(keys, results, strict=True):
+        groups.setdefault((i, c), []).append(res)
+    outcomes = []
+    for i in range(len(state.transforms)):
+        runs = max(
+            (g for (j, _), g in groups.items() if j == i),
+            key=lambda g: float(np.mean([x.log_evidence_nats for x in g])),
+        )
+        starts = np.array([x.best_path[0] for x in runs])
+        heading = float(np.angle(np.mean(np.exp(1j * starts[:, 2]))))
+        mean_start = Transform(heading, float(starts[:, 0].mean()), float(starts[:, 1].mean()))
+        k = len(runs)
+        tmap = runs[0].map if k == 1 else tm.weighted_sum([x.map for x in runs], [1 / k] * k)
+        best = max(runs, key=lambda x: x.log_evidence_nats)
+        outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, native=True))
+    return outcomes
 
 
 def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:

@@ -233,6 +233,7 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
                     "start": transform_doc(x.start),
                     "spread_start": x.spread_start,
                     "candidate": x.candidate,
+                    "repeat": x.repeat,
                     "progress_share": n / (len(runs) * total),  # a round is n shares, candidates or not
                 },
                 params=job.params,

@@ -36,6 +36,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         None if prior is None else tm.from_json_dict(prior),
         inputs["spread_start"],
         inputs.get("candidate", 0),
+        inputs.get("repeat", 0),
     )
     label = f"round {run.round}, walk {inputs['walk_id']}"
 
