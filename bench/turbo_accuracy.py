@@ -8,6 +8,11 @@ walk is its start pose relative to the reference walk's (the simulator knows bot
 walk's transform error, each round's merged-map entropy, step entropy rate, relative map entropy
 to the previous round and mean best-path error, and the merged map's entropy against every single
 walk's map over the same hexagons (5.1.2); then one line per seed with the issue's three checks.
+
+The floor ("perfect prior"): each walk run once from its true start, with the rounds' start spread,
+against the mean of the *other* walks' truth maps (a perfect consensus), transforms taken relative to
+the reference walk's run as Turbo does. What is left is what the walks' own data cannot tell: the start
+heading is only seen through the first steps' headings, which the INS random walk has moved already.
 """
 
 from __future__ import annotations
@@ -20,9 +25,9 @@ import time
 
 import numpy as np
 
-from app.engine import entropy
+from app.engine import entropy, turbo_steps
 from app.engine import transition_map as tm
-from app.engine.feetslam import TurboParams, run_turbo
+from app.engine.feetslam import Transform, TurboParams, run_turbo
 from app.engine.footslam import FootSlamParams
 from app.engine.simulate import simulate_office
 
@@ -38,16 +43,22 @@ def main() -> None:
     ap.add_argument("--prior-weight", type=float, default=TurboParams.prior_weight)
     ap.add_argument("--start-sigma-m", type=float, default=TurboParams.start_position_sigma_m)
     ap.add_argument("--start-sigma-deg", type=float, default=TurboParams.start_heading_sigma_deg)
+    ap.add_argument("--runs-per-walk", type=int, default=TurboParams.runs_per_walk)
+    ap.add_argument("--no-floor", action="store_true", help="skip the perfect-prior runs")
     ap.add_argument("--param", action="append", default=[], help="FootSLAM key=value (JSON value)")
     args = ap.parse_args()
     overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
     verdicts = [run_seed(args, overrides, int(seed)) for seed in args.seeds.split(",")]
-    print("\nseed | worst transform error, last round | merged below every single walk | path error by round")
+    print(
+        "\nseed | worst transform error, last round | with a perfect prior | merged below every single walk "
+        "| path error by round"
+    )
     for v in verdicts:
+        floor = "-" if v["floor"] is None else f"{v['floor'][0]:.2f} m, {v['floor'][1]:.2f} deg"
         print(
             f"{v['seed']:4d} | {v['worst_m']:.2f} m, {v['worst_deg']:.2f} deg "
             f"({'within' if v['worst_m'] <= 1 and v['worst_deg'] <= 3 else 'NOT within'} 1 m and 3 deg) | "
-            f"{'yes' if v['merged_lowest'] else 'NO'} | "
+            f"{floor} | {'yes' if v['merged_lowest'] else 'NO'} | "
             f"{' -> '.join(f'{e:.2f}' for e in v['path_m'])} m"
         )
 
@@ -63,6 +74,7 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
         prior_weight=args.prior_weight,
         start_position_sigma_m=args.start_sigma_m,
         start_heading_sigma_deg=args.start_sigma_deg,
+        runs_per_walk=args.runs_per_walk,
         footslam=FootSlamParams.from_dict({"n_particles": args.particles, **overrides}),
     )
     t0 = time.perf_counter()
@@ -126,8 +138,38 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
         f"over the {padded[0].n_hexes} common hexagons: merged {h[0]:.4f} bits; single walks "
         f"{', '.join(f'{v:.4f}' for v in h[1:])} bits"
     )
+    floor = None if args.no_floor else perfect_prior_floor(sim, params, res.reference_walk, seed, to_ref)
     return dict(seed=seed, worst_m=worst_m, worst_deg=worst_deg, merged_lowest=all(h[0] < v for v in h[1:]),
-                path_m=path_m)  # fmt: skip
+                path_m=path_m, floor=floor)  # fmt: skip
+
+
+def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -> tuple[float, float]:
+    """Worst transform error (m, deg) when every walk's run has the other walks' truth maps as prior
+    (see the module docstring); prints each walk's."""
+    h_ref = sim.walkers[ref].start_pose[2]
+    starts_xy = to_ref(np.array([w.start_pose[:2] for w in sim.walkers]))
+    headings = [float(w.start_pose[2] - h_ref) for w in sim.walkers]
+    truths = [Transform(h, *xy) for h, xy in zip(headings, starts_xy, strict=True)]
+    radius = params.footslam.hex_radius_m
+    maps = [tm.TransitionMap.from_path(to_ref(w.truth.poses[:, :2]), radius) for w in sim.walkers]
+    n = len(maps)
+    starts = []
+    for i, w in enumerate(sim.walkers):
+        prior = tm.weighted_sum([m for j, m in enumerate(maps) if j != i], [1 / (n - 1)] * (n - 1))
+        run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i), truths[i], prior, True)
+        path = turbo_steps.run(w.walk, run_, params).best_path
+        starts.append(Transform(float(path[0, 2]), float(path[0, 0]), float(path[0, 1])))
+    back = starts[ref].inverse()
+    errs = []
+    for t, e in zip(truths, starts, strict=True):
+        e = back.compose(e)
+        turn = (e.rotation_rad - t.rotation_rad + math.pi) % (2 * math.pi) - math.pi
+        errs.append((math.hypot(e.tx_m - t.tx_m, e.ty_m - t.ty_m), abs(math.degrees(turn))))
+    print(
+        "with a perfect prior (the other walks' truth maps), one run each: "
+        + "; ".join(f"{m:.2f} m/{d:.2f} deg" for m, d in errs)
+    )
+    return max(m for m, _ in errs), max(d for _, d in errs)
 
 
 if __name__ == "__main__":
