@@ -179,8 +179,8 @@ class WalkOutcome:
     """One walk's latest FootSLAM result and its transform into the common frame.
 
     ``native``: the run was made in the common frame already (rounds >= 1; map and path are there,
-    ``transform`` is the start pose it ran from); otherwise map and path are in the walk's own frame.
-    A refined transform after a native run moves only the start pose of the next round.
+    ``transform`` is the estimated start pose: the mean of the runs' re-aligned ones); otherwise map
+    and path are in the walk's own frame. The transform is the start pose of the next round's runs.
     """
 
     map: TransitionMap

@@ -191,7 +191,7 @@ def _combine(
     Its repeats sample the same posterior, so they are averaged: the transform is the mean of their
     (re-aligned) start poses, the map the mean of their maps (eq. 9 over all their particles), the path
     the likeliest repeat's. One run's start pose is a single draw (the filter's paths coalesce early):
-    on the office walks its error was 0.6-1.7 m, the mean of four runs' 0.9 m (bench/turbo_accuracy.py).
+    from one round-2 state of office seed 8, four runs' worst errors were 0.6-1.7 m, their mean's 0.9 m.
     """
     keys = _round_keys(r, len(state.transforms), params, state)
     if len(results) != len(keys):
