@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--prior-weight", type=float, default=TurboParams.prior_weight)
     ap.add_argument("--start-sigma-m", type=float, default=TurboParams.start_position_sigma_m)
     ap.add_argument("--start-sigma-deg", type=float, default=TurboParams.start_heading_sigma_deg)
-    ap.add_argument("--runs-per-walk", type=int, default=TurboParams.runs_per_walk)
+    ap.add_argument("--final-runs-per-walk", type=int, default=TurboParams.final_runs_per_walk)
     ap.add_argument("--no-floor", action="store_true", help="skip the perfect-prior runs")
     ap.add_argument("--param", action="append", default=[], help="FootSLAM key=value (JSON value)")
     args = ap.parse_args()
@@ -74,7 +74,7 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
         prior_weight=args.prior_weight,
         start_position_sigma_m=args.start_sigma_m,
         start_heading_sigma_deg=args.start_sigma_deg,
-        runs_per_walk=args.runs_per_walk,
+        final_runs_per_walk=args.final_runs_per_walk,
         footslam=FootSlamParams.from_dict({"n_particles": args.particles, **overrides}),
     )
     t0 = time.perf_counter()

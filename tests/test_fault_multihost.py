@@ -44,7 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 N_WALKS, N_STEPS, N_PARTICLES, SEED = 6, 300, 6000, 17
 PARAMS = {
     "rounds": 1,
-    "runs_per_walk": 2,
+    "final_runs_per_walk": 2,
     "rotation_step_deg": 15.0,
     "max_shift_m": 20.0,
     "footslam": {"n_particles": N_PARTICLES},
@@ -307,10 +307,10 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
             )
             n_maps = s.scalar(select(func.count()).select_from(Map).where(Map.job_id == parent_id))
         assert {c.status for c in children} == {"succeeded"}
-        # one run per walk in round 0, runs_per_walk in the others, and round 1's runs from round-0
-        # alignment alternatives
+        # one run per walk in round 0, final_runs_per_walk in round 1 (the last), and its runs from
+        # round-0 alignment alternatives
         own = [c for c in children if c.inputs["candidate"] == 0]
-        assert len(own) == N_WALKS * (1 + PARAMS["runs_per_walk"] * PARAMS["rounds"])
+        assert PARAMS["rounds"] == 1 and len(own) == N_WALKS * (1 + PARAMS["final_runs_per_walk"])
         assert {c.inputs["round"] for c in children if c not in own} <= {1}
         assert {c.id: runs.get(c.id, 0) for c in children} == {c.id: 1 for c in children}  # exactly once
         assert n_maps == 1 + N_WALKS

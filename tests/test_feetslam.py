@@ -85,7 +85,11 @@ def test_path_alignment_beats_moving_the_map_off_60_degrees():
 def small_turbo():
     sim = simulate_office(300, 2, n_walkers=3)
     params = TurboParams(
-        rounds=1, processes=2, tolerance_bits=0.0, runs_per_walk=2, footslam=FootSlamParams(n_particles=400)
+        rounds=1,
+        processes=2,
+        tolerance_bits=0.0,
+        final_runs_per_walk=2,
+        footslam=FootSlamParams(n_particles=400),
     )
     seen = []
     res = run_turbo([w.walk for w in sim.walkers], params, seed=7, progress=lambda f, m: seen.append(f))
@@ -167,7 +171,8 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
 
     sim = simulate_office(300, 4, n_walkers=3)
     walks = [w.walk for w in sim.walkers]
-    params = TurboParams(rounds=1, processes=1, runs_per_walk=1, footslam=FootSlamParams(n_particles=2000))
+    fs = FootSlamParams(n_particles=2000)
+    params = TurboParams(rounds=1, processes=1, final_runs_per_walk=1, footslam=fs)
     results = [steps.run(walks[x.index], x, params) for x in steps.round_runs(3, params, 1, None)]
     state, outcomes = steps.merge(params, None, results)
     i = next(j for j in range(3) if j != state.reference)
@@ -228,14 +233,14 @@ def test_realign_brings_a_displaced_path_back_onto_its_prior():
 
 
 def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
-    """Rounds >= 1: per walk, the candidate of highest mean log evidence over its repeats; its repeats
-    averaged (start poses: mean position, circular mean heading; maps: mean counts), the likeliest
-    repeat's path kept."""
+    """The last round: per walk, the candidate of highest mean log evidence over its repeats; its
+    repeats averaged (start poses: mean position, circular mean heading; maps: mean counts), the
+    likeliest repeat's path kept. Rounds before the last run each walk once."""
     from dataclasses import replace
 
     from app.engine import turbo_steps as steps
 
-    params = TurboParams(runs_per_walk=2)
+    params = TurboParams(rounds=1, final_runs_per_walk=2)
     m = TransitionMap.from_path(np.array([[0.0, 0.0], [3.0, 0.0]]))
     state = steps.TurboState(
         0, [Transform(), Transform(0.1, 5.0, 0.0)], m, 0, [], False,
@@ -249,6 +254,8 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     # the order of round_runs: own starts repeat by repeat, then the alternatives repeat by repeat
     keys = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, params, state)]
     assert keys == [(0, 0, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1), (1, 1, 0), (1, 1, 1)]
+    not_last = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, replace(params, rounds=2), state)]
+    assert not_last == [(0, 0, 0), (1, 0, 0), (1, 1, 0)]
     results = [
         res(0.0, 0.0, math.radians(179.0), 10.0, 1.0),
         res(5.0, 0.0, 0.1, 50.0),
@@ -283,10 +290,11 @@ def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_pa
         files.append(str(tmp_path / f"w{i}.csv"))
         write_walk_csv(w.walk, files[-1])
     out = tmp_path / "merged.json"
-    argv = ["turbo", *files, "--particles", "200", "--rounds", "1", "--runs-per-walk", "2", "--seed", "3"]
-    assert main([*argv, "--processes", "1", "--map-out", str(out), "--json"]) == 0
+    argv = ["turbo", *files, "--particles", "200", "--rounds", "1", "--final-runs-per-walk", "2"]
+    assert main([*argv, "--seed", "3", "--processes", "1", "--map-out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    params = TurboParams(rounds=1, runs_per_walk=2, processes=1, footslam=FootSlamParams(n_particles=200))
+    fs = FootSlamParams(n_particles=200)
+    params = TurboParams(rounds=1, final_runs_per_walk=2, processes=1, footslam=fs)
     direct = run_turbo([w.walk for w in sim.walkers], params, seed=3)
     assert [f["round"] for f in doc["rounds"]] == [0, 1] and doc["units"] == "bits"
     assert doc["rounds"][0]["relative_map_entropy_to_previous"] is None

@@ -26,7 +26,7 @@ from app.worker import Worker
 
 PARAMS = {
     "rounds": 1,
-    "runs_per_walk": 2,
+    "final_runs_per_walk": 2,
     "rotation_step_deg": 15.0,
     "max_shift_m": 20.0,
     "footslam": {"n_particles": 30},
@@ -127,7 +127,7 @@ def test_a_waiting_parent_is_claimed_only_when_every_child_has_finished(
     assert client.get(f"/v1/jobs/{parent}").json()["status"] == "waiting"
     kids = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()
     r1 = [k["inputs"] for k in kids["items"] if k["inputs"]["round"] == 1]
-    # round 1: runs_per_walk runs per walk (own seeds), the same per round-0 alignment alternative
+    # round 1, the last: final_runs_per_walk runs per walk (own seeds), the same per round-0 alternative
     own = [x for x in r1 if x["candidate"] == 0]
     assert sorted((x["walk_index"], x["repeat"]) for x in own) == [(i, k) for i in range(3) for k in range(2)]
     assert len({x["seed"] for x in own}) == 6
@@ -195,8 +195,8 @@ def test_three_workers_at_once_give_run_turbos_result_with_each_result_written_o
     children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
     alternative_runs = [c for c in children if c["inputs"]["candidate"] > 0]  # round-0 alternatives
     assert {c["inputs"]["round"] for c in alternative_runs} <= {1}
-    # 3 walks: one run each in round 0, runs_per_walk (2) each in rounds 1 and 2
-    assert len(children) == 3 + 2 * 3 * 2 + len(alternative_runs)
+    # 3 walks: one run each in rounds 0 and 1, final_runs_per_walk (2) each in round 2, the last
+    assert len(children) == 3 + 3 + 3 * 2 + len(alternative_runs)
     assert {c["status"] for c in children} == {"succeeded"}
     assert {c["site_id"] for c in children} == {site_id}
     with session_factory() as s:

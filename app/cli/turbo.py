@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     p.add_argument("--rounds", type=int, default=3, help="Turbo rounds after round 0 (default 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--prior-weight", type=float, default=1.0)
-    p.add_argument("--runs-per-walk", type=int, default=1, help="FootSLAM runs per walk in rounds >= 1")
+    p.add_argument("--final-runs-per-walk", type=int, default=4, help="averaged runs per walk, last round")
     p.add_argument("--rotation-step-deg", type=float, default=2.0, help="coarse rotation step (default 2)")
     p.add_argument("--max-shift-m", type=float, default=None)
     p.add_argument("--processes", type=int, default=2, help="parallel FootSLAM processes (default 2)")
@@ -45,7 +45,7 @@ def run(args) -> int:
         params = TurboParams(
             rounds=args.rounds,
             prior_weight=args.prior_weight,
-            runs_per_walk=args.runs_per_walk,
+            final_runs_per_walk=args.final_runs_per_walk,
             rotation_step_deg=args.rotation_step_deg,
             max_shift_m=args.max_shift_m,
             processes=args.processes,

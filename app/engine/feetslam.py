@@ -20,9 +20,10 @@ the particles whose start fits. Then the run's best path is aligned once more, l
 map moved by the correction, their start pose is the run's estimate of the walk's transform. A start
 spread only reaches so far: on the office walks one run settled with its whole path 3.6 m off (every
 step, not just the start) and kept that offset in later rounds; the whole-path alignment brought it
-to 0.6 m and left the runs that fitted already within 0.1 m of where they were. Each walk runs
-``runs_per_walk`` times per round (own seeds): the mean of the runs' estimates is its new transform
-and the mean of their maps its map (:func:`turbo_steps._combine`).
+to 0.6 m and left the runs that fitted already within 0.1 m of where they were. The last round runs
+each walk ``final_runs_per_walk`` times (own seeds): the mean of the runs' estimates is its transform
+and the mean of their maps its map (:func:`turbo_steps._combine`). A round that stops early by
+``tolerance_bits`` is not known to be the last beforehand and keeps one run per walk.
 
 The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
 turned (and bent) by that walk's early heading error, which nothing in one walk observes (on the
@@ -121,12 +122,12 @@ class TurboParams:
     #: at 1 deg, refined to 0.5) and +/- this shift (metres) around where the run put it; 0 turns it off
     realign_rotation_deg: float = 10.0
     realign_shift_m: float = 5.0
-    #: rounds >= 1 run every walk this many times (own seeds) and average the runs: one run's start
-    #: pose is a single posterior draw. From the same state, the last round's worst transform error was
-    #: 0.58-1.69 m over four single runs and 0.94 m for their mean (office, seed 8; seed 7: 0.92-1.85 m
-    #: and 0.86 m). It costs that many times the rounds' time, and the errors left are mostly what no
-    #: run can see (bench/turbo_accuracy.py's perfect-prior floor), so one run is the default
-    runs_per_walk: int = 1
+    #: the last round runs every walk this many times (own seeds) and averages the runs: one run's
+    #: start pose is a single posterior draw. From the same round-2 state of the office walks, the
+    #: last round's worst transform error over four single runs was 0.58-1.69 m / 1.97-3.61 deg and
+    #: 0.94 m / 2.15 deg for their mean (seed 8; seed 7: 0.92-1.85 m, 0.86 m). Averaging in every
+    #: round >= 1 (3 runs) cost 2.5x the time and did no better than in the last round alone
+    final_runs_per_walk: int = 4
     #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
     alternative_margin_frac: float = 0.05
     #: ... at most this many per walk; round 1 keeps the run of highest marginal likelihood
@@ -164,8 +165,8 @@ class TurboParams:
             )
         if not (0 <= self.realign_rotation_deg <= 45 and 0 <= self.realign_shift_m <= 20):
             raise ValueError("realign_rotation_deg must be in [0, 45] and realign_shift_m in [0, 20] m")
-        if not (isinstance(self.runs_per_walk, int) and 1 <= self.runs_per_walk <= 8):
-            raise ValueError("runs_per_walk must be an integer from 1 to 8")
+        if not (isinstance(self.final_runs_per_walk, int) and 1 <= self.final_runs_per_walk <= 8):
+            raise ValueError("final_runs_per_walk must be an integer from 1 to 8")
         if not (0 <= self.alternative_margin_frac <= 1):
             raise ValueError("alternative_margin_frac must be in [0, 1]")
         if not (isinstance(self.max_alternatives, int) and 0 <= self.max_alternatives <= 3):

@@ -39,7 +39,7 @@ class Run:
     spread_start: bool = False
     #: 0: the walk's transform; k >= 1: its k-th round-0 alternative (round 1 only)
     candidate: int = 0
-    #: which of the walk's ``runs_per_walk`` runs from that start (rounds >= 1), each with its own seed
+    #: which of the walk's ``final_runs_per_walk`` runs from that start (last round), each with its own seed
     repeat: int = 0
 
 
@@ -109,13 +109,15 @@ def round_runs(
 
 def _round_keys(r: int, n_walks: int, params: TurboParams, state: TurboState):
     """(walk, candidate, repeat, start pose) of every run of round ``r`` >= 1, in the order of the runs:
-    the walks' own starts first, repeat by repeat, then round 1's alternatives the same way. A walk's
+    the walks' own starts first, repeat by repeat (``final_runs_per_walk`` repeats in the last round,
+    one in the others), then round 1's alternatives the same way. A walk's
     repeats and its candidates' share seeds (common random numbers: candidates differ by start only)."""
-    keys = [(i, 0, k, state.transforms[i]) for k in range(params.runs_per_walk) for i in range(n_walks)]
+    repeats = params.final_runs_per_walk if r == params.rounds else 1
+    keys = [(i, 0, k, state.transforms[i]) for k in range(repeats) for i in range(n_walks)]
     if r == 1:
         keys += [
             (i, c, k, alt)
-            for k in range(params.runs_per_walk)
+            for k in range(repeats)
             for i, alts in enumerate(state.alternatives)
             for c, alt in enumerate(alts, 1)
         ]
