@@ -125,8 +125,10 @@ class TurboParams:
     #: the last round runs every walk this many times (own seeds) and averages the runs: one run's
     #: start pose is a single posterior draw. From the same round-2 state of the office walks, the
     #: last round's worst transform error over four single runs was 0.58-1.69 m / 1.97-3.61 deg and
-    #: 0.94 m / 2.15 deg for their mean (seed 8; seed 7: 0.92-1.85 m, 0.86 m). Averaging in every
-    #: round >= 1 (3 runs) cost 2.5x the time and did no better than in the last round alone
+    #: 0.94 m / 2.15 deg for their mean (seed 8; seed 7: 0.92-1.85 m, 0.86 m). In the whole bench
+    #: the worst heading error fell on seeds 5-7 (2.28 -> 1.41, 2.99 -> 2.13, 2.96 -> 2.17 deg) and
+    #: rose on seed 8 (2.68 -> 3.74), whose error is the reference walk's unobservable start heading.
+    #: Averaging in every round >= 1 (3 runs) cost 2.5x the time and did no better
     final_runs_per_walk: int = 4
     #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
     alternative_margin_frac: float = 0.05
