@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from app.engine import alignment, entropy
+from app.engine import alignment, entropy, hexgrid
 from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
 from app.engine.feetslam import Cancelled, Transform, TurboParams, run_turbo
@@ -172,7 +172,8 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
     sim = simulate_office(300, 4, n_walkers=3)
     walks = [w.walk for w in sim.walkers]
     fs = FootSlamParams(n_particles=2000)
-    params = TurboParams(rounds=1, processes=1, final_runs_per_walk=1, footslam=fs)
+    # (the merge's scale normalisation off: the kept path is then the winning run's, unscaled)
+    params = TurboParams(rounds=1, processes=1, final_runs_per_walk=1, normalise_scale=False, footslam=fs)
     results = [steps.run(walks[x.index], x, params) for x in steps.round_runs(3, params, 1, None)]
     state, outcomes = steps.merge(params, None, results)
     i = next(j for j in range(3) if j != state.reference)
@@ -247,9 +248,9 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
         alternatives=[[], [Transform(3.0, 5.0, 0.0)]],
     )  # fmt: skip
 
-    def res(x, y, h, ev, k=1.0):
+    def res(x, y, h, ev, k=1.0, s=0.0):
         path = np.array([[x, y, h], [x + 1.0, y, h]])
-        return steps.RunResult(replace(m, counts=m.counts * k), path, ev)
+        return steps.RunResult(replace(m, counts=m.counts * k), path, ev, s)
 
     # the order of round_runs: own starts repeat by repeat, then the alternatives repeat by repeat
     keys = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, params, state)]
@@ -257,14 +258,15 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     not_last = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, replace(params, rounds=2), state)]
     assert not_last == [(0, 0, 0), (1, 0, 0), (1, 1, 0)]
     results = [
-        res(0.0, 0.0, math.radians(179.0), 10.0, 1.0),
+        res(0.0, 0.0, math.radians(179.0), 10.0, 1.0, 0.01),
         res(5.0, 0.0, 0.1, 50.0),
-        res(1.0, 2.0, math.radians(-179.0), 12.0, 3.0),
+        res(1.0, 2.0, math.radians(-179.0), 12.0, 3.0, 0.03),
         res(5.0, 0.0, 0.1, 40.0),
-        res(5.0, 1.0, 3.0, 60.0),  # the alternative: mean 45 nats against the own start's 45.0 ...
+        res(5.0, 1.0, 3.0, 60.0, s=-0.02),  # the alternative: mean 45 nats against the own start's 45.0 ...
         res(5.0, 3.0, 3.0, 31.0),  # ... plus 0.5: it wins
     ]
-    out = steps._combine(1, params, state, results)
+    out, scales = steps._combine(1, params, state, results)
+    assert scales == pytest.approx([0.02, -0.01])
     t = out[0].transform
     assert (t.tx_m, t.ty_m) == pytest.approx((0.5, 1.0))
     assert _angle_err_deg(t.rotation_rad, math.pi) < 1e-9  # 179 and -179 deg average to 180, not 0
@@ -311,3 +313,49 @@ def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_pa
     assert main(["turbo", files[0], str(tmp_path / "bad.csv"), "--map-out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.csv" in err
+
+
+def test_rounds_rescale_the_working_frame_by_the_walks_mean_scale_correction():
+    """Every walk stretched its steps by 2 % to fit the others: the frame is 2 % too large, so the
+    merge shrinks transforms, paths and maps by 1/1.02 about the reference walk's start."""
+    from app.engine import turbo_steps as steps
+
+    path = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [6.0, 0.0, 0.0], [6.0, 4.0, 1.5]])
+    m = TransitionMap.from_path(path[:, :2])
+    outcomes = [
+        turbo.WalkOutcome(m, path, Transform(0.0, 0.0, 0.0), native=True),
+        turbo.WalkOutcome(m, path + [10.0, 0.0, 0.0], Transform(0.3, 10.0, 0.0), native=True),
+    ]
+    about = Transform(0.0, 1.0, 1.0)
+    out = steps._scaled(outcomes, about, 0.5)
+    assert out[1].transform == Transform(0.3, 5.5, 0.5)
+    np.testing.assert_allclose(out[1].best_path[:, :2], 1.0 + 0.5 * (path[:, :2] + [10.0, 0.0] - 1.0))
+    np.testing.assert_array_equal(out[1].best_path[:, 2], path[:, 2])
+    assert out[0].map.counts.sum() == pytest.approx(m.counts.sum())
+    assert steps._scaled(outcomes, about, 1.0) == outcomes
+    # a map scaled by 1 is itself; scaled by 2, the counts keep their directions and totals, on the
+    # hexagons nearest the scaled centres
+    assert m.scaled(1.0).equals(m)
+    big = m.scaled(2.0, (1.0, 1.0))
+    np.testing.assert_allclose(big.counts.sum(axis=0), m.counts.sum(axis=0))
+    x, y = hexgrid.hex_to_point(m.qr[:, 0], m.qr[:, 1], m.hex_radius_m)
+    q, r = hexgrid.point_to_hex(1.0 + 2.0 * (x - 1.0), 1.0 + 2.0 * (y - 1.0), m.hex_radius_m)
+    assert set(map(tuple, big.qr.tolist())) >= set(zip(q.tolist(), r.tolist(), strict=True))
+    with pytest.raises(ValueError, match="scale"):
+        m.scaled(0.0)
+
+
+def test_footslam_reports_the_best_particles_stride_scale_correction():
+    """A walk whose steps are 3 % too long, run against the truth map of its own path: the best
+    particle corrects the stride by about 1/1.03 - 1 = -2.9 %."""
+    from app.engine.footslam import run_footslam
+    from app.engine.walk import Walk
+
+    sim = simulate_office(400, 3, n_walkers=1)
+    truth = sim.walkers[0].truth_in_walk_frame().poses[:, :2]
+    steps_m = np.diff(truth, axis=0) * 1.03
+    walk = Walk(steps_m[:, 0], steps_m[:, 1])
+    prior = TransitionMap.from_path(truth)
+    res = run_footslam(walk, FootSlamParams(n_particles=2000), 4, prior, 1.0)
+    assert res.best_scale_error_frac == pytest.approx(1 / 1.03 - 1, abs=0.01)
+    assert run_footslam(walk, FootSlamParams(n_particles=2000), 4).best_scale_error_frac != 0.0

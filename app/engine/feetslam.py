@@ -30,7 +30,10 @@ turned (and bent) by that walk's early heading error, which nothing in one walk 
 office walks by up to 6 deg). Against the other walks' consensus its own start pose is found again,
 and results are reported in the frame of that pose: the reference walk's own frame, as the transform
 truth is defined. The working frame of the rounds (priors, start poses) stays the first map's, so no
-map is moved between rounds.
+map is moved between rounds, except for its scale: the first map also has the reference walk's
+stride-scale error, and every walk then stretches its steps by it to fit. Each round's merge scales
+the working frame about the reference start by the inverse of the walks' mean scale correction
+(``normalise_scale``; on office seeds 6 and 7 the frames were 1.6-3.7 % too large without it).
 
 Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
 pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk
@@ -130,6 +133,11 @@ class TurboParams:
     #: rose on seed 8 (2.68 -> 3.74), whose error is the reference walk's unobservable start heading.
     #: Averaging in every round >= 1 (3 runs) cost 2.5x the time and did no better
     final_runs_per_walk: int = 4
+    #: after each round >= 1, scale the working frame about the reference start by the inverse of the
+    #: walks' mean stride-scale correction: round 0's map has the reference walk's own scale error
+    #: (one walker's, 2 % sd in the simulator), which no walk can see; every walk's correction has
+    #: prior mean 0, so their mean is the frame's scale and what is left is the walkers' mean error
+    normalise_scale: bool = True
     #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
     alternative_margin_frac: float = 0.05
     #: ... at most this many per walk; round 1 keeps the run of highest marginal likelihood
@@ -169,6 +177,8 @@ class TurboParams:
             raise ValueError("realign_rotation_deg must be in [0, 45] and realign_shift_m in [0, 20] m")
         if not (isinstance(self.final_runs_per_walk, int) and 1 <= self.final_runs_per_walk <= 8):
             raise ValueError("final_runs_per_walk must be an integer from 1 to 8")
+        if not isinstance(self.normalise_scale, bool):
+            raise ValueError("normalise_scale must be true or false")
         if not (0 <= self.alternative_margin_frac <= 1):
             raise ValueError("alternative_margin_frac must be in [0, 1]")
         if not (isinstance(self.max_alternatives, int) and 0 <= self.max_alternatives <= 3):

@@ -265,6 +265,8 @@ class FootSlamResult:
     #: ``crossing_reference_prob``, so it is a likelihood ratio against a uniform random walk; runs of
     #: one walk with one prior but different start poses compare by it (Turbo FeetSLAM's candidates).
     log_evidence_nats: float = 0.0
+    #: the best particle's stride scale-factor error s (its steps are (1 + s) R z)
+    best_scale_error_frac: float = 0.0
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -1199,6 +1201,7 @@ class FootSlam:
             n_steps=self.n_steps,
             resample_steps=np.array(self._resampled, np.int64),
             log_evidence_nats=self.log_evidence_nats,
+            best_scale_error_frac=float(self._sc[best]),
             timings_s=dict(self._timings),
         )
 

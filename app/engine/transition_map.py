@@ -157,6 +157,25 @@ class TransitionMap:
         """
         return _transform(self, rotation_rad, tx_m, ty_m, pivot_m)
 
+    def scaled(self, factor: float, about_m=(0.0, 0.0)) -> TransitionMap:
+        """Scaled by ``factor`` about ``about_m``, re-discretised: each counted edge goes to the hexagon
+        nearest its hexagon's scaled centre, same direction (scaling keeps directions), so totals per
+        direction are kept and the map stays symmetric; edges that land on one edge add up."""
+        if not (factor > 0 and math.isfinite(factor)):
+            raise ValueError("scale factor must be a positive finite number")
+        px, py = float(about_m[0]), float(about_m[1])
+        radius = self.hex_radius_m
+
+        def moved_hexes(rows):
+            cx, cy = hexgrid.hex_to_point(self.qr[rows, 0], self.qr[rows, 1], radius)
+            return hexgrid.point_to_hex(px + factor * (cx - px), py + factor * (cy - py), radius)
+
+        rows, ks = np.nonzero(self.counts[:, :3] > 0)  # each undirected edge once (directions 0-2)
+        q, r = moved_hexes(rows)
+        out = TransitionMap.from_crossings(q, r, ks, self.counts[rows, ks], radius, self.alpha)
+        hq, hr = moved_hexes(np.arange(self.n_hexes))
+        return out.with_hexes(np.stack([hq, hr], axis=1))
+
 
 def common_hexes(maps: Sequence[TransitionMap]) -> list[TransitionMap]:
     """Pad every map to the union of all maps' hexagons, same row order (paper 5.1.2)."""

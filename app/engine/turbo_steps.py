@@ -52,6 +52,8 @@ class RunResult:
     best_path: np.ndarray
     #: the run's log marginal likelihood (FootSlamResult.log_evidence_nats): picks among candidates
     log_evidence_nats: float = 0.0
+    #: the best particle's stride scale correction (FootSlamResult.best_scale_error_frac)
+    scale_error_frac: float = 0.0
 
 
 @dataclass
@@ -147,7 +149,7 @@ def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
         fix = turbo.realign(path, run_.prior, params)
         if fix != Transform():
             tmap, path = fix.apply_map(tmap), fix.apply_poses(path)
-    return RunResult(tmap, path, res.log_evidence_nats)
+    return RunResult(tmap, path, res.log_evidence_nats, res.best_scale_error_frac)
 
 
 def merge(
@@ -171,7 +173,12 @@ def merge(
         )
         return new, outcomes
     r = state.round + 1
-    outcomes = _combine(r, params, state, results)
+    outcomes, scales = _combine(r, params, state, results)
+    if params.normalise_scale:
+        # the working frame has the reference walk's stride scale (round 0's map is its dead
+        # reckoning); each walk's correction has prior mean 0, so their mean is the frame's scale
+        factor = 1.0 / float(np.exp(np.mean(np.log1p(scales))))
+        outcomes = _scaled(outcomes, outcomes[state.reference].transform, factor)
     merged = tm.sum_maps([o.map_common() for o in outcomes])
     ordered = turbo._entropy_order([o.map for o in outcomes])
     order = [state.reference] + [i for i in ordered if i != state.reference]
@@ -186,14 +193,15 @@ def merge(
 
 def _combine(
     r: int, params: TurboParams, state: TurboState, results: Sequence[RunResult]
-) -> list[WalkOutcome]:
+) -> tuple[list[WalkOutcome], list[float]]:
     """Each walk's outcome of round ``r`` >= 1 from its runs (in :func:`round_runs`' order).
 
     Of a walk's candidates (round 1) the one of highest mean log marginal likelihood over its repeats.
     Its repeats sample the same posterior, so they are averaged: the transform is the mean of their
     (re-aligned) start poses, the map the mean of their maps (eq. 9 over all their particles), the path
-    the likeliest repeat's. One run's start pose is a single draw (the filter's paths coalesce early):
-    from one round-2 state of office seed 8, four runs' worst errors were 0.6-1.7 m, their mean's 0.9 m.
+    the likeliest repeat's; also each walk's mean scale correction. One run's start pose is a single
+    draw (the filter's paths coalesce early): from one round-2 state of office seed 8, four runs'
+    worst errors were 0.6-1.7 m, their mean's 0.9 m.
     """
     keys = _round_keys(r, len(state.transforms), params, state)
     if len(results) != len(keys):
@@ -201,7 +209,7 @@ def _combine(
     groups: dict[tuple[int, int], list[RunResult]] = {}
     for (i, c, _, _), res in zip(keys, results, strict=True):
         groups.setdefault((i, c), []).append(res)
-    outcomes = []
+    outcomes, scales = [], []
     for i in range(len(state.transforms)):
         runs = max(
             (g for (j, _), g in groups.items() if j == i),
@@ -214,7 +222,24 @@ def _combine(
         tmap = runs[0].map if k == 1 else tm.weighted_sum([x.map for x in runs], [1 / k] * k)
         best = max(runs, key=lambda x: x.log_evidence_nats)
         outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, native=True))
-    return outcomes
+        scales.append(float(np.mean([x.scale_error_frac for x in runs])))
+    return outcomes, scales
+
+
+def _scaled(outcomes: Sequence[WalkOutcome], about: Transform, factor: float) -> list[WalkOutcome]:
+    """The outcomes (native, in the working frame) scaled by ``factor`` about ``about``'s position."""
+    if factor == 1.0:
+        return list(outcomes)
+    p = np.array([about.tx_m, about.ty_m])
+    out = []
+    for o in outcomes:
+        path = o.best_path.copy()
+        path[:, :2] = p + factor * (path[:, :2] - p)
+        t = o.transform
+        x, y = p + factor * (np.array([t.tx_m, t.ty_m]) - p)
+        tmap = o.map.scaled(factor, tuple(p))
+        out.append(WalkOutcome(tmap, path, Transform(t.rotation_rad, float(x), float(y)), native=True))
+    return out
 
 
 def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:

@@ -178,6 +178,7 @@ def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo
                 tm.from_json_dict(out["map"]),
                 np.asarray(out["best_path"]),
                 out.get("log_evidence_nats", 0.0),  # runs stored before it was recorded
+                out.get("scale_error_frac", 0.0),
             )
         )
     return rows[child_ids[0]].inputs["round"], results

@@ -56,6 +56,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
                 "map": tm.to_json_dict(res.map),
                 "best_path": res.best_path.tolist(),
                 "log_evidence_nats": res.log_evidence_nats,
+                "scale_error_frac": res.scale_error_frac,
             },
         )
         queue.advance_parent(session, job.parent_id, inputs["progress_share"], f"{label}: FootSLAM done")
