@@ -302,13 +302,10 @@ def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Tran
         pivot_m=pivot,
         secondary_minima=0,
     )
-    a = res.rotation_rad
-    c, s = math.cos(a), math.sin(a)
-    # rotation about the pivot, then the shift: as a rotation about the origin, then a translation
-    return Transform(
-        a, float(pivot[0] - (c * pivot[0] - s * pivot[1]) + res.tx_m),
-        float(pivot[1] - (s * pivot[0] + c * pivot[1]) + res.ty_m),
-    )
+    px, py = float(pivot[0]), float(pivot[1])
+    # rotation about the pivot, then the shift
+    about_pivot = Transform(res.rotation_rad).compose(Transform(0.0, -px, -py))
+    return Transform(0.0, px + res.tx_m, py + res.ty_m).compose(about_pivot)
 
 
 def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:

@@ -45,8 +45,9 @@ class Run:
 
 @dataclass(frozen=True)
 class RunResult:
-    """What a run gives the merge: the accumulated map (eq. 9), the best particle's path (its start is
-    the walk's transform after rounds >= 1) and the run's marginal likelihood."""
+    """What a run gives the merge: the accumulated map (eq. 9), the best particle's path (rounds >= 1:
+    re-aligned, its start the run's estimate of the walk's transform), the run's marginal likelihood
+    and the best particle's scale correction."""
 
     map: TransitionMap
     best_path: np.ndarray
@@ -112,8 +113,8 @@ def round_runs(
 def _round_keys(r: int, n_walks: int, params: TurboParams, state: TurboState):
     """(walk, candidate, repeat, start pose) of every run of round ``r`` >= 1, in the order of the runs:
     the walks' own starts first, repeat by repeat (``final_runs_per_walk`` repeats in the last round,
-    one in the others), then round 1's alternatives the same way. A walk's
-    repeats and its candidates' share seeds (common random numbers: candidates differ by start only)."""
+    one in the others), then round 1's alternatives the same way. A walk's repeats and its candidates'
+    share seeds (common random numbers: candidates differ by start only)."""
     repeats = params.final_runs_per_walk if r == params.rounds else 1
     keys = [(i, 0, k, state.transforms[i]) for k in range(repeats) for i in range(n_walks)]
     if r == 1:
