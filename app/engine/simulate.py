@@ -741,7 +741,9 @@ class InsErrorModel:
     heading error_i = sum of i random-walk increments N(0, heading_rw_sigma_rad) + drift rate * t_i
     and the scale error N(0, scale_sigma) drawn once per walker. The defaults (0.3 deg per step,
     2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average
-    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.4 m).
+    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.4 m). Over the first 15-22 strides the
+    heading error changes about as our ZUPT-INS's does against Vicon on the PyShoe trials: rms 1.36
+    deg against 1.43 deg measured (bench/ins_heading_error.py).
     """
 
     heading_rw_sigma_rad: float = math.radians(0.3)
