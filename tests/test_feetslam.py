@@ -315,9 +315,9 @@ def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_pa
     assert err.count("\n") == 1 and "bad.csv" in err
 
 
-def test_rounds_rescale_the_working_frame_by_the_walks_mean_scale_correction():
-    """Every walk stretched its steps by 2 % to fit the others: the frame is 2 % too large, so the
-    merge shrinks transforms, paths and maps by 1/1.02 about the reference walk's start."""
+def test_rounds_rescale_each_path_about_its_own_start_by_the_walks_mean_scale_correction():
+    """Every walk stretched its steps by 2 % to fit the others: the merge shrinks each path and map by
+    1/1.02 about the walk's own start, and leaves the starts where the prior placed them."""
     from app.engine import turbo_steps as steps
 
     path = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [6.0, 0.0, 0.0], [6.0, 4.0, 1.5]])
@@ -326,13 +326,14 @@ def test_rounds_rescale_the_working_frame_by_the_walks_mean_scale_correction():
         turbo.WalkOutcome(m, path, Transform(0.0, 0.0, 0.0), native=True),
         turbo.WalkOutcome(m, path + [10.0, 0.0, 0.0], Transform(0.3, 10.0, 0.0), native=True),
     ]
-    about = Transform(0.0, 1.0, 1.0)
-    out = steps._scaled(outcomes, about, 0.5)
-    assert out[1].transform == Transform(0.3, 5.5, 0.5)
-    np.testing.assert_allclose(out[1].best_path[:, :2], 1.0 + 0.5 * (path[:, :2] + [10.0, 0.0] - 1.0))
+    out = steps._scaled(outcomes, 0.5)
+    assert [o.transform for o in out] == [o.transform for o in outcomes]
+    np.testing.assert_allclose(out[1].best_path[:, :2], [10.0, 0.0] + 0.5 * path[:, :2])
     np.testing.assert_array_equal(out[1].best_path[:, 2], path[:, 2])
+    np.testing.assert_array_equal(out[0].map.qr, m.scaled(0.5, (0.0, 0.0)).qr)
+    np.testing.assert_array_equal(out[1].map.qr, m.scaled(0.5, (10.0, 0.0)).qr)
     assert out[0].map.counts.sum() == pytest.approx(m.counts.sum())
-    assert steps._scaled(outcomes, about, 1.0) == outcomes
+    assert steps._scaled(outcomes, 1.0) == outcomes
     # a map scaled by 1 is itself; scaled by 2, the counts keep their directions and totals, on the
     # hexagons nearest the scaled centres
     assert m.scaled(1.0).equals(m)

@@ -32,8 +32,10 @@ and results are reported in the frame of that pose: the reference walk's own fra
 truth is defined. The working frame of the rounds (priors, start poses) stays the first map's, so no
 map is moved between rounds, except for its scale: the first map also has the reference walk's
 stride-scale error, and every walk then stretches its steps by it to fit. Each round's merge scales
-the working frame about the reference start by the inverse of the walks' mean scale correction
-(``normalise_scale``; on office seeds 6 and 7 the frames were 1.6-3.7 % too large without it).
+every walk's path and map about the walk's own start by the inverse of the walks' mean scale
+correction, and leaves the starts where the prior put them (``normalise_scale``; on office seeds 6
+and 7 the frames were 1.6-3.7 % too large without it; scaled about the reference start instead,
+the starts shrank by about 1 % a round, see :func:`turbo_steps._scaled`).
 
 Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
 pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk
@@ -133,7 +135,7 @@ class TurboParams:
     #: rose on seed 8 (2.68 -> 3.74), whose error is the reference walk's unobservable start heading.
     #: Averaging in every round >= 1 (3 runs) cost 2.5x the time and did no better
     final_runs_per_walk: int = 4
-    #: after each round >= 1, scale the working frame about the reference start by the inverse of the
+    #: after each round >= 1, scale every walk's path and map about its start by the inverse of the
     #: walks' mean stride-scale correction: round 0's map has the reference walk's own scale error
     #: (one walker's, 2 % sd in the simulator), which no walk can see; every walk's correction has
     #: prior mean 0, so their mean is the frame's scale and what is left is the walkers' mean error

@@ -176,10 +176,9 @@ def merge(
     r = state.round + 1
     outcomes, scales = _combine(r, params, state, results)
     if params.normalise_scale:
-        # the working frame has the reference walk's stride scale (round 0's map is its dead
-        # reckoning); each walk's correction has prior mean 0, so their mean is the frame's scale
-        factor = 1.0 / float(np.exp(np.mean(np.log1p(scales))))
-        outcomes = _scaled(outcomes, outcomes[state.reference].transform, factor)
+        # round 0's map has the reference walker's stride scale, which the others' corrections
+        # follow; each correction has prior mean 0, so their mean is the frame's scale error
+        outcomes = _scaled(outcomes, 1.0 / float(np.exp(np.mean(np.log1p(scales)))))
     merged = tm.sum_maps([o.map_common() for o in outcomes])
     ordered = turbo._entropy_order([o.map for o in outcomes])
     order = [state.reference] + [i for i in ordered if i != state.reference]
@@ -227,19 +226,21 @@ def _combine(
     return outcomes, scales
 
 
-def _scaled(outcomes: Sequence[WalkOutcome], about: Transform, factor: float) -> list[WalkOutcome]:
-    """The outcomes (native, in the working frame) scaled by ``factor`` about ``about``'s position."""
+def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
+    """The outcomes (native, in the working frame) with each path and map scaled by ``factor`` about
+    the walk's own start; the starts (transforms) stay where the prior placed them. The scale
+    correction is a property of a path's strides; scaling the starts too, about one walk's, shrank
+    the frame by the filter's stride bias in every round (office seed 1: by 0.9911, 0.9829, 0.9740
+    in rounds 1-3, the walkers' mean scale being 0.9997; with own starts 0.9966, 0.9998, 1.0009)."""
     if factor == 1.0:
         return list(outcomes)
-    p = np.array([about.tx_m, about.ty_m])
     out = []
     for o in outcomes:
+        t = o.transform
+        p = np.array([t.tx_m, t.ty_m])
         path = o.best_path.copy()
         path[:, :2] = p + factor * (path[:, :2] - p)
-        t = o.transform
-        x, y = p + factor * (np.array([t.tx_m, t.ty_m]) - p)
-        tmap = o.map.scaled(factor, tuple(p))
-        out.append(WalkOutcome(tmap, path, Transform(t.rotation_rad, float(x), float(y)), native=True))
+        out.append(WalkOutcome(o.map.scaled(factor, (t.tx_m, t.ty_m)), path, t, native=True))
     return out
 
 
