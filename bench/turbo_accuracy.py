@@ -9,9 +9,10 @@ walk's transform error, each round's merged-map entropy, step entropy rate, rela
 to the previous round and mean best-path error, and the merged map's entropy against every single
 walk's map over the same hexagons (5.1.2); then one line per seed with the issue's three checks.
 
-The floor ("perfect prior"): each walk run once from its true start, with the rounds' start spread,
-against the mean of the *other* walks' truth maps (a perfect consensus), transforms taken relative to
-the reference walk's run as Turbo does. What is left is what the walks' own data cannot tell: the start
+The floor ("perfect prior"): each walk run from its true start, with the rounds' start spread,
+against the mean of the *other* walks' truth maps (a perfect consensus), as many times as Turbo's last
+round runs it (``--final-runs-per-walk``) and averaged the same way, transforms taken relative to the
+reference walk's as Turbo does. What is left is what the walks' own data cannot tell: the start
 heading is only seen through the first steps' headings, which the INS random walk has moved already.
 """
 
@@ -45,6 +46,7 @@ def main() -> None:
     ap.add_argument("--start-sigma-deg", type=float, default=TurboParams.start_heading_sigma_deg)
     ap.add_argument("--final-runs-per-walk", type=int, default=TurboParams.final_runs_per_walk)
     ap.add_argument("--no-floor", action="store_true", help="skip the perfect-prior runs")
+    ap.add_argument("--floor-only", action="store_true", help="round 0 (for the reference walk), the floor")
     ap.add_argument("--param", action="append", default=[], help="FootSLAM key=value (JSON value)")
     args = ap.parse_args()
     overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
@@ -55,6 +57,9 @@ def main() -> None:
     )
     for v in verdicts:
         floor = "-" if v["floor"] is None else f"{v['floor'][0]:.2f} m, {v['floor'][1]:.2f} deg"
+        if args.floor_only:
+            print(f"{v['seed']:4d} | - | {floor} | - | -")
+            continue
         print(
             f"{v['seed']:4d} | {v['worst_m']:.2f} m, {v['worst_deg']:.2f} deg "
             f"({'within' if v['worst_m'] <= 1 and v['worst_deg'] <= 3 else 'NOT within'} 1 m and 3 deg) | "
@@ -68,7 +73,7 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
     sim = simulate_office(args.steps, seed, n_walkers=args.walkers)
     walks = [w.walk for w in sim.walkers]
     params = TurboParams(
-        rounds=args.rounds,
+        rounds=0 if args.floor_only else args.rounds,
         tolerance_bits=0.0,
         processes=args.processes,
         prior_weight=args.prior_weight,
@@ -95,6 +100,8 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
         f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB (this process)"
     )
     print(f"reference walk (common frame): {res.reference_walk}")
+    if args.floor_only:
+        return dict(seed=seed, floor=perfect_prior_floor(sim, params, res.reference_walk, seed, to_ref))
     for f in res.rounds:
         worst_m = worst_deg = 0.0
         per = []
@@ -144,7 +151,7 @@ def run_seed(args, overrides: dict, seed: int) -> dict:
 
 
 def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -> tuple[float, float]:
-    """Worst transform error (m, deg) when every walk's run has the other walks' truth maps as prior
+    """Worst transform error (m, deg) when every walk's runs have the other walks' truth maps as prior
     (see the module docstring); prints each walk's."""
     h_ref = sim.walkers[ref].start_pose[2]
     starts_xy = to_ref(np.array([w.start_pose[:2] for w in sim.walkers]))
@@ -156,9 +163,13 @@ def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -
     starts = []
     for i, w in enumerate(sim.walkers):
         prior = tm.weighted_sum([m for j, m in enumerate(maps) if j != i], [1 / (n - 1)] * (n - 1))
-        run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i), truths[i], prior, True)
-        path = turbo_steps.run(w.walk, run_, params).best_path
-        starts.append(Transform(float(path[0, 2]), float(path[0, 0]), float(path[0, 1])))
+        first = []
+        for k in range(params.final_runs_per_walk):
+            run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
+            first.append(turbo_steps.run(w.walk, run_, params).best_path[0])
+        first = np.array(first)  # averaged as turbo_steps._combine averages a walk's repeats
+        heading = float(np.angle(np.mean(np.exp(1j * first[:, 2]))))
+        starts.append(Transform(heading, float(first[:, 0].mean()), float(first[:, 1].mean())))
     back = starts[ref].inverse()
     errs = []
     for t, e in zip(truths, starts, strict=True):
@@ -166,7 +177,7 @@ def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -
         turn = (e.rotation_rad - t.rotation_rad + math.pi) % (2 * math.pi) - math.pi
         errs.append((math.hypot(e.tx_m - t.tx_m, e.ty_m - t.ty_m), abs(math.degrees(turn))))
     print(
-        "with a perfect prior (the other walks' truth maps), one run each: "
+        f"with a perfect prior (the other walks' truth maps), {params.final_runs_per_walk} runs each: "
         + "; ".join(f"{m:.2f} m/{d:.2f} deg" for m, d in errs)
     )
     return max(m for m, _ in errs), max(d for _, d in errs)
