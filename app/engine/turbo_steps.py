@@ -229,9 +229,10 @@ def _combine(
 def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
     """The outcomes (native, in the working frame) with each path and map scaled by ``factor`` about
     the walk's own start; the starts (transforms) stay where the prior placed them. The scale
-    correction is a property of a path's strides; scaling the starts too, about one walk's, shrank
-    the frame by the filter's stride bias in every round (office seed 1: by 0.9911, 0.9829, 0.9740
-    in rounds 1-3, the walkers' mean scale being 0.9997; with own starts 0.9966, 0.9998, 1.0009)."""
+    correction is a property of a path's strides. Scaling the starts too, about one walk's, shrank
+    the frame every round by the ~1 % the paths came out larger than their prior (office seed 1:
+    0.9911, 0.9829, 0.9740 in rounds 1-3, the walkers' mean scale being 0.9997; with own starts
+    0.9966, 0.9998, 1.0009)."""
     if factor == 1.0:
         return list(outcomes)
     out = []
