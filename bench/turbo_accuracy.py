@@ -28,7 +28,7 @@ import numpy as np
 
 from app.engine import entropy, turbo_steps
 from app.engine import transition_map as tm
-from app.engine.feetslam import Transform, TurboParams, run_turbo
+from app.engine.feetslam import Transform, TurboParams, other_walks_priors, run_turbo
 from app.engine.footslam import FootSlamParams
 from app.engine.simulate import simulate_office
 
@@ -161,15 +161,12 @@ def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -
     maps = [tm.TransitionMap.from_path(to_ref(w.truth.poses[:, :2]), radius) for w in sim.walkers]
     n = len(maps)
     starts = []
-    for i, w in enumerate(sim.walkers):
-        prior = tm.weighted_sum([m for j, m in enumerate(maps) if j != i], [1 / (n - 1)] * (n - 1))
+    for i, (w, prior) in enumerate(zip(sim.walkers, other_walks_priors(maps), strict=True)):
         first = []
         for k in range(params.final_runs_per_walk):
             run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
             first.append(turbo_steps.run(w.walk, run_, params).best_path[0])
-        first = np.array(first)  # averaged as turbo_steps._combine averages a walk's repeats
-        heading = float(np.angle(np.mean(np.exp(1j * first[:, 2]))))
-        starts.append(Transform(heading, float(first[:, 0].mean()), float(first[:, 1].mean())))
+        starts.append(turbo_steps.mean_pose(np.array(first)))  # as the last round averages repeats
     back = starts[ref].inverse()
     errs = []
     for t, e in zip(truths, starts, strict=True):

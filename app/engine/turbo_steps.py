@@ -215,15 +215,19 @@ def _combine(
             (g for (j, _), g in groups.items() if j == i),
             key=lambda g: float(np.mean([x.log_evidence_nats for x in g])),
         )
-        starts = np.array([x.best_path[0] for x in runs])
-        heading = float(np.angle(np.mean(np.exp(1j * starts[:, 2]))))
-        mean_start = Transform(heading, float(starts[:, 0].mean()), float(starts[:, 1].mean()))
+        mean_start = mean_pose(np.array([x.best_path[0] for x in runs]))
         k = len(runs)
         tmap = runs[0].map if k == 1 else tm.weighted_sum([x.map for x in runs], [1 / k] * k)
         best = max(runs, key=lambda x: x.log_evidence_nats)
         outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, native=True))
         scales.append(float(np.mean([x.scale_error_frac for x in runs])))
     return outcomes, scales
+
+
+def mean_pose(poses: np.ndarray) -> Transform:
+    """The mean of poses (k, 3) x_m, y_m, heading_rad as a transform: mean position, circular mean heading."""
+    heading = float(np.angle(np.mean(np.exp(1j * poses[:, 2]))))
+    return Transform(heading, float(poses[:, 0].mean()), float(poses[:, 1].mean()))
 
 
 def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
