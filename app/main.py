@@ -13,6 +13,7 @@ from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from sqlalchemy.orm import Session, sessionmaker
 
+from app import __version__
 from app.api import auth, health, jobs, keys, maps, problems, sites, walks
 from app.api.problems import Problem
 from app.api.schemas import MapFile
@@ -20,7 +21,7 @@ from app.config import Settings, get_settings
 from app.db.session import engine_for, make_session_factory
 from app.services.maps import MapCache
 
-API_VERSION = "1.1.0"
+API_VERSION = __version__  #: the OpenAPI document's version is the package version
 #: Operations answered without an access key (the session endpoints check the key they are given).
 _KEYLESS_PATHS = frozenset({"/healthz", "/v1/session"}) | auth.PUBLIC_PATHS
 #: Routers added by later issues (e.g. app.web pages): module paths exposing ``router``.
