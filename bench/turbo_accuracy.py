@@ -26,11 +26,11 @@ import time
 
 import numpy as np
 
-from app.engine import entropy, turbo_steps
+from app.engine import entropy
 from app.engine import transition_map as tm
-from app.engine.feetslam import Transform, TurboParams, other_walks_priors, run_turbo
 from app.engine.footslam import FootSlamParams
 from app.engine.simulate import simulate_office
+from app.engine.turbo import Transform, TurboParams, mean_pose, other_walks_priors, rounds, run_turbo
 
 
 def main() -> None:
@@ -164,9 +164,9 @@ def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -
     for i, (w, prior) in enumerate(zip(sim.walkers, other_walks_priors(maps), strict=True)):
         first = []
         for k in range(params.final_runs_per_walk):
-            run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
-            first.append(turbo_steps.run(w.walk, run_, params).best_path[0])
-        starts.append(turbo_steps.mean_pose(np.array(first)))  # as the last round averages repeats
+            run_ = rounds.Run(1, i, rounds.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
+            first.append(rounds.run(w.walk, run_, params).best_path[0])
+        starts.append(mean_pose(np.array(first)))  # as the last round averages repeats
     back = starts[ref].inverse()
     errs = []
     for t, e in zip(truths, starts, strict=True):

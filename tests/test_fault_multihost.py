@@ -3,7 +3,7 @@ its own network namespace that reaches the server only over its own veth pair (a
 other route), share a Turbo FeetSLAM job over 6 walks. In the middle of a round one worker's link is
 cut (``ip link set ... down``) and another worker is killed with SIGKILL. The job must still succeed,
 every child job's result must be written exactly once, and the result must equal Turbo FeetSLAM run
-directly (app.engine.feetslam.run_turbo, the same seed) in this process.
+directly (app.engine.turbo.run_turbo, the same seed) in this process.
 
 The PostgreSQL server is a separate instance (initdb into a temporary folder, run as the postgres
 user, listening on 127.0.0.1 and the host ends of the veth pairs only, trust auth for those), stopped
@@ -33,8 +33,8 @@ from app.config import Settings
 from app.db.migrate import upgrade
 from app.db.models import Job, JobArtifact, Map
 from app.db.session import engine_for, make_session_factory
-from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
+from app.engine import turbo
 from app.engine.simulate import simulate_office
 from app.engine.walk import parse_walk, walk_to_csv
 from app.services import keys

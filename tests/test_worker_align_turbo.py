@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 from conftest import random_walk_steps, upload_walks
 
-from app.engine import alignment, entropy
-from app.engine import feetslam as turbo
+from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
 from app.engine.simulate import simulate_office
 from app.engine.transition_map import TransitionMap

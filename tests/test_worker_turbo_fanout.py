@@ -1,7 +1,7 @@
-"""Turbo FeetSLAM rounds fanned out as child jobs: the engine's round steps composed equal run_turbo; the
-parent waits without a worker and is claimed again only once every child has finished; a failed child
-fails the parent; cancelling the parent cancels its children; several workers at once give the result
-of run_turbo for the same seed, each child's result written once."""
+"""Turbo FeetSLAM rounds fanned out as child jobs: the parent waits without a worker and is claimed again
+only once every child has finished; a failed child fails the parent; cancelling the parent cancels its
+children; several workers at once give the result of run_turbo for the same seed, each child's result
+written once."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from conftest import make_key
 from sqlalchemy import func, select
 
 from app.db.models import Job, JobArtifact
-from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
-from app.engine import turbo_steps
+from app.engine import turbo
 from app.engine.simulate import simulate_office
+from app.engine.turbo import rounds
 from app.engine.walk import parse_walk, walk_to_csv
 from app.jobs import REGISTRY
 from app.jobs.base import JobKind
@@ -37,35 +37,23 @@ def _walks(n: int, n_steps: int = 100, seed: int = 4):
     return [w.walk for w in simulate_office(n_steps, seed=seed, n_walkers=n).walkers]
 
 
-def _assert_same(a: turbo.TurboResult, b: turbo.TurboResult) -> None:
-    assert a.merged_map.equals(b.merged_map) and a.reference_walk == b.reference_walk
-    assert [w.transform for w in a.walks] == [w.transform for w in b.walks]
-    for x, y in zip(a.walks, b.walks, strict=True):
-        assert x.map.equals(y.map) and np.array_equal(x.best_path, y.best_path) and x.native == y.native
-    assert [(f.round, f.map_entropy_bits, f.relative_map_entropy_bits, f.merge_order) for f in a.rounds] == [
-        (f.round, f.map_entropy_bits, f.relative_map_entropy_bits, f.merge_order) for f in b.rounds
-    ]
-
-
 @pytest.mark.parametrize(
-    ("rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 50.0, 2), (1, 1e-3, 1)]
+    ("n_rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 50.0, 2), (1, 1e-3, 1)]
 )
-def test_round_steps_in_order_equal_run_turbo(rounds, tolerance_bits, n_walks):
-    """The steps the service distributes, run one after another here, against the engine's own loop
-    (tolerance 50 bits: it stops after round 1; one walk: no alignment, no prior)."""
+def test_run_turbo_runs_every_round_unless_the_entropy_settles(n_rounds, tolerance_bits, n_walks):
+    """Every round runs, except after a round whose merged map's entropy changed by less than the
+    tolerance (50 bits: it stops after round 1); one walk: no alignment, no prior."""
     walks = _walks(n_walks)
     params = turbo.TurboParams.from_dict(
-        {**PARAMS, "rounds": rounds, "tolerance_bits": tolerance_bits, "processes": 1}
+        {**PARAMS, "rounds": n_rounds, "tolerance_bits": tolerance_bits, "processes": 1}
     )
-    direct = turbo.run_turbo(walks, params, 9)
-    stepped = turbo_steps.run_in_steps(walks, params, 9)
-    _assert_same(direct, stepped)
-    assert len(direct.rounds) == (2 if tolerance_bits > 1 else rounds + 1)
+    res = turbo.run_turbo(walks, params, 9)
+    assert len(res.rounds) == (2 if tolerance_bits > 1 else n_rounds + 1)
 
 
 def test_run_seeds_are_run_turbos():
     seeds = np.random.SeedSequence(5).spawn(4 * 3)
-    got = [turbo_steps.run_seed(5, 4, 2, r, i) for r in range(3) for i in range(4)]
+    got = [rounds.run_seed(5, 4, 2, r, i) for r in range(3) for i in range(4)]
     assert got == [int(s.generate_state(1)[0]) for s in seeds]
 
 
@@ -74,9 +62,9 @@ def test_the_parents_record_round_trips_through_json():
 
     walks = _walks(3)
     params = turbo.TurboParams.from_dict({**PARAMS, "processes": 1})
-    runs = turbo_steps.round_runs(3, params, 2, None)
-    results = [turbo_steps.run(walks[x.index], x, params) for x in runs]
-    state, _ = turbo_steps.merge(params, None, results)
+    runs = rounds.round_runs(3, params, 2, None)
+    results = [rounds.run(walks[x.index], x, params) for x in runs]
+    state, _ = rounds.merge(params, None, results)
     back = state_of(json.loads(json.dumps(state_doc(state))))
     assert back.merged.equals(state.merged) and back.transforms == state.transforms
     assert back.frame == state.frame and back.alternatives == state.alternatives

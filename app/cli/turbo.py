@@ -28,8 +28,8 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from app.engine import transition_map as tm
-    from app.engine.feetslam import TurboParams, run_turbo
     from app.engine.footslam import FootSlamParams
+    from app.engine.turbo import TurboParams, run_turbo
     from app.engine.walk import WalkFormatError, load_walk
 
     walks = []

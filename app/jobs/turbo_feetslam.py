@@ -4,8 +4,8 @@ fanned out over every worker of the queue.
 Each FootSLAM run of a round is a child job of kind ``turbo_footslam_run`` (app/jobs/turbo_footslam_run.py)
 that any worker on any host may take. The parent stages a round's children and *waits*, holding no
 worker; once they have all finished it is claimed again, merges the round (alignment, eq. 35/37) with
-:mod:`app.engine.turbo_steps` and either stages the next round or stores the result. The result is the
-one :func:`app.engine.feetslam.run_turbo` gives for the same seed.
+:mod:`app.engine.turbo.rounds` and either stages the next round or stores the result. The result is the
+one :func:`app.engine.turbo.run_turbo` gives for the same seed.
 
 Outputs: the merged map (common frame) and each walk's last FootSLAM map moved into the common frame,
 as maps; the transforms and per-round figures (map entropy eq. 26, step entropy rate eq. 32, relative
@@ -24,9 +24,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import Job, Walk
-from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
-from app.engine import turbo_steps
+from app.engine import turbo
+from app.engine.turbo import rounds
 from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot, Prepared
 from app.jobs.footslam import MAX_PARTICLES
 from app.services import maps as map_service
@@ -105,7 +105,7 @@ def transform_of(doc: dict | None) -> turbo.Transform | None:
     return None if doc is None else turbo.Transform(doc["rotation_rad"], doc["tx_m"], doc["ty_m"])
 
 
-def state_doc(state: turbo_steps.TurboState) -> dict:
+def state_doc(state: rounds.TurboState) -> dict:
     """The JSON form of a round state; of each round's figures the numbers, transforms and order (the
     per-round paths are not kept, the result has only the last round's)."""
     return {
@@ -130,7 +130,7 @@ def state_doc(state: turbo_steps.TurboState) -> dict:
     }
 
 
-def state_of(doc: dict) -> turbo_steps.TurboState:
+def state_of(doc: dict) -> rounds.TurboState:
     figures = [
         turbo.RoundFigures(
             f["round"],
@@ -143,7 +143,7 @@ def state_of(doc: dict) -> turbo_steps.TurboState:
         )
         for f in doc["figures"]
     ]
-    return turbo_steps.TurboState(
+    return rounds.TurboState(
         doc["round"],
         [transform_of(t) for t in doc["transforms"]],
         tm.from_json_dict(doc["merged"]),
@@ -160,7 +160,7 @@ def _runs_total(n_walks: int, params: turbo.TurboParams) -> int:
     return n_walks * (params.rounds + 1) + 1
 
 
-def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo_steps.RunResult]]:
+def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[rounds.RunResult]]:
     """The round of these children and their results in walk order, or JobFailed naming the first
     child that did not succeed."""
     rows = {j.id: j for j in session.scalars(select(Job).where(Job.id.in_(child_ids)))}
@@ -174,7 +174,7 @@ def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo
             )
         out = artifact_data(session, cid, RUN_ARTIFACT)
         results.append(
-            turbo_steps.RunResult(
+            rounds.RunResult(
                 tm.from_json_dict(out["map"]),
                 np.asarray(out["best_path"]),
                 out.get("log_evidence_nats", 0.0),  # runs stored before it was recorded
@@ -199,18 +199,18 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             r, results = _load_round(session, record["children"])
     if record is None:
         return _fan_out(
-            job, walk_ids, turbo_steps.round_runs(n, params, seed, None), None, max_attempts, total
+            job, walk_ids, rounds.round_runs(n, params, seed, None), None, max_attempts, total
         )
     report_progress(n * (r + 1) / total, f"round {r}: aligning and merging {n} maps")
-    state, outcomes = turbo_steps.merge(params, state, results)
+    state, outcomes = rounds.merge(params, state, results)
     if is_cancelled():
         raise JobInterrupted()
     consumed = list(record["children"])
     if not state.finished:
-        next_runs = turbo_steps.round_runs(n, params, seed, state, outcomes)
+        next_runs = rounds.round_runs(n, params, seed, state, outcomes)
         return _fan_out(job, walk_ids, next_runs, state, max_attempts, total, consumed)
     report_progress(0.99, "storing the maps")
-    return _result_writer(job, walk_ids, turbo_steps.result(state, outcomes), consumed)
+    return _result_writer(job, walk_ids, rounds.result(state, outcomes), consumed)
 
 
 def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
-from app.engine import turbo_steps
+from app.engine import turbo
+from app.engine.turbo import rounds
 from app.jobs.base import JobInterrupted, JobKind, JobSnapshot
 from app.jobs.turbo_feetslam import CHILD_KIND, PRIOR_ARTIFACT, RUN_ARTIFACT, transform_of
 from app.services import queue
@@ -28,7 +28,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     with session_factory() as session:
         walk = walk_service.load_walk(session, inputs["walk_id"])
         prior = artifact_data(session, job.id, PRIOR_ARTIFACT)
-    run = turbo_steps.Run(
+    run = rounds.Run(
         inputs["round"],
         inputs["walk_index"],
         inputs["seed"],
@@ -45,7 +45,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         if is_cancelled():
             raise JobInterrupted()
 
-    res = turbo_steps.run(walk, run, params, progress)
+    res = rounds.run(walk, run, params, progress)
 
     def write(session: Session) -> dict:
         add_artifact(

@@ -5,13 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from app.engine import alignment, entropy, hexgrid
-from app.engine import feetslam as turbo
+from app.engine import alignment, entropy, hexgrid, turbo
 from app.engine import transition_map as tm
-from app.engine.feetslam import Cancelled, Transform, TurboParams, run_turbo
 from app.engine.footslam import FootSlamParams
 from app.engine.simulate import simulate_office
 from app.engine.transition_map import TransitionMap
+from app.engine.turbo import Cancelled, Transform, TurboParams, rounds, run_turbo
 
 
 def _truth_transform(sim, i, ref):
@@ -167,15 +166,13 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
     the true one as an alternative: round 1 runs both and keeps the one whose steps the prior explains."""
     from dataclasses import replace
 
-    from app.engine import turbo_steps as steps
-
     sim = simulate_office(300, 4, n_walkers=3)
     walks = [w.walk for w in sim.walkers]
     fs = FootSlamParams(n_particles=2000)
     # (the merge's scale normalisation off: the kept path is then the winning run's, unscaled)
     params = TurboParams(rounds=1, processes=1, final_runs_per_walk=1, normalise_scale=False, footslam=fs)
-    results = [steps.run(walks[x.index], x, params) for x in steps.round_runs(3, params, 1, None)]
-    state, outcomes = steps.merge(params, None, results)
+    results = [rounds.run(walks[x.index], x, params) for x in rounds.round_runs(3, params, 1, None)]
+    state, outcomes = rounds.merge(params, None, results)
     i = next(j for j in range(3) if j != state.reference)
     good = state.transforms[i]
     truth = _truth_transform(sim, i, state.reference)
@@ -186,12 +183,12 @@ def test_round1_keeps_the_likeliest_of_a_walks_candidates():
     alternatives = [[] for _ in range(3)]
     alternatives[i] = [good]
     state = replace(state, transforms=transforms, alternatives=alternatives)
-    runs = steps.round_runs(3, params, 1, state, outcomes)
+    runs = rounds.round_runs(3, params, 1, state, outcomes)
     assert [(x.index, x.candidate) for x in runs] == [(0, 0), (1, 0), (2, 0), (i, 1)]
     assert runs[3].start == good and runs[3].seed == runs[i].seed
-    results = [steps.run(walks[x.index], x, params) for x in runs]
+    results = [rounds.run(walks[x.index], x, params) for x in runs]
     assert results[3].log_evidence_nats > results[i].log_evidence_nats + 50.0
-    new, outcomes = steps.merge(params, state, results)
+    new, outcomes = rounds.merge(params, state, results)
     t = new.transforms[i]
     assert math.hypot(t.tx_m - good.tx_m, t.ty_m - good.ty_m) < 3.0
     assert _angle_err_deg(t.rotation_rad, good.rotation_rad) < 20.0
@@ -209,9 +206,9 @@ def test_alternatives_are_far_close_scoring_minima():
         (2.0, 0.0, 0.0, 106.0),  # turned but 6 % worse: dropped
     )
     res = alignment.PathAlignment(0.0, 0.0, 0.0, 100.0, "bits", np.zeros(1), np.zeros(1), cands)
-    assert turbo._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
-    assert turbo._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
-    assert turbo._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []
+    assert rounds._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
+    assert rounds._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
+    assert rounds._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []
 
 
 def test_realign_brings_a_displaced_path_back_onto_its_prior():
@@ -223,14 +220,14 @@ def test_realign_brings_a_displaced_path_back_onto_its_prior():
     truth = sim.walkers[1].truth.poses
     off = Transform(math.radians(4.0), 2.4, -1.8)  # about the origin: the path moves by up to ~6 m
     params = TurboParams()
-    fix = turbo.realign(off.apply_poses(truth), prior, params)
+    fix = rounds.realign(off.apply_poses(truth), prior, params)
     back = fix.compose(off)  # the identity if the correction undoes the displacement
     moved = back.apply_points(truth[:, :2])
     assert float(np.max(np.hypot(*(moved - truth[:, :2]).T))) < 0.5
     assert abs(math.degrees(back.rotation_rad)) < 1.0
-    stay = turbo.realign(truth, prior, params)
+    stay = rounds.realign(truth, prior, params)
     assert math.hypot(stay.tx_m, stay.ty_m) < 0.3 and abs(math.degrees(stay.rotation_rad)) < 0.6
-    assert turbo.realign(truth, prior, TurboParams(realign_rotation_deg=0, realign_shift_m=0)) == Transform()
+    assert rounds.realign(truth, prior, TurboParams(realign_rotation_deg=0, realign_shift_m=0)) == Transform()
 
 
 def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
@@ -239,23 +236,21 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     likeliest repeat's path kept. Rounds before the last run each walk once."""
     from dataclasses import replace
 
-    from app.engine import turbo_steps as steps
-
     params = TurboParams(rounds=1, final_runs_per_walk=2)
     m = TransitionMap.from_path(np.array([[0.0, 0.0], [3.0, 0.0]]))
-    state = steps.TurboState(
+    state = rounds.TurboState(
         0, [Transform(), Transform(0.1, 5.0, 0.0)], m, 0, [], False,
         alternatives=[[], [Transform(3.0, 5.0, 0.0)]],
     )  # fmt: skip
 
     def res(x, y, h, ev, k=1.0, s=0.0):
         path = np.array([[x, y, h], [x + 1.0, y, h]])
-        return steps.RunResult(replace(m, counts=m.counts * k), path, ev, s)
+        return rounds.RunResult(replace(m, counts=m.counts * k), path, ev, s)
 
     # the order of round_runs: own starts repeat by repeat, then the alternatives repeat by repeat
-    keys = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, params, state)]
+    keys = [(i, c, k) for i, c, k, _ in rounds.round_keys(1, 2, params, state)]
     assert keys == [(0, 0, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1), (1, 1, 0), (1, 1, 1)]
-    not_last = [(i, c, k) for i, c, k, _ in steps._round_keys(1, 2, replace(params, rounds=2), state)]
+    not_last = [(i, c, k) for i, c, k, _ in rounds.round_keys(1, 2, replace(params, rounds=2), state)]
     assert not_last == [(0, 0, 0), (1, 0, 0), (1, 1, 0)]
     results = [
         res(0.0, 0.0, math.radians(179.0), 10.0, 1.0, 0.01),
@@ -265,7 +260,7 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
         res(5.0, 1.0, 3.0, 60.0, s=-0.02),  # the alternative: mean 45 nats against the own start's 45.0 ...
         res(5.0, 3.0, 3.0, 31.0),  # ... plus 0.5: it wins
     ]
-    out, scales = steps._combine(1, params, state, results)
+    out, scales = rounds._combine(1, params, state, results)
     assert scales == pytest.approx([0.02, -0.01])
     t = out[0].transform
     assert (t.tx_m, t.ty_m) == pytest.approx((0.5, 1.0))
@@ -275,7 +270,7 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     assert (out[1].transform.tx_m, out[1].transform.ty_m) == pytest.approx((5.0, 2.0))
     assert np.array_equal(out[1].best_path, results[4].best_path)
     with pytest.raises(ValueError, match="6 runs"):
-        steps._combine(1, params, state, results[:5])
+        rounds._combine(1, params, state, results[:5])
 
 
 def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_path, capsys):
@@ -318,7 +313,6 @@ def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_pa
 def test_rounds_rescale_each_path_about_its_own_start_by_the_walks_mean_scale_correction():
     """Every walk stretched its steps by 2 % to fit the others: the merge shrinks each path and map by
     1/1.02 about the walk's own start, and leaves the starts where the prior placed them."""
-    from app.engine import turbo_steps as steps
 
     path = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [6.0, 0.0, 0.0], [6.0, 4.0, 1.5]])
     m = TransitionMap.from_path(path[:, :2])
@@ -326,14 +320,14 @@ def test_rounds_rescale_each_path_about_its_own_start_by_the_walks_mean_scale_co
         turbo.WalkOutcome(m, path, Transform(0.0, 0.0, 0.0), native=True),
         turbo.WalkOutcome(m, path + [10.0, 0.0, 0.0], Transform(0.3, 10.0, 0.0), native=True),
     ]
-    out = steps._scaled(outcomes, 0.5)
+    out = rounds._scaled(outcomes, 0.5)
     assert [o.transform for o in out] == [o.transform for o in outcomes]
     np.testing.assert_allclose(out[1].best_path[:, :2], [10.0, 0.0] + 0.5 * path[:, :2])
     np.testing.assert_array_equal(out[1].best_path[:, 2], path[:, 2])
     np.testing.assert_array_equal(out[0].map.qr, m.scaled(0.5, (0.0, 0.0)).qr)
     np.testing.assert_array_equal(out[1].map.qr, m.scaled(0.5, (10.0, 0.0)).qr)
     assert out[0].map.counts.sum() == pytest.approx(m.counts.sum())
-    assert steps._scaled(outcomes, 1.0) == outcomes
+    assert rounds._scaled(outcomes, 1.0) == outcomes
     # a map scaled by 1 is itself; scaled by 2, the counts keep their directions and totals, on the
     # hexagons nearest the scaled centres
     assert m.scaled(1.0).equals(m)

@@ -1,11 +1,10 @@
-"""Turbo FeetSLAM (paper 5.2.2) cut into rounds that can run elsewhere: the FootSLAM runs of a round
-(:func:`round_runs`, :func:`run`) and the merge that ends the round (:func:`merge`).
+"""Turbo FeetSLAM's rounds (paper 5.2.2) as steps that can run elsewhere: the FootSLAM runs of a round
+(:func:`round_runs`, :func:`run`), the merge that ends it (:func:`merge`) and the result (:func:`result`).
 
-Composed in order (:func:`run_in_steps`) the steps give exactly :func:`feetslam.run_turbo` for the same
-seed: the same per-run seeds ``SeedSequence(seed).spawn(n * (rounds + 1))[r * n + i]``, the same start
-poses, start spreads and priors, the same alignment, merge order and early stop, all taken from
-app/engine/feetslam.py. The service runs each :class:`Run` as a child job on any worker and the merge
-in the parent job; :class:`TurboState` is what the parent keeps between rounds.
+:func:`app.engine.turbo.runner.run_turbo` is the loop over these steps in one process, its runs in a
+process pool; the service runs each :class:`Run` as a child job on any worker and the merge in the
+parent job, :class:`TurboState` being what the parent keeps between rounds. Every run's seed comes
+from ``SeedSequence(seed)`` (:func:`run_seed`), so both give the same result for a seed.
 """
 
 from __future__ import annotations
@@ -16,11 +15,21 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from app.engine import feetslam as turbo
+from app.engine import alignment, entropy
 from app.engine import transition_map as tm
-from app.engine.feetslam import RoundFigures, Transform, TurboParams, TurboResult, WalkOutcome
 from app.engine.footslam import FootSlamParams, run_footslam
+from app.engine.hexgrid import hex_to_point
 from app.engine.transition_map import TransitionMap
+from app.engine.turbo.model import (
+    RoundFigures,
+    Transform,
+    TurboParams,
+    TurboResult,
+    WalkOutcome,
+    mean_pose,
+    other_walks_priors,
+    wrap_rad,
+)
 from app.engine.walk import Walk
 
 
@@ -71,12 +80,12 @@ class TurboState:
     #: the reference walk's estimated start pose in the working frame (the first map's frame) after
     #: this round; results are reported in the frame this pose defines (see :func:`result`)
     frame: Transform = Transform()
-    #: each walk's round-0 alignment alternatives, tried in round 1 (see feetslam.merge_round0)
+    #: each walk's round-0 alignment alternatives, tried in round 1 (see :func:`merge_round0`)
     alternatives: list[list[Transform]] = field(default_factory=list)
 
 
 def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int, repeat: int = 0) -> int:
-    """The seed of walk ``i``'s FootSLAM run ``repeat`` in round ``r``, as :func:`feetslam.run_turbo`
+    """The seed of walk ``i``'s FootSLAM run ``repeat`` in round ``r``, as :func:`runner.run_turbo`
     draws it: repeat 0 from ``SeedSequence(seed).spawn(...)``, the others from that one's children."""
     seq = np.random.SeedSequence(seed).spawn(n_walks * (rounds + 1))[r * n_walks + i]
     if repeat:
@@ -86,7 +95,7 @@ def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int, repeat: int =
 
 def priors(outcomes: Sequence[WalkOutcome]) -> list[TransitionMap | None]:
     """Each walk's prior for the next round: the *other* walks' maps in the common frame (their mean)."""
-    return turbo.other_walks_priors([o.map_common() for o in outcomes])
+    return other_walks_priors([o.map_common() for o in outcomes])
 
 
 def round_runs(
@@ -106,11 +115,11 @@ def round_runs(
     prior_maps = priors(outcomes)
     return [
         Run(r, i, run_seed(seed, n_walks, params.rounds, r, i, k), start, prior_maps[i], True, c, k)
-        for i, c, k, start in _round_keys(r, n_walks, params, state)
+        for i, c, k, start in round_keys(r, n_walks, params, state)
     ]
 
 
-def _round_keys(r: int, n_walks: int, params: TurboParams, state: TurboState):
+def round_keys(r: int, n_walks: int, params: TurboParams, state: TurboState):
     """(walk, candidate, repeat, start pose) of every run of round ``r`` >= 1, in the order of the runs:
     the walks' own starts first, repeat by repeat (``final_runs_per_walk`` repeats in the last round,
     one in the others), then round 1's alternatives the same way. A walk's repeats and its candidates'
@@ -140,17 +149,96 @@ def footslam_params(params: TurboParams, spread_start: bool) -> FootSlamParams:
 
 def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
     """One FootSLAM run, from the run's start pose (if any) with its prior, its best path then re-aligned
-    to the prior (:func:`feetslam.realign`); ``progress(status)`` per step."""
+    to the prior (:func:`realign`); ``progress(status)`` per step."""
     start = run_.start
     placed = walk.with_start(start.tx_m, start.ty_m, start.rotation_rad) if start is not None else walk
     fs_params = footslam_params(params, run_.spread_start)
     res = run_footslam(placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress)
     tmap, path = res.accumulated_map, res.best_path
-    if run_.prior is not None:  # rounds >= 1: re-align the whole path to the others' map (feetslam docs)
-        fix = turbo.realign(path, run_.prior, params)
+    if run_.prior is not None:  # rounds >= 1: re-align the whole path to the others' map
+        fix = realign(path, run_.prior, params)
         if fix != Transform():
             tmap, path = fix.apply_map(tmap), fix.apply_poses(path)
     return RunResult(tmap, path, res.log_evidence_nats, res.best_scale_error_frac)
+
+
+def entropy_order(maps: Sequence[TransitionMap]) -> list[int]:
+    """Indices of maps by map entropy over their common hexagon set (5.1.2), lowest first."""
+    padded = tm.common_hexes(list(maps))
+    h = [float(entropy.map_entropy(m)) for m in padded]
+    return sorted(range(len(maps)), key=lambda i: (h[i], i))
+
+
+def _extent_m(xy: np.ndarray) -> float:
+    return float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) if len(xy) else 0.0
+
+
+def _map_extent_m(tmap: TransitionMap) -> float:
+    x, y = hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1], tmap.hex_radius_m)
+    return _extent_m(np.stack([x, y], 1))
+
+
+def merge_round0(
+    outcomes: Sequence[WalkOutcome], params: TurboParams
+) -> tuple[TransitionMap, list[Transform], list[int], list[list[Transform]]]:
+    """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame.
+
+    Also returns each walk's alternatives: other alignment minima (turned beyond three start spreads
+    of the best) that score within ``alternative_margin_frac`` of it, such as the secondary minimum
+    near pi of a symmetric building (Figure 14). Round 1 runs the walk from each, keeps the likeliest.
+    """
+    order = entropy_order([o.map for o in outcomes])
+    transforms: list[Transform] = [Transform()] * len(outcomes)
+    alternatives: list[list[Transform]] = [[] for _ in outcomes]
+    merged = outcomes[order[0]].map
+    for i in order[1:]:
+        path = outcomes[i].best_path[:, :2]
+        shift = params.max_shift_m or min(500.0, _extent_m(path) + _map_extent_m(merged) + 2.0)
+        res = alignment.align_path(
+            path, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift
+        )
+        transforms[i] = Transform(res.rotation_rad, res.tx_m, res.ty_m)
+        alternatives[i] = _alternatives(res, params)
+        merged = tm.sum_maps([merged, transforms[i].apply_map(outcomes[i].map)])
+    return merged, transforms, order, alternatives
+
+
+def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Transform:
+    """The correction that best aligns a run's best path (n+1, 3), already in the common frame, to its
+    prior (eq. 35/37): a local KL search about the path's centroid, the identity among the candidates."""
+    if params.realign_rotation_deg <= 0 and params.realign_shift_m <= 0:
+        return Transform()
+    xy = path[:, :2]
+    pivot = xy.mean(axis=0)
+    span = params.realign_rotation_deg
+    res = alignment.align_path(
+        xy,
+        prior,
+        rotations_rad=np.radians(np.arange(-span, span + 0.5, 1.0)),
+        max_shift_m=max(params.realign_shift_m, 2 * prior.hex_radius_m),
+        pivot_m=pivot,
+        secondary_minima=0,
+    )
+    px, py = float(pivot[0]), float(pivot[1])
+    # rotation about the pivot, then the shift
+    about_pivot = Transform(res.rotation_rad).compose(Transform(0.0, -px, -py))
+    return Transform(0.0, px + res.tx_m, py + res.ty_m).compose(about_pivot)
+
+
+def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:
+    """The alignment's other candidates worth a round-1 run (see :func:`merge_round0`): turned beyond
+    three start spreads of the best. Shifted ones are left to the spread and the later rounds: on the
+    office walks a candidate 4 m along a corridor won round 1 over a best 3 m off, with neither
+    start within the spread of the truth, and the walk ended 6.7 m off instead of 0.4 m."""
+    a0, _, _, s0 = res.candidates[0]
+    out: list[Transform] = []
+    for a, x, y, score in res.candidates[1:]:
+        turned = abs(math.degrees(wrap_rad(a - a0))) > 3 * params.start_heading_sigma_deg
+        close = score <= s0 + params.alternative_margin_frac * abs(s0)
+        if turned and close and len(out) < params.max_alternatives:
+            out.append(Transform(a, x, y))
+    return out
+
 
 
 def merge(
@@ -160,15 +248,15 @@ def merge(
 
     Round 0 orders the maps by entropy and aligns each to the merged-so-far map; in rounds >= 1 each
     walk's new transform is its best particle's start pose, and the maps are summed (see
-    :mod:`app.engine.feetslam`). Returns the new state and the walks' outcomes of this round.
+    :mod:`app.engine.turbo`). Returns the new state and the walks' outcomes of this round.
     """
     if state is None:
         outcomes = [WalkOutcome(r.map, r.best_path, Transform(), native=False) for r in results]
-        merged, transforms, order, alternatives = turbo.merge_round0(outcomes, params)
+        merged, transforms, order, alternatives = merge_round0(outcomes, params)
         for o, t in zip(outcomes, transforms, strict=True):
             o.transform = t
         reference = order[0]
-        figures = [turbo._figures(0, merged, None, order, outcomes, Transform())]
+        figures = [round_figures(0, merged, None, order, outcomes, Transform())]
         new = TurboState(
             0, list(transforms), merged, reference, figures, params.rounds == 0, alternatives=alternatives
         )
@@ -180,10 +268,10 @@ def merge(
         # follow; each correction has prior mean 0, so their mean is the frame's scale error
         outcomes = _scaled(outcomes, 1.0 / float(np.exp(np.mean(np.log1p(scales)))))
     merged = tm.sum_maps([o.map_common() for o in outcomes])
-    ordered = turbo._entropy_order([o.map for o in outcomes])
+    ordered = entropy_order([o.map for o in outcomes])
     order = [state.reference] + [i for i in ordered if i != state.reference]
     frame = outcomes[state.reference].transform
-    figures = [*state.figures, turbo._figures(r, merged, state.merged, order, outcomes, frame)]
+    figures = [*state.figures, round_figures(r, merged, state.merged, order, outcomes, frame)]
     converged = abs(figures[-1].map_entropy_bits - figures[-2].map_entropy_bits) < params.tolerance_bits
     transforms = [o.transform for o in outcomes]
     finished = r == params.rounds or converged
@@ -203,7 +291,7 @@ def _combine(
     draw (the filter's paths coalesce early): from one round-2 state of office seed 8, four runs'
     worst errors were 0.6-1.7 m, their mean's 0.9 m.
     """
-    keys = _round_keys(r, len(state.transforms), params, state)
+    keys = round_keys(r, len(state.transforms), params, state)
     if len(results) != len(keys):
         raise ValueError(f"round {r} has {len(keys)} runs, got {len(results)} results")
     groups: dict[tuple[int, int], list[RunResult]] = {}
@@ -223,11 +311,6 @@ def _combine(
         scales.append(float(np.mean([x.scale_error_frac for x in runs])))
     return outcomes, scales
 
-
-def mean_pose(poses: np.ndarray) -> Transform:
-    """The mean of poses (k, 3) x_m, y_m, heading_rad as a transform: mean position, circular mean heading."""
-    heading = float(np.angle(np.mean(np.exp(1j * poses[:, 2]))))
-    return Transform(heading, float(poses[:, 0].mean()), float(poses[:, 1].mean()))
 
 
 def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
@@ -249,6 +332,24 @@ def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]
     return out
 
 
+def round_figures(r, merged, previous, order, outcomes, frame: Transform) -> RoundFigures:
+    """A round's figures: entropies of the merged map, transforms and paths in the reference walk's
+    frame (``frame``: its start pose in the working frame)."""
+    back = frame.inverse()
+    rel = None
+    if previous is not None:
+        rel = float(entropy.relative_map_entropy(merged, previous))
+    return RoundFigures(
+        r,
+        float(entropy.map_entropy(merged)),
+        float(entropy.step_entropy_rate(merged)),
+        rel,
+        list(order),
+        [back.compose(o.transform) for o in outcomes],
+        [back.apply_poses(o.path_common()) for o in outcomes],
+    )
+
+
 def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:
     """The Turbo FeetSLAM result once ``state.finished``, in the reference walk's frame."""
     back = state.frame.inverse()
@@ -261,13 +362,3 @@ def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:
     merged = tm.sum_maps([o.map for o in walks])  # the walks' maps moved, summed: the merge in that frame
     return TurboResult(merged, walks, list(state.figures), state.reference)
 
-
-def run_in_steps(walks: Sequence[Walk], params: TurboParams, seed: int = 0) -> TurboResult:
-    """The rounds one after another in this process: the composition the service distributes."""
-    params.validate()
-    state, outcomes = None, None
-    while state is None or not state.finished:
-        runs = round_runs(len(walks), params, seed, state, outcomes)
-        results = [run(walks[x.index], x, params) for x in runs]
-        state, outcomes = merge(params, state, results)
-    return result(state, outcomes)

@@ -1,0 +1,79 @@
+"""Turbo FeetSLAM: collaborative merging of many walks of one building (paper 5.2.2 and its reference).
+
+Round 0 runs FootSLAM on every walk alone. The maps are ordered by map entropy over their common
+hexagon set (5.1.2), lowest first; each in turn is aligned (KL grid search, eq. 35/37) to the map
+merged so far and added to it, in the frame of the first map (the common frame). Rounds 1..n re-run
+FootSLAM on every walk with a prior made of all the *other* walks' maps, then re-align and re-merge.
+The FootSLAM runs of a round are independent and run in parallel processes.
+
+Frames. A transform maps a walk's own frame into the common frame: rotate by ``rotation_rad`` about
+the walk's start (the origin of its frame), then translate by ``(tx_m, ty_m)``. Moving a map
+re-discretises it (blurring it at angles off multiples of 60 deg), so both steps avoid it where the
+maths allows: alignment moves the walk's best *path* and re-counts its crossings
+(:func:`alignment.align_path`), and rounds >= 1 run each walk directly in the common frame, starting
+at its transform as start pose, with the others' maps as prior there. That is the paper's "prior
+transformed into the walk's frame", expressed in the other frame: the same filtering problem, with no
+map moved. Re-alignment in rounds >= 1: each walk starts at its transform with a spread of start
+poses (``start_position_sigma_m``, ``start_heading_sigma_deg``); the others' map as prior selects
+the particles whose start fits. Then the run's best path is aligned once more, locally (within
+``realign_rotation_deg`` and ``realign_shift_m``), to that prior by the same KL search; the path and
+map moved by the correction, their start pose is the run's estimate of the walk's transform. A start
+spread only reaches so far: on the office walks one run settled with its whole path 3.6 m off (every
+step, not just the start) and kept that offset in later rounds; the whole-path alignment brought it
+to 0.6 m and left the runs that fitted already within 0.1 m of where they were. The last round runs
+each walk ``final_runs_per_walk`` times (own seeds): the mean of the runs' estimates is its transform
+and the mean of their maps its map (:func:`rounds.merge`). A round that stops early by
+``tolerance_bits`` is not known to be the last beforehand and keeps one run per walk.
+
+The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
+turned (and bent) by that walk's early heading error, which nothing in one walk observes (on the
+office walks by up to 6 deg). Against the other walks' consensus its own start pose is found again,
+and results are reported in the frame of that pose: the reference walk's own frame, as the transform
+truth is defined. The working frame of the rounds (priors, start poses) stays the first map's, so no
+map is moved between rounds, except for its scale: the first map also has the reference walk's
+stride-scale error, and every walk then stretches its steps by it to fit. Each round's merge scales
+every walk's path and map about the walk's own start by the inverse of the walks' mean scale
+correction, and leaves the starts where the prior put them (``normalise_scale``; on office seeds 6
+and 7 the frames were 1.6-3.7 % too large without it; scaled about the reference start instead,
+the starts shrank by about 1 % a round, see :func:`rounds.merge`).
+
+Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
+pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk
+lands tens of metres off. Minima within ``alternative_margin_frac`` of the best are kept, round 1
+runs the walk from each, and the run with the highest marginal likelihood of its steps under the
+prior (:attr:`FootSlamResult.log_evidence_nats`) is kept.
+
+The package: :mod:`.model` (transforms, parameters, outcomes, figures, the other-walks prior),
+:mod:`.rounds` (the round steps the service fans out) and :mod:`.runner` (:func:`run_turbo`, the
+rounds in one call with a process pool).
+"""
+
+from app.engine.turbo import rounds
+from app.engine.turbo.model import (
+    Cancelled,
+    RoundFigures,
+    Transform,
+    TurboParams,
+    TurboResult,
+    WalkOutcome,
+    mean_pose,
+    other_walks_priors,
+)
+from app.engine.turbo.rounds import Run, RunResult, TurboState
+from app.engine.turbo.runner import run_turbo
+
+__all__ = [
+    "Cancelled",
+    "RoundFigures",
+    "Run",
+    "RunResult",
+    "Transform",
+    "TurboParams",
+    "TurboResult",
+    "TurboState",
+    "WalkOutcome",
+    "mean_pose",
+    "other_walks_priors",
+    "rounds",
+    "run_turbo",
+]
