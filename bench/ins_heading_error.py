@@ -25,8 +25,8 @@ from scipy.io import loadmat
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from app.engine import zupt  # noqa: E402
-from app.engine.imu_io import recording_from_arrays  # noqa: E402
+from app.engine.imu import zupt  # noqa: E402
+from app.engine.imu.imu_io import recording_from_arrays  # noqa: E402
 from app.engine.simulate import InsErrorModel  # noqa: E402
 
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"

@@ -1,4 +1,4 @@
-"""Benchmark of the ZUPT-aided INS (`app.engine.zupt`) and its figures on the PyShoe Vicon trials.
+"""Benchmark of the ZUPT-aided INS (`app.engine.imu`) and its figures on the PyShoe Vicon trials.
 
 Speed: one hour of synthetic 200 Hz foot-mounted IMU data (720,000 samples) through the SHOE
 detector, the numba EKF kernel, the whole pipeline and the CSV parser; the JIT is warmed first and
@@ -24,8 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.engine import zupt  # noqa: E402
-from app.engine.imu_io import parse_imu_csv, recording_from_arrays  # noqa: E402
+from app.engine.imu import ins, zupt  # noqa: E402
+from app.engine.imu.imu_io import parse_imu_csv, recording_from_arrays  # noqa: E402
+from app.engine.sim import imu_signal  # noqa: E402
 
 VICON_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 
@@ -43,23 +44,23 @@ def speed(hours: float, repeats: int) -> None:
     rng = np.random.default_rng(2024)
     stride_s = 0.7 + 0.5
     t0 = time.perf_counter()
-    w = zupt.simulate_walk_imu(rng, int(hours * 3600 / stride_s))
+    w = imu_signal.simulate_walk_imu(rng, int(hours * 3600 / stride_s))
     gen_s = time.perf_counter() - t0
     n = w.t_s.size
     rec = recording_from_arrays(w.t_s, w.accel_mps2, w.gyro_radps)
     print(f"synthetic walk: {n:,} samples = {n / 200 / 3600:.3f} h at 200 Hz (generated in {gen_s:.2f} s)")
 
-    small = zupt.simulate_walk_imu(np.random.default_rng(1), 2)
+    small = imu_signal.simulate_walk_imu(np.random.default_rng(1), 2)
     t0 = time.perf_counter()
     zupt.process_recording(recording_from_arrays(small.t_s, small.accel_mps2, small.gyro_radps))
     first_s = time.perf_counter() - t0
     print(f"first call (JIT compile or numba cache load), 2 strides: {first_s:.3f} s")
 
     zv = zupt.detect_zero_velocity(rec.accel_mps2, rec.gyro_radps)
-    roll, pitch = zupt.initial_attitude_rad(rec.accel_mps2[:100].mean(axis=0))
-    c0 = zupt.rotation_from_euler(roll, pitch, 0.0)
+    roll, pitch = ins.initial_attitude_rad(rec.accel_mps2[:100].mean(axis=0))
+    c0 = ins.rotation_from_euler(roll, pitch, 0.0)
     det_s = _best_of(lambda: zupt.detect_zero_velocity(rec.accel_mps2, rec.gyro_radps), repeats)
-    ekf_s = _best_of(lambda: zupt.run_ins(rec.t_s, rec.accel_mps2, rec.gyro_radps, zv, c0), repeats)
+    ekf_s = _best_of(lambda: ins.run_ins(rec.t_s, rec.accel_mps2, rec.gyro_radps, zv, c0), repeats)
     all_s = _best_of(lambda: zupt.process_recording(rec), repeats)
     steps, traj = zupt.process_recording(rec)
     print(f"SHOE detector:          {det_s:7.3f} s  {n / det_s / 1e6:6.2f} M samples/s")

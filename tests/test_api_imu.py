@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from app.db.models import Walk
-from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
+from app.engine.imu import imu_io, zupt
+from app.engine.sim import imu_signal
 
 
 def _imu_csv(rng, n_strides=6, accel_scale=1.0, gyro_scale=1.0) -> str:
-    sim = zupt.simulate_walk_imu(rng, n_strides)
+    sim = imu_signal.simulate_walk_imu(rng, n_strides)
     cols = np.column_stack((sim.t_s, sim.accel_mps2 * accel_scale, sim.gyro_radps * gyro_scale))
     rows = "\n".join(",".join(repr(float(v)) for v in row) for row in cols)
     return "time,a1,a2,a3,w1,w2,w3\n" + rows + "\n"

@@ -25,9 +25,9 @@ from sqlalchemy import func, select
 
 from app.cli.openapi import DEFAULT_PATH
 from app.db.models import Map, Walk
-from app.engine import imu_io
 from app.engine import transition_map as tm
 from app.engine import walk as walk_io
+from app.engine.imu import imu_io
 from app.engine.transition_map import MapFormatError, TransitionMap
 
 EXAMPLES = int(os.environ.get("FEETSLAM_FUZZ_EXAMPLES", "150"))

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.engine.imu_io import (
+from app.engine.imu.imu_io import (
     ImuFormatError,
     parse_imu_csv,
     recording_from_arrays,

@@ -584,7 +584,7 @@ def _form_fields(page: str, action: str) -> dict[str, dict]:
 def test_upload_walk_form_offers_the_apis_imu_fields_and_its_defaults_work(client, worker, site_id):
     """The page's form fields are the uploadWalk operation's, with its defaults and choices, and a raw IMU
     recording sent with those defaults becomes a ready walk."""
-    from app.engine import zupt
+    from app.engine.sim import imu_signal
 
     fields = _form_fields(client.get(f"/sites/{site_id}").text, "upload-walk")
     op = client.app.openapi()["paths"]["/v1/walks"]["post"]
@@ -599,7 +599,7 @@ def test_upload_walk_form_offers_the_apis_imu_fields_and_its_defaults_work(clien
         if f["options"] is not None:
             assert f["options"] == props[name]["enum"], name
 
-    sim = zupt.simulate_walk_imu(np.random.default_rng(4), 5)
+    sim = imu_signal.simulate_walk_imu(np.random.default_rng(4), 5)
     cols = np.column_stack((sim.t_s, sim.accel_mps2, sim.gyro_radps))
     header = ",".join(fields[c]["default"] for c in ("time_col", "accel_cols", "gyro_cols"))
     csv = header + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in cols) + "\n"

@@ -14,8 +14,9 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from app.cli import main as cli_main
-from app.engine import zupt
-from app.engine.imu_io import ImuFormatError, recording_from_arrays
+from app.engine.imu import ins, zupt
+from app.engine.imu.imu_io import ImuFormatError, recording_from_arrays
+from app.engine.sim import imu_signal
 from app.engine.walk import parse_walk
 
 VICON_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
@@ -87,12 +88,12 @@ def test_rotation_and_initial_attitude_agree_with_scipy():
     for _ in range(50):
         roll, yaw = rng.uniform(-math.pi, math.pi, 2)
         pitch = rng.uniform(-1.5, 1.5)
-        c = zupt.rotation_from_euler(roll, pitch, yaw)
+        c = ins.rotation_from_euler(roll, pitch, yaw)
         ref = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
         np.testing.assert_allclose(c, ref, atol=1e-14)
         # a sensor at rest measures the gravity reaction, +g up, in its own axes
         f_body = ref.T @ np.array([0.0, 0.0, 9.79])
-        r_est, p_est = zupt.initial_attitude_rad(f_body)
+        r_est, p_est = ins.initial_attitude_rad(f_body)
         assert r_est == pytest.approx(roll, abs=1e-12)
         assert p_est == pytest.approx(pitch, abs=1e-12)
 
@@ -145,15 +146,15 @@ def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
 
 def test_kernel_matches_dense_reference_on_a_synthetic_walk():
     rng = np.random.default_rng(30)
-    w = zupt.simulate_walk_imu(rng, 2, rate_hz=100.0, initial_rest_s=0.5)  # 290 samples
+    w = imu_signal.simulate_walk_imu(rng, 2, rate_hz=100.0, initial_rest_s=0.5)  # 290 samples
     t = w.t_s.copy()
     t[1:] += rng.uniform(-0.002, 0.002, t.size - 1)  # jittered stamps: dt varies per sample
     zv = zupt.detect_zero_velocity(w.accel_mps2, w.gyro_radps)
     assert 0.2 < zv.mean() < 0.8
     p = zupt.ZuptParams()
-    roll, pitch = zupt.initial_attitude_rad(w.accel_mps2[:20].mean(axis=0))
-    c0 = zupt.rotation_from_euler(roll, pitch, 0.0)
-    got = zupt.run_ins(t, w.accel_mps2, w.gyro_radps, zv, c0, p)
+    roll, pitch = ins.initial_attitude_rad(w.accel_mps2[:20].mean(axis=0))
+    c0 = ins.rotation_from_euler(roll, pitch, 0.0)
+    got = ins.run_ins(t, w.accel_mps2, w.gyro_radps, zv, c0, p)
     ref = _reference_ins(t, w.accel_mps2, w.gyro_radps, zv, c0, p)
     for g, r, name in zip(got, ref, ("pos", "vel", "euler", "pos_var"), strict=True):
         scale = max(1.0, float(np.abs(r).max()))
@@ -171,7 +172,7 @@ def test_synthetic_imu_is_consistent_with_its_trajectory():
     against scipy's rotation between neighbours, the accelerometer against the second difference
     of position plus gravity."""
     rng = np.random.default_rng(40)
-    w = zupt.simulate_walk_imu(rng, 3, rate_hz=2000.0, accel_noise_mps2=0.0, gyro_noise_radps=0.0,
+    w = imu_signal.simulate_walk_imu(rng, 3, rate_hz=2000.0, accel_noise_mps2=0.0, gyro_noise_radps=0.0,
                                accel_bias_mps2=(0, 0, 0), gyro_bias_radps=(0, 0, 0))
     dt = w.t_s[1] - w.t_s[0]
     rot = Rotation.from_matrix(w.c_world_sensor)
@@ -186,7 +187,7 @@ def test_synthetic_imu_is_consistent_with_its_trajectory():
 
 def test_filter_recovers_a_known_foot_trajectory():
     rng = np.random.default_rng(41)
-    w = zupt.simulate_walk_imu(rng, 14)  # 200 Hz, noise and biases, sensor nearly upside down
+    w = imu_signal.simulate_walk_imu(rng, 14)  # 200 Hz, noise and biases, sensor nearly upside down
     steps, traj = zupt.process_recording(recording_from_arrays(w.t_s, w.accel_mps2, w.gyro_radps))
     # the navigation frame: origin at the first sample, heading 0 = the sensor's initial yaw
     yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
@@ -211,7 +212,7 @@ def test_nominal_timing_removes_timestamp_jitter():
     """A steadily clocked IMU with jittery (+-1.5 ms) host stamps: integrating over each pair of
     stamps costs millimetres per stride, the mean interval recovers the clean result."""
     rng = np.random.default_rng(70)
-    w = zupt.simulate_walk_imu(rng, 10)
+    w = imu_signal.simulate_walk_imu(rng, 10)
     yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
     true_steps = w.stride_d_m @ Rotation.from_euler("z", -yaw0).as_matrix().T
     t_jit = w.t_s + rng.uniform(-0.0015, 0.0015, w.t_s.size)
@@ -229,23 +230,23 @@ def test_nominal_timing_removes_timestamp_jitter():
 
 def test_nominal_intervals_keep_gaps():
     t = np.array([0.0, 0.011, 0.019, 0.030, 0.5, 0.511, 0.520])
-    dt = zupt._dt_array(t, "nominal")
+    dt = ins._dt_array(t, "nominal")
     ordinary = np.mean([0.011, 0.008, 0.011, 0.011, 0.009])
     np.testing.assert_allclose(dt, [0.0, ordinary, ordinary, ordinary, 0.47, ordinary, ordinary],
                                rtol=1e-12)
-    np.testing.assert_allclose(zupt._dt_array(t, "timestamps")[1:], np.diff(t), rtol=0)
+    np.testing.assert_allclose(ins._dt_array(t, "timestamps")[1:], np.diff(t), rtol=0)
 
 
 def test_without_zupts_the_same_walk_drifts_far():
     """The recovery above is the ZUPTs' doing: with updates only in the initial rest, the free
     inertial solution of the same walk ends about a metre off (measured 1.10 m; 1 cm with ZUPTs)."""
     rng = np.random.default_rng(41)
-    w = zupt.simulate_walk_imu(rng, 14)
+    w = imu_signal.simulate_walk_imu(rng, 14)
     zv = np.zeros(w.t_s.size, dtype=bool)
     zv[:200] = True
-    roll, pitch = zupt.initial_attitude_rad(w.accel_mps2[:200].mean(axis=0))
-    pos, *_ = zupt.run_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv,
-                           zupt.rotation_from_euler(roll, pitch, 0.0))
+    roll, pitch = ins.initial_attitude_rad(w.accel_mps2[:200].mean(axis=0))
+    pos, *_ = ins.run_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv,
+                           ins.rotation_from_euler(roll, pitch, 0.0))
     yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
     true_end = Rotation.from_euler("z", -yaw0).apply(w.pos_m[-1] - w.pos_m[0])
     assert np.linalg.norm(pos[-1] - true_end) > 0.5
@@ -287,7 +288,7 @@ def test_segment_strides_on_a_hand_made_walk():
 
 def test_pipeline_rejects_recordings_it_cannot_use():
     rng = np.random.default_rng(50)
-    w = zupt.simulate_walk_imu(rng, 3)
+    w = imu_signal.simulate_walk_imu(rng, 3)
     rec_g = recording_from_arrays(w.t_s, w.accel_mps2 / 9.80665, w.gyro_radps)
     with pytest.raises(ImuFormatError, match="accelerometer unit"):
         zupt.process_recording(rec_g)
@@ -302,7 +303,7 @@ def test_pipeline_rejects_recordings_it_cannot_use():
 
 def test_filter_starts_at_the_first_static_interval():
     rng = np.random.default_rng(51)
-    w = zupt.simulate_walk_imu(rng, 4)
+    w = imu_signal.simulate_walk_imu(rng, 4)
     gyr = w.gyro_radps.copy()
     gyr[:60] += [0.0, 1.0, 0.0]  # the first 0.3 s are not at rest
     steps, traj = zupt.process_recording(recording_from_arrays(w.t_s, w.accel_mps2, gyr))
@@ -313,7 +314,7 @@ def test_filter_starts_at_the_first_static_interval():
 
 def test_outputs_round_trip_through_the_walk_format():
     rng = np.random.default_rng(52)
-    w = zupt.simulate_walk_imu(rng, 5)
+    w = imu_signal.simulate_walk_imu(rng, 5)
     steps, traj = zupt.process_recording(recording_from_arrays(w.t_s, w.accel_mps2, w.gyro_radps))
     text = zupt.walk_csv(steps)
     assert text.splitlines()[0] == "t_s,dx_m,dy_m,dz_m"
@@ -409,7 +410,7 @@ def test_trajectory_stays_close_to_vicon(vicon_trials, name):
 # ---------------------------------------------------------------------------------------------
 
 
-def _write_recording(path: Path, w: zupt.SyntheticWalk, names=("t_s", "ax", "ay", "az", "gx",
+def _write_recording(path: Path, w: imu_signal.SyntheticWalk, names=("t_s", "ax", "ay", "az", "gx",
                                                                  "gy", "gz")) -> None:
     acc_g = w.accel_mps2 / 9.80665
     gyr_deg = np.rad2deg(w.gyro_radps)
@@ -421,7 +422,7 @@ def _write_recording(path: Path, w: zupt.SyntheticWalk, names=("t_s", "ax", "ay"
 
 def test_cli_converts_a_recording(tmp_path, capsys):
     rng = np.random.default_rng(60)
-    w = zupt.simulate_walk_imu(rng, 6)
+    w = imu_signal.simulate_walk_imu(rng, 6)
     rec_path = tmp_path / "rec.csv"
     _write_recording(rec_path, w, names=("time", "ax", "ay", "az", "wx", "wy", "wz"))
     walk_path, traj_path = tmp_path / "walk.csv", tmp_path / "traj.csv"
@@ -445,7 +446,7 @@ def test_cli_converts_a_recording(tmp_path, capsys):
 
 def test_cli_errors_exit_2_with_one_line(tmp_path, capsys):
     rng = np.random.default_rng(61)
-    w = zupt.simulate_walk_imu(rng, 2)
+    w = imu_signal.simulate_walk_imu(rng, 2)
     rec_path = tmp_path / "rec.csv"
     _write_recording(rec_path, w)
     lines = rec_path.read_text().splitlines()

@@ -1,7 +1,7 @@
 """`feetslam imu`: raw foot-mounted IMU recording (CSV) -> FootSLAM walk (one row per stride).
 
 Runs the SHOE zero-velocity detector, the ZUPT-aided error-state EKF and stride segmentation of
-`app.engine.zupt`; writes the walk (`t_s,dx_m,dy_m,dz_m`) and optionally the full-rate trajectory.
+`app.engine.imu.zupt`; writes the walk (`t_s,dx_m,dy_m,dz_m`) and optionally the full-rate trajectory.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 from app.cli import UsageError
-from app.engine import imu_io, zupt
+from app.engine.imu import imu_io, zupt
 from app.engine.walk import WalkFormatError
 
 _DEFAULTS = zupt.ZuptParams()

@@ -57,7 +57,7 @@ class Walk(Base):
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     #: "ready", or for a raw IMU upload "pending" until its imu_to_walk job stores the steps, "failed"
     status: Mapped[str] = mapped_column(String(20), default="ready", server_default="ready")
-    #: the raw IMU recording (CSV) of an IMU upload and the job converting it (ZUPT, app/engine/zupt.py)
+    #: the raw IMU recording (CSV) of an IMU upload and the job converting it (ZUPT, app/engine/imu/zupt.py)
     imu_csv: Mapped[str | None] = mapped_column(Text, default=None)
     job_id: Mapped[int | None] = mapped_column(Integer, default=None)
 

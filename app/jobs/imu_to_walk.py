@@ -2,7 +2,7 @@
 
 Posted by a ``POST /v1/walks`` with ``format=imu``: the recording was parsed at upload (bad files are
 a 422 there); this job runs the ZUPT-aided INS and stride segmentation (paper Sec. 5.1.1,
-``app/engine/zupt.py``) and stores the steps, after which the walk is ``ready`` like any other.
+``app/engine/imu/zupt.py``) and stores the steps, after which the walk is ``ready`` like any other.
 ``job.inputs`` holds the walk id and the parser's column and unit choices.
 """
 
@@ -13,8 +13,8 @@ import json
 from sqlalchemy.orm import Session
 
 from app.db.models import Walk
-from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
+from app.engine.imu import imu_io, zupt
 from app.jobs.base import JobFailed, JobKind, JobSnapshot
 
 #: the parser options an upload may set, stored in the job's inputs

@@ -9,8 +9,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import ACTIVE_STATUSES, Job, Walk
-from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
+from app.engine.imu import imu_io, zupt
 from app.services import queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
@@ -58,7 +58,7 @@ def create_imu_walk(
     max_attempts: int,
 ) -> Walk:
     """Check a raw IMU recording (a bad one is a 422 naming the line, nothing stored), store it as a
-    ``pending`` walk and queue its ``imu_to_walk`` job (ZUPT, app/engine/zupt.py); commits."""
+    ``pending`` walk and queue its ``imu_to_walk`` job (ZUPT, app/engine/imu/zupt.py); commits."""
     get_site(session, site_id, field="site_id")
     filename = (filename or "").replace("\x00", "")[:255]
     try:

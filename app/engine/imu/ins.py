@@ -1,0 +1,264 @@
+"""The ZUPT-aided strapdown INS: attitude from gravity, the 9-state error EKF (numba kernel) and
+:func:`run_ins`, which runs it over a recording's samples."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from app.engine.imu.imu_io import GAP_FACTOR
+from app.engine.imu.params import ZuptParams
+
+
+def initial_attitude_rad(mean_accel_mps2: np.ndarray) -> tuple[float, float]:
+    """Roll and pitch (rad) of a sensor at rest from its mean specific force (gravity reaction).
+
+    With C = Rz(yaw) Ry(pitch) Rx(roll) mapping sensor to navigation (z up), a resting sensor
+    measures f = C^T [0, 0, g], i.e. f = g (-sin pitch, sin roll cos pitch, cos roll cos pitch).
+    """
+    fx, fy, fz = (float(v) for v in mean_accel_mps2)
+    return math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz))
+
+
+def rotation_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Sensor-to-navigation rotation matrix C = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+@njit(cache=True)
+def _rodrigues(wx: float, wy: float, wz: float, out: np.ndarray) -> None:
+    """exp([w x]) for a rotation vector w (rad), written into the 3x3 `out`."""
+    th2 = wx * wx + wy * wy + wz * wz
+    if th2 < 1e-12:  # series: the dropped th^4 terms are below 1e-26
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+    out[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    out[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    out[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+    out[0, 1] = b * wx * wy - a * wz
+    out[1, 0] = b * wx * wy + a * wz
+    out[0, 2] = b * wx * wz + a * wy
+    out[2, 0] = b * wx * wz - a * wy
+    out[1, 2] = b * wy * wz - a * wx
+    out[2, 1] = b * wy * wz + a * wx
+
+
+@njit(cache=True)
+def _matmul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@njit(cache=True)
+def _predict_cov(P: np.ndarray, M: np.ndarray, dt: float, fn: np.ndarray, q_v: float,
+                 q_a: float) -> None:
+    """P <- F P F^T + Q for F = [[I, dt I, 0], [0, I, S], [0, 0, I]], S = -dt [fn x].
+
+    Written as F = I + N with the two non-zero 3x3 blocks of N, so both products touch only the
+    rows/columns that change; Q = diag(0, q_v I, q_a I) (random walks of velocity and attitude).
+    """
+    # S = -dt * skew(fn)
+    s01, s02, s12 = dt * fn[2], -dt * fn[1], dt * fn[0]
+    # skew(f) = [[0, -f2, f1], [f2, 0, -f0], [-f1, f0, 0]];  S = -dt skew(f)
+    # S[0,1] = dt f2, S[0,2] = -dt f1, S[1,0] = -dt f2, S[1,2] = dt f0, S[2,0] = dt f1,
+    # S[2,1] = -dt f0: antisymmetric with the three values above.
+    for j in range(9):
+        p6, p7, p8 = P[6, j], P[7, j], P[8, j]
+        for i in range(3):
+            M[i, j] = P[i, j] + dt * P[3 + i, j]
+        M[3, j] = P[3, j] + s01 * p7 + s02 * p8
+        M[4, j] = P[4, j] - s01 * p6 + s12 * p8
+        M[5, j] = P[5, j] - s02 * p6 - s12 * p7
+        M[6, j] = p6
+        M[7, j] = p7
+        M[8, j] = p8
+    for i in range(9):
+        m6, m7, m8 = M[i, 6], M[i, 7], M[i, 8]
+        for j in range(3):
+            P[i, j] = M[i, j] + dt * M[i, 3 + j]
+        P[i, 3] = M[i, 3] + s01 * m7 + s02 * m8
+        P[i, 4] = M[i, 4] - s01 * m6 + s12 * m8
+        P[i, 5] = M[i, 5] - s02 * m6 - s12 * m7
+        P[i, 6] = m6
+        P[i, 7] = m7
+        P[i, 8] = m8
+    for i in range(3):
+        P[3 + i, 3 + i] += q_v
+        P[6 + i, 6 + i] += q_a
+    for i in range(9):
+        for j in range(i + 1, 9):
+            s = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = s
+            P[j, i] = s
+
+
+@njit(cache=True)
+def _zupt_update(P: np.ndarray, K: np.ndarray, G: np.ndarray, v: np.ndarray, r_var: float,
+                 dx: np.ndarray) -> None:
+    """Kalman update with z = 0 - v, H = [0 I 0], R = r I; writes the error state into dx.
+
+    K = P H^T (H P H^T + R)^-1 with the 3x3 inverse by cofactors; P <- P - K H P.
+    """
+    a, b, c = P[3, 3] + r_var, P[3, 4], P[3, 5]
+    d, e = P[4, 4] + r_var, P[4, 5]
+    f = P[5, 5] + r_var
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    inv_det = 1.0 / (a * c00 + b * c01 + c * c02)
+    i00, i01, i02 = c00 * inv_det, c01 * inv_det, c02 * inv_det
+    i11, i12, i22 = c11 * inv_det, c12 * inv_det, c22 * inv_det
+    for i in range(9):
+        p3, p4, p5 = P[i, 3], P[i, 4], P[i, 5]
+        K[i, 0] = p3 * i00 + p4 * i01 + p5 * i02
+        K[i, 1] = p3 * i01 + p4 * i11 + p5 * i12
+        K[i, 2] = p3 * i02 + p4 * i12 + p5 * i22
+        dx[i] = -(K[i, 0] * v[0] + K[i, 1] * v[1] + K[i, 2] * v[2])
+    for m in range(3):
+        for j in range(9):
+            G[m, j] = P[3 + m, j]
+    for i in range(9):
+        for j in range(i, 9):
+            s = P[i, j] - (K[i, 0] * G[0, j] + K[i, 1] * G[1, j] + K[i, 2] * G[2, j])
+            P[i, j] = s
+            P[j, i] = s
+
+
+@njit(cache=True)
+def _euler_of(C: np.ndarray, out: np.ndarray) -> None:
+    out[0] = math.atan2(C[2, 1], C[2, 2])
+    out[1] = -math.asin(min(1.0, max(-1.0, C[2, 0])))
+    out[2] = math.atan2(C[1, 0], C[0, 0])
+
+
+@njit(cache=True)
+def _ins_kernel(dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag,
+                pos, vel, euler, pos_var):  # pragma: no cover - compiled
+    """Strapdown mechanisation + 9-state error EKF with ZUPTs over all samples.
+
+    Attitude by the exact rotation of the mean rate over each interval, velocity by the
+    trapezoidal mean of the navigation-frame specific force plus gravity, position by the
+    trapezoidal mean velocity. Error state [dp, dv, phi] with C_true = (I + [phi x]) C.
+    """
+    n = dt_s.shape[0]
+    C = c0.copy()
+    E = np.empty((3, 3))
+    T = np.empty((3, 3))
+    P = np.zeros((9, 9))
+    M = np.empty((9, 9))
+    K = np.empty((9, 3))
+    G = np.empty((3, 9))
+    dx = np.zeros(9)
+    fn = np.empty(3)
+    fn_prev = np.empty(3)
+    p = np.zeros(3)
+    v = np.zeros(3)
+    v_new = np.empty(3)
+    ang = np.empty(3)
+    for i in range(9):
+        P[i, i] = p0_diag[i]
+    for i in range(3):
+        fn_prev[i] = C[i, 0] * acc[0, 0] + C[i, 1] * acc[0, 1] + C[i, 2] * acc[0, 2]
+        pos[0, i] = 0.0
+        vel[0, i] = 0.0
+        pos_var[0, i] = P[i, i]
+    _euler_of(C, ang)
+    euler[0, 0], euler[0, 1], euler[0, 2] = ang[0], ang[1], ang[2]
+    for k in range(1, n):
+        dt = dt_s[k]
+        _rodrigues(0.5 * (gyr[k - 1, 0] + gyr[k, 0]) * dt, 0.5 * (gyr[k - 1, 1] + gyr[k, 1]) * dt,
+                   0.5 * (gyr[k - 1, 2] + gyr[k, 2]) * dt, E)
+        _matmul3(C, E, T)
+        C[:, :] = T
+        if (k & 1023) == 0:  # re-orthonormalise: C <- C (3 I - C^T C) / 2
+            _matmul3(C.T, C, E)
+            for i in range(3):
+                for j in range(3):
+                    E[i, j] = -0.5 * E[i, j]
+                E[i, i] += 1.5
+            _matmul3(C, E, T)
+            C[:, :] = T
+        for i in range(3):
+            fn[i] = C[i, 0] * acc[k, 0] + C[i, 1] * acc[k, 1] + C[i, 2] * acc[k, 2]
+        for i in range(3):
+            a_i = 0.5 * (fn_prev[i] + fn[i])
+            if i == 2:
+                a_i -= gravity
+            v_new[i] = v[i] + a_i * dt
+            p[i] += 0.5 * (v[i] + v_new[i]) * dt
+            v[i] = v_new[i]
+        _predict_cov(P, M, dt, fn, q_acc * dt, q_gyr * dt)
+        if zv[k]:
+            _zupt_update(P, K, G, v, r_var, dx)
+            for i in range(3):
+                p[i] += dx[i]
+                v[i] += dx[3 + i]
+            _rodrigues(dx[6], dx[7], dx[8], E)
+            _matmul3(E, C, T)
+            C[:, :] = T
+            for i in range(3):
+                fn[i] = C[i, 0] * acc[k, 0] + C[i, 1] * acc[k, 1] + C[i, 2] * acc[k, 2]
+        for i in range(3):
+            fn_prev[i] = fn[i]
+            pos[k, i] = p[i]
+            vel[k, i] = v[i]
+            pos_var[k, i] = P[i, i]
+        _euler_of(C, ang)
+        euler[k, 0], euler[k, 1], euler[k, 2] = ang[0], ang[1], ang[2]
+
+
+def _dt_array(t_s: np.ndarray, timing: str) -> np.ndarray:
+    """Interval before each sample (dt[0] unused), from the stamps or, for "nominal", the mean of
+    the ordinary intervals (gaps over 3 median periods keep their length): jittery host stamps
+    on a steadily clocked IMU then cost nothing. The mean, not the median: the median of jittery
+    intervals is off by a fraction of the jitter, a scale error of the whole trajectory."""
+    dt_s = np.empty_like(t_s)
+    dt_s[0] = 0.0
+    dt_s[1:] = np.diff(t_s)
+    if timing == "nominal" and t_s.size > 1:
+        ordinary = dt_s[1:] <= GAP_FACTOR * np.median(dt_s[1:])
+        dt_s[1:][ordinary] = dt_s[1:][ordinary].mean()
+    elif timing not in ("timestamps", "nominal"):
+        raise ValueError(f"timing must be 'timestamps' or 'nominal', got {timing!r}")
+    return dt_s
+
+
+def run_ins(
+    t_s: np.ndarray,
+    accel_mps2: np.ndarray,
+    gyro_radps: np.ndarray,
+    zv: np.ndarray,
+    c0: np.ndarray,
+    params: ZuptParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Run the ZUPT-aided INS from the first sample with initial attitude `c0` (sensor->nav).
+
+    Returns position (m), velocity (m/s), Euler angles (rad) and position variance (m^2), each
+    (N, 3). `zv` selects the samples that receive a zero-velocity pseudo-measurement.
+    """
+    p = params or ZuptParams()
+    t_s = np.ascontiguousarray(t_s, dtype=np.float64)
+    n = t_s.size
+    acc = np.ascontiguousarray(accel_mps2, dtype=np.float64)
+    gyr = np.ascontiguousarray(gyro_radps, dtype=np.float64)
+    zv_u8 = np.ascontiguousarray(zv, dtype=np.uint8)
+    p0 = np.array([p.init_pos_sigma_m] * 3 + [p.init_vel_sigma_mps] * 3
+                  + [p.init_att_sigma_rad] * 3) ** 2
+    pos, vel, eul, pvar = (np.empty((n, 3)) for _ in range(4))
+    _ins_kernel(_dt_array(t_s, p.timing), acc, gyr, zv_u8, np.ascontiguousarray(c0, dtype=float),
+                float(p.gravity_mps2), p.accel_noise_density_mps2_rthz**2,
+                p.gyro_noise_density_radps_rthz**2, p.zupt_sigma_mps**2, p0, pos, vel, eul, pvar)
+    return pos, vel, eul, pvar
