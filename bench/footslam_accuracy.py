@@ -31,7 +31,7 @@ def main() -> int:
 
     from app.engine import hexgrid
     from app.engine.footslam import FootSlamParams, run_footslam
-    from app.engine.simulate import simulate_office
+    from app.engine.sim import simulate_office
 
     overrides = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.param)}
     params = FootSlamParams.from_dict({"n_particles": args.particles, **overrides})

@@ -2,7 +2,7 @@
 walk, the entropy series' share of the time, and peak memory (ru_maxrss, tracemalloc).
 
 Usage: ``python bench/footslam_bench.py [--particles 10000] [--steps 1400] [--seed 1] [--threads N]``.
-The walk is a simulated office walk (app.engine.simulate). A warm-up run on a short walk compiles
+The walk is a simulated office walk (app.engine.sim). A warm-up run on a short walk compiles
 (or loads from the numba cache) every kernel first, so the figures are of the filter alone.
 """
 
@@ -33,7 +33,7 @@ def main() -> int:
     import numpy as np
 
     from app.engine.footslam import FootSlam, FootSlamParams
-    from app.engine.simulate import simulate_office
+    from app.engine.sim import simulate_office
 
     if args.threads:
         numba.set_num_threads(args.threads)

@@ -6,7 +6,7 @@ For each trial: the strides (stance end to stance end) of our INS and the Vicon 
 same samples; each stride's heading error is the angle from the Vicon stride to ours. The change of
 heading error over the trial is the mean error of the last 3 strides minus that of the first 3 (the
 start heading is what an INS cannot know). Beside it, the simulator's default model
-(:class:`app.engine.simulate.InsErrorModel`: a random walk per stride plus a drift per second) gives
+(:class:`app.engine.sim.InsErrorModel`: a random walk per stride plus a drift per second) gives
 the rms change over the same strides and seconds, sqrt(n sigma^2 + (drift t)^2). This is what the
 start heading of a walk can be recovered from: the map only fixes headings after tens of metres.
 """
@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from app.engine.imu import zupt  # noqa: E402
 from app.engine.imu.imu_io import recording_from_arrays  # noqa: E402
-from app.engine.simulate import InsErrorModel  # noqa: E402
+from app.engine.sim import InsErrorModel  # noqa: E402
 
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 

@@ -29,7 +29,7 @@ import numpy as np
 from app.engine import entropy
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlamParams
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.turbo import Transform, TurboParams, mean_pose, other_walks_priors, rounds, run_turbo
 
 

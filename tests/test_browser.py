@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from app.engine import transition_map as tm
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.walk import walk_to_csv
 from app.web import colours
 from app.web.samples import disc_map

@@ -22,7 +22,7 @@ import pytest
 from conftest import random_walk_steps, steps_csv
 
 from app.cli.serve import KEY_LINE_PREFIX
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.walk import walk_to_csv
 
 REPO = Path(__file__).resolve().parents[1]

@@ -385,7 +385,7 @@ def test_cli_run_bad_options_exit_2(tmp_path, capsys):
 @pytest.mark.slow
 def test_accuracy_on_a_simulated_office_walk_at_10000_particles():
     """One seed of bench/footslam_accuracy.py: best path < 1.5 m mean error and <= 1/3 of dead reckoning."""
-    from app.engine.simulate import simulate_office
+    from app.engine.sim import simulate_office
 
     sim = simulate_office(1400, seed=5)
     walker = sim.walkers[0]

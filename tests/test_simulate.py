@@ -13,15 +13,8 @@ import pytest
 from app.cli import main
 from app.cli.simulate import indexed_path
 from app.engine.alignment import align_maps
-from app.engine.simulate import (
-    SYMMETRIC_LAYOUT,
-    InsErrorModel,
-    OfficeLayout,
-    _door_corner_cut_m,
-    _walk_polyline,
-    office_floor,
-    simulate_office,
-)
+from app.engine.sim import SYMMETRIC_LAYOUT, InsErrorModel, OfficeLayout, office_floor, simulate_office
+from app.engine.sim.routes import door_corner_cut_m, walk_polyline
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import load_walk
 
@@ -304,7 +297,7 @@ def test_walk_polyline_takes_the_first_point_at_the_stride_distance():
     rng = np.random.default_rng(13)
     points = np.cumsum(rng.normal(0.0, 1.0, (60, 2)), axis=0)
     strides = rng.uniform(0.5, 1.5, 40)
-    xy = _walk_polyline(points, strides)
+    xy = walk_polyline(points, strides)
     # dense sampling of the polyline by arc length (independent of the root solving)
     seg = np.diff(points, axis=0)
     t = np.linspace(0.0, 1.0, 2001)[:-1]
@@ -322,7 +315,7 @@ def test_walk_polyline_takes_the_first_point_at_the_stride_distance():
         assert np.all(between <= strides[k - 1] + 1e-9)
         pos = j
     # a polyline too short for all strides gives fewer positions, each still a full stride
-    short = _walk_polyline(np.array([[0.0, 0.0], [3.0, 0.0]]), np.full(5, 1.0))
+    short = walk_polyline(np.array([[0.0, 0.0], [3.0, 0.0]]), np.full(5, 1.0))
     np.testing.assert_allclose(short, [[0, 0], [1, 0], [2, 0], [3, 0]], atol=1e-12)
 
 
@@ -613,8 +606,8 @@ def test_door_corner_cut_against_sampled_strides():
         e = rng.uniform(0.0, stride, 200_000)
         s = np.sqrt(np.clip(stride**2 - (e + h) ** 2, 0.0, None))
         sampled = (s * e / (e + h)).max()
-        assert _door_corner_cut_m(h, stride) == pytest.approx(sampled, abs=2e-3)
-    assert _door_corner_cut_m(1.0, 1.5) == pytest.approx(0.173, abs=1e-3)
+        assert door_corner_cut_m(h, stride) == pytest.approx(sampled, abs=2e-3)
+    assert door_corner_cut_m(1.0, 1.5) == pytest.approx(0.173, abs=1e-3)
 
 
 def test_strides_and_corridors_that_would_cut_walls_are_refused():

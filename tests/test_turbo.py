@@ -8,7 +8,7 @@ import pytest
 from app.engine import alignment, entropy, hexgrid, turbo
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlamParams
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.turbo import Cancelled, Transform, TurboParams, rounds, run_turbo
 

@@ -348,7 +348,7 @@ def test_alignment_job_page_plots_the_three_profiles(client, worker, site_id, rn
 def test_turbo_feetslam_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, worker, site_id):
     if "turbo_feetslam" not in REGISTRY:
         pytest.skip("the turbo_feetslam job kind is not available (its engine is missing)")
-    from app.engine.simulate import simulate_office
+    from app.engine.sim import simulate_office
 
     sim = simulate_office(70, 11, n_walkers=2)
     ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])

@@ -8,7 +8,7 @@ from conftest import random_walk_steps, upload_walks
 
 from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk, walk_to_csv
 from app.worker import Worker

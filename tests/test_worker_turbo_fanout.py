@@ -15,7 +15,7 @@ from sqlalchemy import func, select
 from app.db.models import Job, JobArtifact
 from app.engine import transition_map as tm
 from app.engine import turbo
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
 from app.engine.turbo import rounds
 from app.engine.walk import parse_walk, walk_to_csv
 from app.jobs import REGISTRY

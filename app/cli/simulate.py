@@ -23,7 +23,7 @@ MAX_WALKERS = 100
 
 
 def add_parser(sub) -> None:
-    from app.engine.simulate import InsErrorModel
+    from app.engine.sim import InsErrorModel
 
     d = InsErrorModel()
     p = sub.add_parser("simulate", help="simulate walks in a synthetic office with INS errors")
@@ -83,7 +83,7 @@ def _write(path: str, text: str) -> None:
 
 
 def run(args) -> int:
-    from app.engine.simulate import SYMMETRIC_LAYOUT, InsErrorModel, simulate_office
+    from app.engine.sim import SYMMETRIC_LAYOUT, InsErrorModel, simulate_office
     from app.engine.walk import MAX_STEPS, walk_to_csv, walk_to_json_dict
 
     if not 1 <= args.steps <= MAX_STEPS:

@@ -17,7 +17,7 @@ from app.engine.transition_map import DEFAULT_ALPHA
 class FootSlamParams:
     """Every filter parameter, with its default. Build from JSON with :meth:`from_dict`.
 
-    Error model defaults were tuned on the office simulator (``app.engine.simulate``).
+    Error model defaults were tuned on the office simulator (``app.engine.sim``).
     """
 
     #: particles of the filter (the paper uses 10 000)

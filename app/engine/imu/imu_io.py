@@ -3,7 +3,7 @@
 The format: one header row naming the columns, then one row per sample with the time in seconds,
 three accelerometer and three gyroscope axes (sensor frame). Column names and units are chosen by
 the caller (the upload form or the CLI); everything is converted to m/s^2 and rad/s here, so the
-filter in `app.engine.zupt` only sees SI units. Bad input raises `ImuFormatError` naming the line.
+filter in `app.engine.imu.zupt` only sees SI units. Bad input raises `ImuFormatError` naming the line.
 """
 
 from __future__ import annotations
