@@ -11,7 +11,7 @@ from scipy.special import digamma, gammaln
 
 from app.cli import main
 from app.engine import alignment as al
-from app.engine import entropy, hexgrid
+from app.engine import alignment_fft, entropy, hexgrid
 from app.engine.transition_map import MapMismatchError, TransitionMap, load, save
 
 R_M = hexgrid.DEFAULT_HEX_RADIUS_M
@@ -153,14 +153,14 @@ def test_separable_terms_reproduce_kl_and_rate_per_hexagon():
     alpha_p, alpha_q = 0.8, 1.3
     u, v = cu + alpha_p, cv + alpha_q
 
-    a_s, a = al._p_terms("relative_map_entropy", cu, alpha_p)
-    b_s, b = al._q_terms("relative_map_entropy", cv, alpha_q)
+    a_s, a = alignment_fft.p_terms("relative_map_entropy", cu, alpha_p)
+    b_s, b = alignment_fft.q_terms("relative_map_entropy", cv, alpha_q)
     np.testing.assert_allclose(
         a_s + b_s + (a * b).sum(1), entropy.dirichlet_kl_nats(u, v), rtol=1e-11, atol=1e-11
     )
 
-    a_s, a = al._p_terms("relative_step_entropy_rate", cu, alpha_p)
-    b_s, b = al._q_terms("relative_step_entropy_rate", cv, alpha_q)
+    a_s, a = alignment_fft.p_terms("relative_step_entropy_rate", cu, alpha_p)
+    b_s, b = alignment_fft.q_terms("relative_step_entropy_rate", cv, alpha_q)
     pu = u / u.sum(1, keepdims=True)
     pv = v / v.sum(1, keepdims=True)
     row = u.sum(1) * (pu * np.log(pu / pv)).sum(1)  # pi_i (unnormalised) sum_j p_ij ln(p_ij / q_ij)
@@ -171,9 +171,9 @@ def test_table_lookup_equals_direct_special_functions():
     """Integer counts use a lookup table; it must give digamma/gammaln of counts + alpha exactly."""
     counts = np.random.default_rng(2).integers(0, 40, (300, 6)).astype(float)
     for fn in (digamma, gammaln):
-        np.testing.assert_array_equal(al._at_counts(fn, counts, 0.8), fn(counts + 0.8))
+        np.testing.assert_array_equal(alignment_fft._at_counts(fn, counts, 0.8), fn(counts + 0.8))
         frac = counts * 0.37
-        np.testing.assert_array_equal(al._at_counts(fn, frac, 0.8), fn(frac + 0.8))
+        np.testing.assert_array_equal(alignment_fft._at_counts(fn, frac, 0.8), fn(frac + 0.8))
 
 
 def test_union_split_identity_by_explicit_sets(office_pair):
@@ -185,10 +185,10 @@ def test_union_split_identity_by_explicit_sets(office_pair):
         ("relative_map_entropy", entropy.relative_map_entropy(p, q, "nats")),
         ("relative_step_entropy_rate", entropy.relative_step_entropy_rate(p, q, "nats")),
     ):
-        a_s, a = al._p_terms(metric, p.counts, p.alpha)
-        a0_s, a0 = al._p_terms(metric, np.zeros(6), p.alpha)
-        b_s, b = al._q_terms(metric, q.counts, q.alpha)
-        b0_s, b0 = al._q_terms(metric, np.zeros(6), q.alpha)
+        a_s, a = alignment_fft.p_terms(metric, p.counts, p.alpha)
+        a0_s, a0 = alignment_fft.p_terms(metric, np.zeros(6), p.alpha)
+        b_s, b = alignment_fft.q_terms(metric, q.counts, q.alpha)
+        b0_s, b0 = alignment_fft.q_terms(metric, np.zeros(6), q.alpha)
         h0 = a0_s[0] + b0_s[0] + a0[0] @ b0[0]
         rows_q = q.lookup(p.qr)
         both = rows_q >= 0
@@ -217,7 +217,7 @@ def test_fft_grid_equals_brute_force_grid(office_pair, metric, variant):
         counts = q.counts.copy()
         counts[::7, 2] += 0.5  # one-sided extra counts: the fold of six channels onto three is invalid
         q = TransitionMap(q.qr, counts, q.hex_radius_m, q.alpha)
-        assert not al.is_symmetric(q)
+        assert not alignment_fft.is_symmetric(q)
     kw = dict(rotations_rad=[0.0, 0.4, 1.9, 2 * math.pi / 3], max_shift_m=2.0, metric=metric, units="nats")
     fast = al.align_maps(p, q, return_grid=True, **kw)
     slow = al.align_maps(p, q, return_grid=True, method="brute_force", **kw)
@@ -237,10 +237,10 @@ def test_fft_search_of_asymmetric_maps_equals_brute_force(office_pair, metric):
     cq[::7, 1] += 0.5
     p_asym = TransitionMap(p.qr, cp, p.hex_radius_m, p.alpha)
     q_asym = TransitionMap(q.qr, cq, q.hex_radius_m, 0.9)
-    assert not al.is_symmetric(p_asym) and not al.is_symmetric(q_asym)
+    assert not alignment_fft.is_symmetric(p_asym) and not alignment_fft.is_symmetric(q_asym)
     dq, dr, mask = al.lattice_shifts(2.0, R_M)
     moved = [p_asym, al._shifted(p_asym, 1, -1)]
-    fast = al._fft_search(moved, q_asym, p.alpha, dq, dr, mask, metric).full()
+    fast = alignment_fft.fft_search(moved, q_asym, p.alpha, dq, dr, mask, metric).full()
     slow = al._brute_force_grid(moved, q_asym, dq, dr, mask, metric)
     np.testing.assert_allclose(fast, slow, rtol=1e-9)
 
@@ -255,7 +255,8 @@ def test_shifts_without_overlap_are_scored_exactly(metric):
     kw = dict(rotations_rad=[0.0, 0.9, 2.5], max_shift_m=9.0, metric=metric, return_grid=True)
     dq, dr, _ = al.lattice_shifts(9.0, R_M)
     rotated = [p.transformed(a) for a in kw["rotations_rad"]]
-    box = al._fft_search(rotated, q, p.alpha, dq, dr, al.lattice_shifts(9.0, R_M)[2], metric).inner.shape
+    mask = al.lattice_shifts(9.0, R_M)[2]
+    box = alignment_fft.fft_search(rotated, q, p.alpha, dq, dr, mask, metric).inner.shape
     assert box[1] * box[2] < 0.8 * len(dq) * len(dr)  # a real outside region
     fast = al.align_maps(p, q, **kw)
     slow = al.align_maps(p, q, method="brute_force", **kw)

@@ -17,30 +17,10 @@ Search space (defaults: the paper's brute-force search, made fast):
   ``ty = 1.5 R dr``. "Within max_shift_m" is a **disk**: every lattice vector with |t| <= max_shift_m
   (1,945 vectors for 20 m at R = 0.5 m). Scores outside the disk are NaN in the grid.
 
-Fast path (``method="fft"``). Every per-hexagon score h(u, v) used here separates as
-``h(u, v) = A(u) + B(v) + sum_j a_j(u) b_j(v)`` (u = C^p + alpha_p, v = C^q + alpha_q):
-
-- KL (eq. 37 corrected): A(u) = lnG(u0) - sum lnG(u_j) + sum u_j (psi(u_j) - psi(u0)),
-  B(v) = -lnG(v0) + sum lnG(v_j), a_j(u) = psi(u0) - psi(u_j), b_j(v) = v_j;
-- step rate numerator (eq. 40 times sum_i u_i0): A(u) = sum u_j ln(u_j / u0), B = 0, a_j(u) = u_j,
-  b_j(v) = ln v0 - ln v_j.
-
-Outside P's support u = ubar = alpha_p (all six), outside Q's v = vbar = alpha_q, so over the union
-U = P' u Q (P' = P rotated and shifted by d)::
-
-    sum_U h = sum_P' h(u, vbar) + sum_Q h(ubar, v) - h(ubar, vbar) |P' n Q|
-              + sum_j sum_x [a_j(u) - a_j(ubar)](x - d) [b_j(v) - b_j(vbar)](x)
-
-since h(u, v) - h(u, vbar) - h(ubar, v) = -h(ubar, vbar) + (a(u) - a(ubar)) . (b(v) - b(vbar)) and the
-differences vanish off each map's support. The first two sums do not depend on the shift d; the
-overlap count |P' n Q| and the last term are 2-D cross-correlations over the axial (q, r) array (the
-hex lattice is a regular 2-D array in axial coordinates), done by real FFTs (Q's transforms once, P's
-once per rotation). Six edge channels fold onto three because one side's channel is a symmetric count
-(C_x[k+3] = C_{x - off_k}[k]): C^q for the KL, C^p' for the step rate; the indicator channel is only
-needed when alpha_p != alpha_q (KL) or for the step rate's normaliser. The step rate is the sum divided
-by sum_U u0 = sum_P' u0 + 6 alpha_p (|Q| - |P' n Q|): eq. 40's stationary law is normalised over the
-union, which the overlap count gives. Shifts at which no rotated P' can meet Q's bounding box have no
-overlap and are scored without FFT, so the FFT size is bounded by the maps' extent, not max_shift_m.
+Fast path (``method="fft"``, :mod:`app.engine.alignment_fft`): every per-hexagon score separates
+into terms of one map each and a sum of products of the two, so the shift-dependent part over the
+union of the two maps' hexagons is a 2-D cross-correlation over the axial (q, r) array, done by real
+FFTs (Q's once, P's once per rotation).
 FFT products carry ~1e-12 relative rounding, so the best ``top_k`` candidates are re-scored exactly by
 the definition (:func:`exact_score`) and the best of those is returned. ``method="brute_force"``
 evaluates the definition at every grid point (the test oracle and the benchmark's reference).
@@ -61,18 +41,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
-from numba import njit
-from scipy.special import digamma, gammaln, xlogy
 
 from app.engine import entropy, hexgrid
+from app.engine.alignment_fft import SearchScores, fft_search, search_scores
 from app.engine.transition_map import TransitionMap, check_compatible
 
 METRICS = ("relative_map_entropy", "relative_step_entropy_rate")
 METHODS = ("fft", "brute_force")
 DEFAULT_TOP_K = 8
-_FFT_WORKERS = 2
-_ROTATION_CHUNK = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,230 +193,6 @@ def _brute_force_grid(rotated, q, dq, dr, mask, metric) -> np.ndarray:
     return out
 
 
-# -- separable per-hexagon terms --------------------------------------------------------------------------
-_TABLE_MAX_COUNT = 4096
-
-
-def _at_counts(fn, counts: np.ndarray, alpha: float) -> np.ndarray:
-    """fn(counts + alpha) elementwise; by table lookup when all counts are small integers (a walk's map)."""
-    top = float(counts.max(initial=0.0))
-    if top < _TABLE_MAX_COUNT and np.array_equal(counts, np.floor(counts)):
-        return fn(np.arange(int(top) + 1) + alpha)[counts.astype(np.intp)]
-    return fn(counts + alpha)
-
-
-def _p_terms(metric: str, counts: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """A(u) (n,) and a(u) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), u = counts + alpha, in nats."""
-    counts = np.atleast_2d(counts)
-    u = counts + alpha
-    u0 = u @ np.ones(6)
-    if metric == "relative_map_entropy":
-        a = digamma(u0)[:, None] - _at_counts(digamma, counts, alpha)
-        return gammaln(u0) - _at_counts(gammaln, counts, alpha) @ np.ones(6) - (u * a) @ np.ones(6), a
-    return _at_counts(lambda x: xlogy(x, x), counts, alpha) @ np.ones(6) - xlogy(u0, u0), u
-
-
-def _q_terms(metric: str, counts: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """B(v) (n,) and b(v) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), v = counts + alpha, in nats."""
-    counts = np.atleast_2d(counts)
-    v = counts + alpha
-    v0 = v @ np.ones(6)
-    if metric == "relative_map_entropy":
-        return gammaln(v) @ np.ones(6) - gammaln(v0), v
-    return np.zeros(len(v)), np.log(v0)[:, None] - np.log(v)
-
-
-def is_symmetric(tmap: TransitionMap, rtol: float = 1e-12) -> bool:
-    """C_i[k] == C_j[opposite(k)] for every edge, with the neighbour j listed wherever C_i[k] > 0."""
-    nq = tmap.qr[:, :1] + hexgrid.NEIGHBOUR_OFFSETS[:, 0]
-    nr = tmap.qr[:, 1:] + hexgrid.NEIGHBOUR_OFFSETS[:, 1]
-    idx = tmap.lookup(np.stack([nq.ravel(), nr.ravel()], axis=1)).reshape(-1, 6)
-    theirs = np.where(idx >= 0, tmap.counts[np.maximum(idx, 0), (np.arange(6) + 3) % 6], 0.0)
-    return bool(np.all(np.abs(tmap.counts - theirs) <= rtol * np.maximum(tmap.counts, theirs)))
-
-
-# -- FFT search ------------------------------------------------------------------------------------------
-_MODE_ALL, _MODE_HALF, _MODE_FOLD = 0, 1, 2
-_OFF_Q = hexgrid.NEIGHBOUR_OFFSETS[:, 0].copy()
-_OFF_R = hexgrid.NEIGHBOUR_OFFSETS[:, 1].copy()
-
-
-@njit(cache=True)
-def _scatter_kernel(buf, qr, values, origin_q, origin_r, mode, indicator):
-    """Add per-hexagon channel values (n, 6) into buf (channels, N0, N1) at qr - origin; drop outside.
-
-    mode 0: six channels. With symmetric counts in the partner map (C_x[k+3] = C_{x - off_k}[k]) its
-    channel k+3 is its channel k moved by -off_k, so sum_x f_{k+3}(x - d) g_{k+3}(x) =
-    sum_w f_{k+3}(w + off_k - d) g_k(w): mode 2 adds channel k+3 into channel k at x - off_k while the
-    symmetric side keeps channels 0-2 only (mode 1). ``indicator`` >= 0: add 1 there (hexagon count).
-    """
-    n0 = buf.shape[1]
-    n1 = buf.shape[2]
-    n_edge = 6 if mode == 0 else 3
-    for i in range(qr.shape[0]):
-        q = qr[i, 0] - origin_q
-        r = qr[i, 1] - origin_r
-        if 0 <= q < n0 and 0 <= r < n1:
-            for k in range(n_edge):
-                buf[k, q, r] += values[i, k]
-            if indicator >= 0:
-                buf[indicator, q, r] += 1.0
-        if mode == 2:
-            for k in range(3):
-                qk = q - _OFF_Q[k]
-                rk = r - _OFF_R[k]
-                if 0 <= qk < n0 and 0 <= rk < n1:
-                    buf[k, qk, rk] += values[i, k + 3]
-
-
-def _scatter(buf: np.ndarray, tmap: TransitionMap, values: np.ndarray, origin, mode: int, indicator: int):
-    values = np.ascontiguousarray(values)
-    _scatter_kernel(buf, tmap.qr, values, int(origin[0]), int(origin[1]), mode, indicator)
-
-
-@dataclass(frozen=True, eq=False)
-class _SearchScores:
-    """Search values (nats) of (rotation a, shift i, j): ``inner[a, i - i0, j - j0]`` on a sub-box of the
-    shift axes, ``outside[a]`` elsewhere (shifts at which P' and Q share no hexagon); NaN off the disk."""
-
-    inner: np.ndarray
-    i0: int
-    j0: int
-    outside: np.ndarray
-    mask: np.ndarray
-
-    def at(self, a, i, j) -> np.ndarray:
-        a, i, j = np.broadcast_arrays(np.asarray(a), np.asarray(i), np.asarray(j))
-        ii, jj = i - self.i0, j - self.j0
-        n_i, n_j = self.inner.shape[1:]
-        inside = (ii >= 0) & (ii < n_i) & (jj >= 0) & (jj < n_j)
-        val = np.array(self.outside[a], dtype=np.float64)
-        val[inside] = self.inner[a[inside], ii[inside], jj[inside]]
-        return np.where(self.mask[i, j], val, np.nan)
-
-    def full(self) -> np.ndarray:
-        out = np.broadcast_to(self.outside[:, None, None], (len(self.outside), *self.mask.shape)).copy()
-        n_i, n_j = self.inner.shape[1:]
-        out[:, self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = self.inner
-        out[:, ~self.mask] = np.nan
-        return out
-
-    def best(self, k: int) -> list[tuple[int, int, int]]:
-        """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value).
-
-        Per rotation, on views of ``inner`` (whose off-disk cells hold +inf): no copy of the grid.
-        """
-        n_i, n_j = self.inner.shape[1:]
-        found: list[tuple[float, int, int, int]] = []
-        if n_i * n_j:
-            kk = min(k, n_i * n_j)
-            for a in range(len(self.inner)):
-                flat = self.inner[a].reshape(-1)
-                for c in np.argpartition(flat, kk - 1)[:kk]:
-                    if np.isfinite(flat[c]):
-                        found.append((float(flat[c]), a, int(c) // n_j + self.i0, int(c) % n_j + self.j0))
-        rest = self.mask.copy()
-        rest[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = False
-        if rest.any():
-            i, j = (int(v) for v in np.argwhere(rest)[0])
-            found.extend((float(v), a, i, j) for a, v in enumerate(self.outside) if np.isfinite(v))
-        found.sort(key=lambda t: t[0])
-        return [(a, i, j) for _, a, i, j in found[:k]]
-
-
-def _search_scores(inner, i0, j0, outside, mask) -> _SearchScores:
-    """Wrap search values; off-disk cells of ``inner`` are set to +inf in place (no candidates there)."""
-    n_i, n_j = inner.shape[1:]
-    inner[:, ~mask[i0 : i0 + n_i, j0 : j0 + n_j]] = np.inf
-    return _SearchScores(inner, int(i0), int(j0), outside, mask)
-
-
-def _fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str) -> _SearchScores:
-    """Scores (nats) of every rotation x every shift by FFT cross-correlation (module docstring).
-
-    Shifts at which no hexagon of any rotated P' can meet Q's box have no overlap: their score is the
-    shift-independent part alone. The FFT covers only the other shifts, so its size is bounded by the
-    maps' extent, not by max_shift_m.
-    """
-    p_lo = np.min([m.qr.min(axis=0) for m in rotated], axis=0)
-    p_hi = np.max([m.qr.max(axis=0) for m in rotated], axis=0)
-    d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
-    i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
-    j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
-    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric)
-    return _search_scores(inner, i0, j0, outside, mask)
-
-
-def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
-    """Scores (nats) of every rotation x every shift of the box dq x dr, and of no overlap (n_rot,)."""
-    kl = metric == "relative_map_entropy"
-    a_ubar_scalar, a_ubar = _p_terms(metric, np.zeros(6), alpha_p)
-    b_vbar_scalar, b_vbar = _q_terms(metric, np.zeros(6), q.alpha)
-    h0 = float(a_ubar_scalar[0] + b_vbar_scalar[0] + a_ubar[0] @ b_vbar[0])
-    b_v_scalar, b_v = _q_terms(metric, q.counts, q.alpha)
-    sum_q = float((a_ubar_scalar + b_v_scalar + b_v @ a_ubar[0]).sum())
-    # KL: Q's channels b(v) - b(vbar) = C^q are symmetric counts, so P's fold; step rate: P's channels
-    # a(u) - a(ubar) = C^p' are (transformed maps are built by from_crossings), so Q's fold. Checked.
-    if kl and is_symmetric(q):
-        mode_p, mode_q = _MODE_FOLD, _MODE_HALF
-    elif not kl and all(is_symmetric(m) for m in rotated):
-        mode_p, mode_q = _MODE_HALF, _MODE_FOLD
-    else:
-        mode_p = mode_q = _MODE_ALL
-    n_edge = 6 if mode_p == _MODE_ALL else 3
-    need_overlap = (not kl) or h0 != 0.0
-    indicator = n_edge if need_overlap else -1
-    n_ch = n_edge + int(need_overlap)
-    has_box = len(dq) > 0 and len(dr) > 0
-
-    if has_box:
-        # Only the part of P' that can meet Q's channels under some shift matters: crop P' to Q's box
-        # minus the shifts (length LQ + LD - 1 per axis); an FFT that long keeps the wanted lags alias-free.
-        margin = 1 if mode_q == _MODE_FOLD else 0  # folded values move by one hexagon
-        origin_q = q.qr.min(axis=0) - margin
-        len_q = q.qr.max(axis=0) + margin - origin_q + 1
-        d_max = np.array([dq[-1], dr[-1]])
-        len_p = len_q + np.array([len(dq), len(dr)]) - 1
-        origin_p = origin_q - d_max
-        shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
-        g = np.zeros((n_ch, *shape))
-        _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
-        g_hat_conj = np.conj(scipy.fft.rfft2(g, workers=_FFT_WORKERS))
-        if kl and need_overlap:
-            g_hat_conj[n_edge] *= -h0  # one output: cross term - h0 |P' n Q|
-        lag_q = (d_max[0] - dq)[:, None]  # lag = (origin_q - origin_p) - d = d_max - d >= 0
-        lag_r = (d_max[1] - dr)[None, :]
-
-    inner = np.empty((len(rotated), len(dq), len(dr)))
-    outside = np.empty(len(rotated))
-    for start in range(0, len(rotated), _ROTATION_CHUNK):
-        chunk = rotated[start : start + _ROTATION_CHUNK]
-        base = np.empty(len(chunk))
-        mass_p = np.empty(len(chunk))
-        f = np.zeros((len(chunk), n_ch, *shape)) if has_box else None
-        for b, moved in enumerate(chunk):
-            a_u_scalar, a_u = _p_terms(metric, moved.counts, alpha_p)
-            base[b] = (a_u_scalar + b_vbar_scalar[0] + a_u @ b_vbar[0]).sum() + sum_q
-            mass_p[b] = moved.counts.sum() + 6.0 * alpha_p * (moved.n_hexes + q.n_hexes)
-            if has_box:
-                _scatter(f[b], moved, a_u - a_ubar, origin_p, mode_p, indicator)
-        outside[start : start + len(chunk)] = base if kl else base / mass_p
-        if not has_box:
-            continue
-        prods = scipy.fft.rfft2(f, workers=_FFT_WORKERS) * g_hat_conj
-        if kl:
-            total = scipy.fft.irfft2(prods.sum(axis=1), s=shape, workers=_FFT_WORKERS)[:, lag_q, lag_r]
-            total += base[:, None, None]
-        else:
-            pair = np.stack([prods[:, :n_edge].sum(axis=1), prods[:, n_edge]], axis=1)
-            corr = scipy.fft.irfft2(pair, s=shape, workers=_FFT_WORKERS)[:, :, lag_q, lag_r]
-            overlap = np.rint(corr[:, 1])
-            numerator = base[:, None, None] + corr[:, 0] - h0 * overlap
-            total = numerator / (mass_p[:, None, None] - 6.0 * alpha_p * overlap)
-        inner[start : start + len(chunk)] = total
-    return inner, outside
-
-
 # -- the search ----------------------------------------------------------------------------------------------
 def _check_args(p, q, metric, units, method, pivot_m, top_k):
     if metric not in METRICS:
@@ -460,7 +212,7 @@ def _check_args(p, q, metric, units, method, pivot_m, top_k):
     return pivot
 
 
-def _profiles(scores: _SearchScores, rotations, dq, dr, a, i, j, radius, units):
+def _profiles(scores: SearchScores, rotations, dq, dr, a, i, j, radius, units):
     """Lines through the optimum (a, i, j): x (dr fixed), y (lattice zigzag closest to vertical), rotation."""
 
     def line(axis, ii, jj, aa):
@@ -514,10 +266,10 @@ def align_maps(
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
     rotated = [_rotated(p, a, pivot) for a in rotations]
     if method == "fft":
-        scores = _fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
+        scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
     else:
         grid = _brute_force_grid(rotated, q, dq, dr, mask, metric)
-        scores = _search_scores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
+        scores = search_scores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
     cand = scores.best(int(top_k))
@@ -634,7 +386,7 @@ def align_path(
     n_off = len(coarse_off)
     dq, dr, mask = lattice_shifts(max_shift_m, radius)
     coarse = [build(a, o) for a in rotations for o in coarse_off]
-    scores = _fft_search(coarse, q, alpha, dq, dr, mask, metric)
+    scores = fft_search(coarse, q, alpha, dq, dr, mask, metric)
     per_cand = np.array(scores.outside, dtype=np.float64)
     if scores.inner.size:
         per_cand = np.fmin(per_cand, scores.inner.reshape(len(coarse), -1).min(axis=1))
@@ -678,7 +430,7 @@ def align_path(
         best = (math.inf, 0.0, np.zeros(2))
         for da in np.linspace(-refine_span_deg, refine_span_deg, n_fine):
             ang = a0 + math.radians(da)
-            s2 = _fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric)
+            s2 = fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric)
             ci, i, j = s2.best(1)[0]
             val = float(s2.at(ci, i, j))
             if val < best[0]:
