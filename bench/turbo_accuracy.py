@@ -7,7 +7,9 @@ Each walker starts at a different place with an unknown initial heading; the tru
 walk is its start pose relative to the reference walk's (the simulator knows both). Prints every
 walk's transform error, each round's merged-map entropy, step entropy rate, relative map entropy
 to the previous round and mean best-path error, and the merged map's entropy against every single
-walk's map over the same hexagons (5.1.2); then one line per seed with the issue's three checks.
+walk's map over the same hexagons (5.1.2); then one line per seed with three checks: the last round's
+worst transform error within 1 m and 3 deg, the merged map's entropy below every single walk's, and
+the mean path error by round.
 
 The floor ("perfect prior"): each walk run from its true start, with the rounds' start spread,
 against the mean of the *other* walks' truth maps (a perfect consensus), as many times as Turbo's last

@@ -25,14 +25,14 @@ FFT products carry ~1e-12 relative rounding, so the best ``top_k`` candidates ar
 the definition (:func:`exact_score`) and the best of those is returned. ``method="brute_force"``
 evaluates the definition at every grid point (the test oracle and the benchmark's reference).
 
-Limits, measured in tests/test_alignment.py and bench/align_bench.py: a rotation that is not a
-multiple of 60 deg re-discretises P (each edge snaps to its nearest grid edge), so even the true
-transform leaves a residual divergence. The relative map entropy still finds it on office-like maps
-(within 1 deg and one hexagon). The relative step entropy rate does not, as a global search criterion:
-a hexagon only one map holds is compared with the uniform walk of an unvisited hexagon, which is close
-to any transition law, so placements with almost no overlap can beat the true one (e.g. 0.153 bits at
-11 common hexagons against 0.167 bits at the truth with 239). Use it for profiles around a known
-alignment (the paper's Figures 12-14 note its "smaller differences").
+Limits (tests/test_alignment.py; bench/RESULTS.md, align_bench.py and "Measured outside the bench
+scripts"): a rotation that is not a multiple of 60 deg re-discretises P (each edge snaps to its
+nearest grid edge), so even the true transform leaves a residual divergence. The relative map
+entropy still finds it on office-like maps (within 1 deg and one hexagon). The relative step entropy
+rate does not, as a global search criterion: a hexagon only one map holds is compared with the
+uniform walk of an unvisited hexagon, which is close to any transition law, so placements with
+almost no overlap can beat the true one. Use it for profiles around a known alignment (the paper's
+Figures 12-14 note its "smaller differences").
 """
 
 from __future__ import annotations

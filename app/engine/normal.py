@@ -1,8 +1,8 @@
 """Standard normal deviates from raw 64-bit words, inside numba kernels (Marsaglia-Tsang ziggurat).
 
-Why: the FootSLAM step needs three normals per particle and step; numpy's generator drew them at
-0.32 ms a step on one thread (12 % of the filter), most of it in the per-sample transform, while
-drawing the raw 64-bit words takes 0.05 ms. So the filter draws the words from its seeded
+Why: the FootSLAM step needs three normals per particle and step; numpy's generator makes them on
+one thread, most of the time in the per-sample transform, while drawing the raw 64-bit words is
+cheap (bench/RESULTS.md, footslam_bench.py). So the filter draws the words from its seeded
 ``numpy.random.Generator`` (``bit_generator.random_raw``) and the parallel kernel turns each word
 into one normal with :func:`normal_from_word`: the same seed gives the same normals whatever the
 number of threads.

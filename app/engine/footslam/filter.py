@@ -10,8 +10,8 @@ eq. (18): the product over the crossed edges of (C_ij + alpha) / (C_i + 6 alpha)
 counts *before* this step (a step inside one hexagon multiplies by 1), each factor divided by
 ``crossing_reference_prob``. With 1 that is eq. 18 as printed; it favours particles that cross
 fewer edges in new territory (every crossing there costs about 1/6 against 1 for not crossing),
-so the static scale factors collapse onto the smallest drawn and maps shrink (measured on the
-office simulator: best-path errors of 2-6 m at 10 000 particles). The default 1/6 (the map-free
+so the static scale factors collapse onto the smallest drawn and maps shrink (bench/RESULTS.md,
+footslam_accuracy.py). The default 1/6 (the map-free
 uniform transition probability) makes each factor a likelihood ratio against a uniform random
 walk: particles whose step counts differ only in the number of unmapped crossings are no longer
 told apart, and revisits still reward matching transitions. An optional prior map (Turbo
@@ -27,9 +27,9 @@ Its map structure (per-particle roots, shared copy-on-write nodes and leaves, th
 
 The entropy time series (map entropy eq. 26/28 and step entropy rate eq. 32 of the accumulated map
 eq. 9, in bits, see erratum 1 of the reference README) is computed every ``entropy_stride_steps``
-steps (default 40: at 10 000 particles one point costs about 12 ms, three to four steps of the
-filter, so 40 keeps the series near 10 % of the filter's time; 20 was measured at 21 %), at step 0
-(the unvisited start hexagon: -7.0403 bits and log2 6 bits) and at the last step; snapshots
+steps (default 40: one point costs a few filter steps, so the series stays a small share of the
+filter's time; bench/RESULTS.md, footslam_bench.py), at step 0 (the unvisited start hexagon:
+-7.0403 bits and log2 6 bits) and at the last step; snapshots
 (Fig. 11) likewise at the requested steps. Weights used: the normalised weights after the step's
 update, before resampling.
 
@@ -209,7 +209,7 @@ class FootSlam:
         self._status = np.zeros(n_chunks, np.int64)
         self._stats = np.zeros((n_chunks, 4), np.int64)  # node new, node copy, leaf new, leaf copy
         # per-chunk buffers (crossings q, r, edge and a scratch): allocated here, not per particle in
-        # the kernel (an allocation per particle-step cost ~0.1 us, and 3x the time with tracemalloc on)
+        # the kernel, where an allocation costs more than the step (bench/RESULTS.md, footslam_bench.py)
         self._cross = np.empty((n_chunks, 4, 2 * self._cap), np.int64)
 
         # map pools: per-particle roots, global nodes and leaves with per-chunk free stacks
@@ -340,8 +340,8 @@ class FootSlam:
     def _grow(self, name: str, n: int) -> None:
         """Give pool array ``name`` n rows, keeping its rows. A pool is a prefix of a reservation of 4x
         the rows asked for in anonymous memory whose pages cost nothing until written, so growing
-        mostly copies nothing (and the pools get no transparent huge pages: faulting those in stalled
-        for about 4 ms per MiB on the benchmark machine, 0.2-0.4 s per growth)."""
+        mostly copies nothing (and the pools get no transparent huge pages, whose first touch stalls
+        every growth: bench/RESULTS.md, footslam_bench.py)."""
         arr = getattr(self, name)
         full = self._reserved.get(name)
         if full is None or len(full) < n:

@@ -214,8 +214,8 @@ def normalise_kernel(bounds, logw, x, y, hc, hs, w_out):
     """Normalised weights, ESS, weighted-mean position and circular-mean heading offset, best index,
     and log of the mean unnormalised weight (this epoch's factor of the marginal likelihood).
 
-    Sequential (about 0.1 ms at 10 000 particles; as three parallel regions it took 0.5 ms, the
-    cost of waking the worker threads), summed per chunk and the partial sums combined in chunk
+    Sequential (waking the worker threads for parallel regions costs more than these sums:
+    bench/RESULTS.md, footslam_bench.py), summed per chunk and the partial sums combined in chunk
     order. The best index is the first maximum.
     """
     n_chunks = bounds.shape[0] - 1

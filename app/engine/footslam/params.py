@@ -43,9 +43,8 @@ class FootSlamParams:
     #: cross fewer edges (shrunk scale, grid-aligned headings); see the module docstring.
     crossing_reference_prob: float = 1.0 / 6.0
     #: resample when the effective sample size falls below this fraction of n_particles. 0.3: fewer
-    #: resamplings keep more distinct early histories for the loop closures to choose from; on 40
-    #: office walks (seeds 1-40) the best path's mean error was 1.07 m at 0.3, 1.21 m at 0.5 and
-    #: 1.27 m at 0.7 (bench/footslam_accuracy.py)
+    #: resamplings keep more distinct early histories for the loop closures to choose from
+    #: (bench/RESULTS.md, footslam_accuracy.py)
     ess_threshold_frac: float = 0.3
     #: resampling scheme (see app.engine.resampling.SCHEMES)
     resampling: str = "systematic"

@@ -15,13 +15,13 @@ class ZuptParams:
     """All tunables of the pipeline, in explicit units; the defaults and where they come from.
 
     Detector (SHOE, the GLRT of Skog et al., IEEE T-BME 2010): the statistic of a window of W
-    samples is T = (1/W) sum_k [ |a_k - g a_bar/|a_bar||^2 / sigma_a^2 + |w_k|^2 / sigma_w^2 ],
-    zero velocity when T < threshold. sigma_a = 0.01 m/s^2 and sigma_w = 0.1 deg/s are Skog's
+    samples is T = (1/W) sum_k [ |a_k - g a_bar/|a_bar||^2 / sigma_a^2 + |w_k|^2 / sigma_w^2 ], zero
+    velocity when T < threshold. sigma_a = 0.01 m/s^2 and sigma_w = 0.1 deg/s are Skog's
     (OpenShoe's) noise figures; W = 5 samples (25 ms at 200 Hz) is PyShoe's. Threshold 1e5
     (dimensionless, for these sigmas): of 3e4 .. 2e6 it gave the lowest mean ratio of our error to
-    PyShoe's published per-trial errors on its eight Vicon trials (1.23, worst 1.58; see
-    bench/zupt_bench.py). PyShoe's own thresholds (`G_shoe_opt`) refer to its sigmas, sigma_a =
-    0.00098 m/s^2 and sigma_w = 0.005 deg/s: use PYSHOE_VICON_DETECTOR with them.
+    PyShoe's published per-trial errors on its eight Vicon trials (bench/RESULTS.md, zupt_bench.py).
+    PyShoe's own thresholds (`G_shoe_opt`) refer to its sigmas, sigma_a = 0.00098 m/s^2 and
+    sigma_w = 0.005 deg/s: use PYSHOE_VICON_DETECTOR with them.
     Filter: PyShoe's tuning (process noise, ZUPT std, initial covariance), see the comments.
     """
 

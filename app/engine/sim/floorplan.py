@@ -11,8 +11,8 @@ way along (the loop is a stepped ring, not a rectangle), a cross corridor cuts t
 of its length, a 15 m dead-end wing with rooms leaves the east corridor off-centre, and room widths and
 block depths vary. Walkers use all of these regularly, so they show in every walker's map. The step
 matters most: maps of truth paths shifted by a fraction of a hexagon already differ by about as much
-as a wrong placement costs, so the asymmetric part must carry much of the walking (with the cross
-corridor and wing alone the +180 deg placement still came within 10 % of the truth for some walkers).
+as a wrong placement costs, so the asymmetric part must carry much of the walking (bench/RESULTS.md,
+"Measured outside the bench scripts").
 """
 
 from __future__ import annotations

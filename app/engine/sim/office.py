@@ -27,10 +27,10 @@ class InsErrorModel:
     Measured step i = (1 + scale error) * R(heading error_i) @ true step i + white noise, with
     heading error_i = sum of i random-walk increments N(0, heading_rw_sigma_rad) + drift rate * t_i
     and the scale error N(0, scale_sigma) drawn once per walker. The defaults (0.3 deg per step,
-    2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average
-    (mean error 8.0 m over 600 walkers, 5-95 % range 5.0-11.4 m). Over the first 15-22 strides the
-    heading error changes about as our ZUPT-INS's does against Vicon on the PyShoe trials: rms 1.36
-    deg against 1.43 deg measured (bench/ins_heading_error.py).
+    2 deg/min, 2 %, 2 cm) make 1,400 steps of dead reckoning drift by several metres on average, and
+    over the first strides the heading error changes about as our ZUPT-INS's does against Vicon on
+    the PyShoe trials (bench/RESULTS.md, ins_heading_error.py and "Measured outside the bench
+    scripts").
     """
 
     heading_rw_sigma_rad: float = math.radians(0.3)
@@ -143,8 +143,7 @@ def simulate_office(
     Strides are uniform in [stride_min_m, stride_max_m] (straight-line length), step times follow at
     ``speed_m_per_s`` (about 1 s per step). All randomness comes from ``seed`` (an int or a
     Generator); the floor is fixed by the layout. 1,400 steps take about 23 min like the paper's D6
-    (25.7 min) but cover about 1.9 km (D6: 978 m, so with pauses); the mean dead-reckoning error is
-    then about 5-11 m.
+    (25.7 min) but cover about 1.9 km (D6: 978 m, so with pauses).
     """
     if n_steps < 1 or n_walkers < 1:
         raise ValueError("n_steps and n_walkers must be at least 1")

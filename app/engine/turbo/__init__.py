@@ -18,24 +18,22 @@ poses (``start_position_sigma_m``, ``start_heading_sigma_deg``); the others' map
 the particles whose start fits. Then the run's best path is aligned once more, locally (within
 ``realign_rotation_deg`` and ``realign_shift_m``), to that prior by the same KL search; the path and
 map moved by the correction, their start pose is the run's estimate of the walk's transform. A start
-spread only reaches so far: on the office walks one run settled with its whole path 3.6 m off (every
-step, not just the start) and kept that offset in later rounds; the whole-path alignment brought it
-to 0.6 m and left the runs that fitted already within 0.1 m of where they were. The last round runs
+spread only reaches so far: a run whose whole path settled off (every step, not just the start) keeps
+that offset in later rounds, and the whole-path alignment removes it (bench/RESULTS.md,
+turbo_accuracy.py). The last round runs
 each walk ``final_runs_per_walk`` times (own seeds): the mean of the runs' estimates is its transform
 and the mean of their maps its map (:func:`rounds.merge`). A round that stops early by
 ``tolerance_bits`` is not known to be the last beforehand and keeps one run per walk.
 
 The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
-turned (and bent) by that walk's early heading error, which nothing in one walk observes (on the
-office walks by up to 6 deg). Against the other walks' consensus its own start pose is found again,
-and results are reported in the frame of that pose: the reference walk's own frame, as the transform
-truth is defined. The working frame of the rounds (priors, start poses) stays the first map's, so no
-map is moved between rounds, except for its scale: the first map also has the reference walk's
-stride-scale error, and every walk then stretches its steps by it to fit. Each round's merge scales
-every walk's path and map about the walk's own start by the inverse of the walks' mean scale
-correction, and leaves the starts where the prior put them (``normalise_scale``; on office seeds 6
-and 7 the frames were 1.6-3.7 % too large without it; scaled about the reference start instead,
-the starts shrank by about 1 % a round, see :func:`rounds.merge`).
+turned (and bent) by that walk's early heading error, which nothing in one walk observes. Against
+the other walks' consensus its own start pose is found again, and results are reported in the frame
+of that pose: the reference walk's own frame, as the transform truth is defined. The working frame
+of the rounds (priors, start poses) stays the first map's, so no map is moved between rounds, except
+for its scale: the first map also has the reference walk's stride-scale error, and every walk then
+stretches its steps by it to fit. Each round's merge scales every walk's path and map about the
+walk's own start by the inverse of the walks' mean scale correction, and leaves the starts where the
+prior put them (``normalise_scale``, in :func:`rounds.merge`; bench/RESULTS.md, turbo_accuracy.py).
 
 Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
 pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk

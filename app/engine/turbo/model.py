@@ -72,8 +72,8 @@ class TurboParams:
     max_shift_m: float | None = None
     #: rounds >= 1 start each walk at its estimated transform with this spread (per axis, metres, and
     #: heading, degrees); the prior map picks the start pose, which re-aligns the walk. Wide enough
-    #: for round 0's errors (up to ~3 m and ~5 deg on the office walks): with 0.5 m and 1 deg the
-    #: start poses hardly moved from round 0's (bench/turbo_accuracy.py)
+    #: for round 0's errors: a narrow spread leaves the start poses where round 0 put them
+    #: (bench/RESULTS.md, turbo_accuracy.py)
     start_position_sigma_m: float = 1.0
     start_heading_sigma_deg: float = 8.0
     #: rounds >= 1: each run's best path is re-aligned to its prior within +/- this rotation (degrees,
@@ -81,12 +81,8 @@ class TurboParams:
     realign_rotation_deg: float = 10.0
     realign_shift_m: float = 5.0
     #: the last round runs every walk this many times (own seeds) and averages the runs: one run's
-    #: start pose is a single posterior draw. From the same round-2 state of the office walks, the
-    #: last round's worst transform error over four single runs was 0.58-1.69 m / 1.97-3.61 deg and
-    #: 0.94 m / 2.15 deg for their mean (seed 8; seed 7: 0.92-1.85 m, 0.86 m). In the whole bench
-    #: the worst heading error fell on seeds 5-7 (2.28 -> 1.41, 2.99 -> 2.13, 2.96 -> 2.17 deg) and
-    #: rose on seed 8 (2.68 -> 3.74), whose error is the reference walk's unobservable start heading.
-    #: Averaging in every round >= 1 (3 runs) cost 2.5x the time and did no better
+    #: start pose is a single posterior draw; averaging in every round >= 1 cost more time and did no
+    #: better (bench/RESULTS.md, turbo_accuracy.py)
     final_runs_per_walk: int = 4
     #: after each round >= 1, scale every walk's path and map about its start by the inverse of the
     #: walks' mean stride-scale correction: round 0's map has the reference walk's own scale error
@@ -191,7 +187,8 @@ def other_walks_priors(common: Sequence[TransitionMap]) -> list[TransitionMap | 
     """Each walk's prior: the mean of the *other* walks' maps in the common frame (never its own).
 
     The mean, not the sum, so the prior's strength (times ``prior_weight``) does not grow with the
-    number of walks: on 6 simulated office walks the sum made round 1's paths worse than round 0's.
+    number of walks (with the sum, round 1's paths came out worse than round 0's: bench/RESULTS.md,
+    turbo_accuracy.py).
     """
     n = len(common)
     if n < 2:

@@ -227,9 +227,9 @@ def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Tran
 
 def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Transform]:
     """The alignment's other candidates worth a round-1 run (see :func:`merge_round0`): turned beyond
-    three start spreads of the best. Shifted ones are left to the spread and the later rounds: on the
-    office walks a candidate 4 m along a corridor won round 1 over a best 3 m off, with neither
-    start within the spread of the truth, and the walk ended 6.7 m off instead of 0.4 m."""
+    three start spreads of the best. Shifted ones are left to the spread and the later rounds: a
+    shifted candidate can win round 1 with neither start near the truth (bench/RESULTS.md,
+    turbo_accuracy.py)."""
     a0, _, _, s0 = res.candidates[0]
     out: list[Transform] = []
     for a, x, y, score in res.candidates[1:]:
@@ -288,8 +288,7 @@ def _combine(
     Its repeats sample the same posterior, so they are averaged: the transform is the mean of their
     (re-aligned) start poses, the map the mean of their maps (eq. 9 over all their particles), the path
     the likeliest repeat's; also each walk's mean scale correction. One run's start pose is a single
-    draw (the filter's paths coalesce early): from one round-2 state of office seed 8, four runs'
-    worst errors were 0.6-1.7 m, their mean's 0.9 m.
+    draw (the filter's paths coalesce early; bench/RESULTS.md, turbo_accuracy.py).
     """
     keys = round_keys(r, len(state.transforms), params, state)
     if len(results) != len(keys):
@@ -316,10 +315,8 @@ def _combine(
 def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
     """The outcomes (native, in the working frame) with each path and map scaled by ``factor`` about
     the walk's own start; the starts (transforms) stay where the prior placed them. The scale
-    correction is a property of a path's strides. Scaling the starts too, about one walk's, shrank
-    the frame every round by the ~1 % the paths came out larger than their prior (office seed 1:
-    0.9911, 0.9829, 0.9740 in rounds 1-3, the walkers' mean scale being 0.9997; with own starts
-    0.9966, 0.9998, 1.0009)."""
+    correction is a property of a path's strides: scaling the starts too, about one walk's, shrank
+    the whole frame a little every round (bench/RESULTS.md, turbo_accuracy.py)."""
     if factor == 1.0:
         return list(outcomes)
     out = []
