@@ -268,8 +268,8 @@ def align_maps(
     if method == "fft":
         scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
     else:
-        grid = _brute_force_grid(rotated, q, dq, dr, mask, metric)
-        scores = search_scores(grid, 0, 0, np.full(len(rotations), np.nan), mask)
+        brute = _brute_force_grid(rotated, q, dq, dr, mask, metric)
+        scores = search_scores(brute, 0, 0, np.full(len(rotations), np.nan), mask)
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
     cand = scores.best(int(top_k))
@@ -417,7 +417,7 @@ def align_path(
             if not local[r] or min(_angle_gap_rad(ang, a0) for a0, _ in seeds) < math.radians(30.0):
                 continue
             c = r * n_off + int(np.argmin(per_cand[r * n_off : (r + 1) * n_off]))
-            i, j = np.unravel_index(int(np.argmin(scores.inner[c])), scores.inner.shape[1:])
+            i, j = map(int, np.unravel_index(int(np.argmin(scores.inner[c])), scores.inner.shape[1:]))
             cell_m = np.array(hexgrid.hex_to_point(dq[i + scores.i0], dr[j + scores.j0], radius))
             seeds.append((ang, coarse_off[c % n_off] + cell_m))
 

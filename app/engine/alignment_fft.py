@@ -245,7 +245,7 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
         chunk = rotated[start : start + _ROTATION_CHUNK]
         base = np.empty(len(chunk))
         mass_p = np.empty(len(chunk))
-        f = np.zeros((len(chunk), n_ch, *shape)) if has_box else None
+        f = np.zeros((len(chunk), n_ch, *shape) if has_box else (len(chunk), 0))
         for b, moved in enumerate(chunk):
             a_u_scalar, a_u = p_terms(metric, moved.counts, alpha_p)
             base[b] = (a_u_scalar + b_vbar_scalar[0] + a_u @ b_vbar[0]).sum() + sum_q

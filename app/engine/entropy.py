@@ -42,6 +42,7 @@ class Entropy(float):
     """A float entropy value that carries its unit (``"bits"`` or ``"nats"``) in ``.units``."""
 
     __slots__ = ("units",)
+    units: str
 
     def __new__(cls, value: float, units: str):
         obj = super().__new__(cls, value)

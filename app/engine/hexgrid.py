@@ -187,7 +187,7 @@ def step_crossings(
     )
     if n < 0:
         raise ValueError("start_hex does not contain p0")
-    return [tuple(int(v) for v in out[:, i]) for i in range(n)], (int(qe), int(re))
+    return [(int(out[0, i]), int(out[1, i]), int(out[2, i])) for i in range(n)], (int(qe), int(re))
 
 
 @njit(cache=True)

@@ -217,7 +217,7 @@ def _transform(tmap: TransitionMap, rotation_rad, tx_m, ty_m, pivot_m) -> Transi
     c, s = math.cos(rotation_rad), math.sin(rotation_rad)
     px, py = float(pivot_m[0]), float(pivot_m[1])
 
-    def move(x, y):
+    def move(x, y) -> tuple[np.ndarray, np.ndarray]:
         return c * (x - px) - s * (y - py) + px + tx_m, s * (x - px) + c * (y - py) + py + ty_m
 
     # Each undirected edge once (directions 0, 1, 2), represented by its midpoint.

@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,7 +89,7 @@ def _first_true(mask: np.ndarray) -> int | None:
 
 
 def _check_steps(
-    raw: dict[str, np.ndarray | None],
+    raw: Mapping[str, np.ndarray | None],
     dx_m: np.ndarray,
     dy_m: np.ndarray,
     locate: _Locator,
@@ -362,7 +362,10 @@ def _parse_header(line: str, prefix: str) -> list[str]:
     return names
 
 
-def _parse_csv(text: str, prefix: str):
+def _parse_csv(
+    text: str, prefix: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """dx_m, dy_m, t_s, dz_m (None when the column is absent) of a CSV walk."""
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
@@ -536,8 +539,8 @@ def walk_to_csv(walk: Walk) -> str:
 
     The start pose is not part of the CSV form (pass it to :func:`parse_walk` again).
     """
-    cols = [("t_s", walk.t_s), ("dx_m", walk.dx_m), ("dy_m", walk.dy_m), ("dz_m", walk.dz_m)]
-    cols = [(name, c) for name, c in cols if c is not None]
+    given = [("t_s", walk.t_s), ("dx_m", walk.dx_m), ("dy_m", walk.dy_m), ("dz_m", walk.dz_m)]
+    cols = [(name, c) for name, c in given if c is not None]
     header = ",".join(name for name, _ in cols)
     # repr of a Python float is the shortest text that parses back to the same float
     rows = zip(*(c.tolist() for _, c in cols), strict=True)

@@ -486,12 +486,12 @@ class FootSlam:
 
     def particle_map(self, m: int) -> TransitionMap:
         """The transition map of particle m (integer counts as float64), with the start hexagon."""
-        leaves = []
+        found: list[int] = []
         for s in range(self._root_keys.shape[1]):
             if self._root_keys[m, s] != EMPTY_KEY:
                 children = self._node_child[self._root_vals[m, s]]
-                leaves.extend(int(c) for c in children if c >= 0)
-        leaves = np.array(sorted(leaves, key=lambda c: self._leaf_key[c]), np.int64)
+                found.extend(int(c) for c in children if c >= 0)
+        leaves = np.array(sorted(found, key=lambda c: self._leaf_key[c]), np.int64)
         keys = self._leaf_key[leaves]
         return mt.patches_to_map(keys, self._leaf_counts[leaves], self._start_qr, self._radius, self._alpha)
 

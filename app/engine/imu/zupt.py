@@ -194,7 +194,7 @@ def segment_strides(
     period_s = float(np.median(np.diff(t_s))) if t_s.size > 1 else 1.0
     stances = stance_intervals(zv, int(round(p.min_swing_s / period_s)))
     if stances.shape[0] < 2:
-        return Steps(np.zeros(0), np.zeros((0, 3)), [tuple(map(int, s)) for s in stances])
+        return Steps(np.zeros(0), np.zeros((0, 3)), [(int(s[0]), int(s[1])) for s in stances])
     anchors = pos_m[stances[:, 1] - 1]
     d_m = np.diff(anchors, axis=0)
     t_end = t_s[stances[1:, 0]]
@@ -214,7 +214,7 @@ def segment_strides(
             keep_t.append(float(t_end[-1]))
             keep_d.append(carry)
     return Steps(np.asarray(keep_t), np.asarray(keep_d).reshape(-1, 3),
-                 [tuple(map(int, s)) for s in stances])
+                 [(int(s[0]), int(s[1])) for s in stances])
 
 
 def _check_units(recording: ImuRecording) -> None:

@@ -145,7 +145,7 @@ class FloorPlan:
         """All walkable rectangles (corridors then rooms), (k, 4)."""
         return np.concatenate([self.corridors, self.rooms])
 
-    def contains(self, x_m, y_m) -> np.ndarray:
+    def contains(self, x_m, y_m) -> np.ndarray | np.bool_:
         """Whether each point lies in a corridor or room (closed rectangles); vectorised."""
         return self._inside(x_m, y_m).any(axis=-1)
 

@@ -80,8 +80,8 @@ def simulate_walk_imu(
     rises_m = np.where(rng.random(n_strides) < 0.2, rng.choice([-0.17, 0.17], n_strides), 0.0)
     yaw0 = 0.0
     pos = np.zeros(3)
-    segs = {k: [] for k in ("p", "v", "a", "roll", "pitch", "yaw", "droll", "dpitch", "dyaw",
-                            "stance")}
+    names = ("p", "v", "a", "roll", "pitch", "yaw", "droll", "dpitch", "dyaw", "stance")
+    segs: dict[str, list[np.ndarray]] = {k: [] for k in names}
 
     def rest(n, yaw):
         segs["p"].append(np.tile(pos, (n, 1)))

@@ -25,8 +25,10 @@ class CorridorGraph:
     edge's first node."""
 
     def __init__(self, plan: FloorPlan):
-        self.nodes = plan.graph_nodes_m
-        self.edges = plan.graph_edges
+        if plan.graph_nodes_m is None or plan.graph_edges is None:
+            raise ValueError("the floor plan has no corridor graph (build it with office_floor)")
+        self.nodes: np.ndarray = plan.graph_nodes_m
+        self.edges: np.ndarray = plan.graph_edges
         self.kinds = plan.graph_edge_kinds
         a, b = self.nodes[self.edges[:, 0]], self.nodes[self.edges[:, 1]]
         self.length = np.hypot(*(b - a).T)
@@ -45,7 +47,7 @@ class CorridorGraph:
         foot = a[None] + np.clip(t, 0.0, self.length)[..., None] * u[None]
         gap = np.hypot(*(centres[:, None, :] - foot).transpose(2, 0, 1))
         door_edge = np.argmin(gap, axis=1)
-        self.doors_on = [[] for _ in self.edges]
+        self.doors_on: list[list[tuple[float, int]]] = [[] for _ in self.edges]
         for door, e in enumerate(door_edge):
             self.doors_on[e].append((float(np.clip(t[door, e], 0.0, self.length[e])), door))
 
@@ -91,11 +93,11 @@ class RouteBuilder:
     node: int  # the node the current edge is walked towards
     edge: int
     t_m: float  # distance already walked along the current edge from its other node
+    graph: CorridorGraph
     points: list = field(default_factory=list)
     last_room: int = -1
     length_m: float = 0.0
-    graph: CorridorGraph = field(default=None)
-    last_walked_m: np.ndarray = field(default=None)
+    last_walked_m: np.ndarray = field(init=False)  # route length at which each edge was last walked
     _calm_next: bool = False  # the centreline stretch after a door goes on along the next edge
     _last_offset: tuple | None = None  # (waypoint index, its centreline point) of the last offset
 
@@ -111,7 +113,6 @@ class RouteBuilder:
     door_side_margin_m = 1.0  # room-interior points this far from the door's wall (strides of 1.5 m)
 
     def __post_init__(self):
-        self.graph = self.graph or CorridorGraph(self.plan)
         self.last_walked_m = np.zeros(len(self.graph.edges))
         self.points.append(self.graph.point(self.edge, self._from, self.t_m))
 

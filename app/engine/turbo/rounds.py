@@ -107,9 +107,9 @@ def round_runs(
 ) -> list[Run]:
     """The runs of the round after ``state`` (round 0 when ``state`` is None); rounds >= 1 need the
     last round's ``outcomes`` for the priors."""
-    r = 0 if state is None else state.round + 1
-    if r == 0:
+    if state is None:
         return [Run(0, i, run_seed(seed, n_walks, params.rounds, 0, i), None, None) for i in range(n_walks)]
+    r = state.round + 1
     if outcomes is None:
         raise ValueError("rounds >= 1 need the previous round's outcomes for their priors")
     prior_maps = priors(outcomes)

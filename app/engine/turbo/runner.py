@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numba
 
 from app.engine.turbo import rounds
-from app.engine.turbo.model import Cancelled, TurboParams, TurboResult
+from app.engine.turbo.model import Cancelled, TurboParams, TurboResult, WalkOutcome
 from app.engine.walk import Walk
 
 
@@ -35,7 +35,7 @@ def run_turbo(
         raise ValueError("Turbo FeetSLAM needs at least one walk")
     n = len(walks)
     total = n * (params.rounds + 1) + 1
-    done = 0
+    done = 0.0
 
     def report(msg):
         if progress is not None:
@@ -74,12 +74,13 @@ def run_turbo(
                 check()
         return results
 
-    state = outcomes = None
-    while state is None or not state.finished:
+    def next_round(state, outcomes) -> tuple[rounds.TurboState, list[WalkOutcome]]:
         check()
-        state, outcomes = rounds.merge(
-            params, state, run_round(rounds.round_runs(n, params, seed, state, outcomes))
-        )
+        return rounds.merge(params, state, run_round(rounds.round_runs(n, params, seed, state, outcomes)))
+
+    state, outcomes = next_round(None, None)
+    while not state.finished:
+        state, outcomes = next_round(state, outcomes)
     done = total
     report("done")
     return rounds.result(state, outcomes)
@@ -88,7 +89,9 @@ def run_turbo(
 def _share_cores(workers: int) -> None:
     """Give each pool process its share of the cores for numba's threads: oversubscribed, OpenMP
     threads that spin between parallel regions take the CPU from the other processes."""
-    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // workers)))
+    # numba.config sets its attributes at import time, so its stub has none
+    available = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    numba.set_num_threads(max(1, min(available, (os.cpu_count() or 1) // workers)))
 
 
 def _run_task(args: tuple[Walk, rounds.Run, TurboParams]) -> rounds.RunResult:
