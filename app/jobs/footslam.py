@@ -36,7 +36,7 @@ class FootSlamRequest(BaseModel):
 
     kind: Literal["footslam"]
     walk_id: DbId
-    params: dict = Field(default_factory=dict, description="FootSLAM parameters (app/engine/footslam.py)")
+    params: dict = Field(default_factory=dict, description="FootSLAM parameters (app/engine/footslam/)")
     seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the filter's random generator")
     prior_map_id: DbId | None = Field(None, description="a map of the same site used as prior (eq. 18)")
     prior_weight: float = Field(1.0, gt=0, le=1e6)
