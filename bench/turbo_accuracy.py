@@ -7,7 +7,9 @@ Each walker starts at a different place with an unknown initial heading; the tru
 walk is its start pose relative to the reference walk's (the simulator knows both). Prints every
 walk's transform error, each round's merged-map entropy, step entropy rate, relative map entropy
 to the previous round and mean best-path error, and the merged map's entropy against every single
-walk's map over the same hexagons (5.1.2); then one line per seed with the issue's three checks.
+walk's map over the same hexagons (5.1.2); then one line per seed with three checks: the last round's
+worst transform error within 1 m and 3 deg, the merged map's entropy below every single walk's, and
+the mean path error by round.
 
 The floor ("perfect prior"): each walk run from its true start, with the rounds' start spread,
 against the mean of the *other* walks' truth maps (a perfect consensus), as many times as Turbo's last
@@ -26,11 +28,11 @@ import time
 
 import numpy as np
 
-from app.engine import entropy, turbo_steps
+from app.engine import entropy
 from app.engine import transition_map as tm
-from app.engine.feetslam import Transform, TurboParams, other_walks_priors, run_turbo
 from app.engine.footslam import FootSlamParams
-from app.engine.simulate import simulate_office
+from app.engine.sim import simulate_office
+from app.engine.turbo import Transform, TurboParams, mean_pose, other_walks_priors, rounds, run_turbo
 
 
 def main() -> None:
@@ -164,9 +166,9 @@ def perfect_prior_floor(sim, params: TurboParams, ref: int, seed: int, to_ref) -
     for i, (w, prior) in enumerate(zip(sim.walkers, other_walks_priors(maps), strict=True)):
         first = []
         for k in range(params.final_runs_per_walk):
-            run_ = turbo_steps.Run(1, i, turbo_steps.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
-            first.append(turbo_steps.run(w.walk, run_, params).best_path[0])
-        starts.append(turbo_steps.mean_pose(np.array(first)))  # as the last round averages repeats
+            run_ = rounds.Run(1, i, rounds.run_seed(seed, n, 1, 1, i, k), truths[i], prior, True)
+            first.append(rounds.run(w.walk, run_, params).best_path[0])
+        starts.append(mean_pose(np.array(first)))  # as the last round averages repeats
     back = starts[ref].inverse()
     errs = []
     for t, e in zip(truths, starts, strict=True):
