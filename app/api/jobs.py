@@ -9,7 +9,7 @@ from fastapi import APIRouter, Body, Query, Response
 from app.api.auth import Contributor, Reader
 from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
 from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
-from app.jobs import REGISTRY
+from app.jobs import REGISTRY, prepare
 from app.services import jobs as service
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Reader])
@@ -28,7 +28,7 @@ KINDS = ", ".join(sorted(k.name for k in REGISTRY.values() if k.request_model is
 def create_job(
     body: Annotated[JobRequest, Body()], session: SessionDep, settings: SettingsDep, response: Response
 ) -> JobOut:
-    job = service.create_job(session, body, settings.max_attempts)
+    job = service.create_job(session, body.kind, prepare(session, body), settings.max_attempts)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return JobOut.model_validate(job)
 

@@ -9,7 +9,10 @@ from __future__ import annotations
 import importlib
 import logging
 
-from app.jobs.base import JobKind
+from sqlalchemy.orm import Session
+
+from app.jobs.base import JobKind, Prepared
+from app.services.errors import InvalidInputError
 
 _MODULES = ["footslam", "align", "turbo_feetslam", "turbo_footslam_run", "transform_map", "imu_to_walk"]
 
@@ -31,5 +34,9 @@ def _load() -> dict[str, JobKind]:
 REGISTRY: dict[str, JobKind] = _load()
 
 
-def get_kind(name: str) -> JobKind | None:
-    return REGISTRY.get(name)
+def prepare(session: Session, request) -> Prepared:
+    """Check a posted job request (a kind's ``request_model``) with its kind's ``prepare``."""
+    kind = REGISTRY.get(request.kind)
+    if kind is None or kind.prepare is None:  # the API's schema restricts kinds; this guards direct callers
+        raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
+    return kind.prepare(session, request)

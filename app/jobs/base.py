@@ -9,6 +9,7 @@ the worker uses to mark the job succeeded, so results and status commit together
 A writer may instead stage child jobs and return :class:`Wait`: the job then waits, holding no worker,
 until every child has finished, and is claimed again to run its next step (Turbo FeetSLAM rounds).
 Kinds without a ``request_model`` are internal: workers run them, the API does not accept them.
+:class:`Prepared` (what ``prepare`` returns) is the input of app.services.jobs.create_job.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.services.errors import InvalidInputError
+from app.services.jobs import Prepared
 from app.services.queue import Wait
 
 ReportProgress = Callable[[float, str], None]
@@ -47,15 +49,6 @@ class JobSnapshot:
     params: dict[str, Any]
     attempts: int
     parent_id: int | None = None
-
-
-@dataclass(frozen=True)
-class Prepared:
-    """A posted job after its references and params were checked: what goes into the jobs row."""
-
-    site_id: int | None
-    inputs: dict[str, Any]
-    params: dict[str, Any]
 
 
 @dataclass(frozen=True)

@@ -1,27 +1,36 @@
-"""Jobs as the API sees them: post (checked by the kind's ``prepare``), list, get, cancel, artifacts."""
+"""Jobs as the API sees them: post (already checked by its kind's ``prepare``), list, get, cancel,
+artifacts. The job kinds (app/jobs) sit above this layer: the caller looks the kind up and passes what
+its ``prepare`` made."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
 from app.db.models import Job, JobArtifact
-from app.jobs import get_kind
 from app.services import queue, scope
 from app.services.common import get_or_404, paginate
-from app.services.errors import ConflictError, InvalidInputError, NotFoundError
+from app.services.errors import ConflictError, NotFoundError
 
 
-def create_job(session: Session, request, max_attempts: int) -> Job:
-    """Check a job request with its kind's ``prepare`` and queue it; commits."""
-    kind = get_kind(request.kind)
-    if kind is None or kind.prepare is None:  # the API's schema restricts kinds; this guards direct callers
-        raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
-    prepared = kind.prepare(session, request)
+@dataclass(frozen=True)
+class Prepared:
+    """A posted job after its references and params were checked: what goes into the jobs row."""
+
+    site_id: int | None
+    inputs: dict[str, Any]
+    params: dict[str, Any]
+
+
+def create_job(session: Session, kind: str, prepared: Prepared, max_attempts: int) -> Job:
+    """Queue a job of ``kind`` as its kind's ``prepare`` checked it; commits."""
     job = queue.enqueue(
         session,
-        kind.name,
+        kind,
         site_id=prepared.site_id,
         inputs=prepared.inputs,
         params=prepared.params,
