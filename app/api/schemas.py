@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.db.models import JobStatus
 from app.jobs import REGISTRY
 from app.jobs.base import DbId
 
@@ -14,7 +15,6 @@ Units = Literal["bits", "nats"]
 #: Text without NUL characters (PostgreSQL text cannot hold them); a name also needs a visible character.
 TEXT_PATTERN = r"^[^\x00]*$"
 NAME_PATTERN = r"^[^\x00]*[^\x00\s][^\x00]*$"
-JobStatus = Literal["queued", "running", "waiting", "succeeded", "failed", "cancelled"]
 Role = Literal["reader", "contributor", "admin"]
 
 

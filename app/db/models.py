@@ -6,6 +6,7 @@ keys (hashed). Everything lives in the database so one transaction covers it.
 from __future__ import annotations
 
 import datetime as dt
+import enum
 from typing import Any
 
 from sqlalchemy import (
@@ -24,9 +25,20 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db.base import Base, UTCDateTime, utcnow
 
-JOB_STATUSES = ("queued", "running", "waiting", "succeeded", "failed", "cancelled")
+
+class JobStatus(enum.StrEnum):
+    """A job's state; "waiting": its child jobs run while it holds no worker (Turbo FeetSLAM rounds)."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    WAITING = "waiting"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
 #: Not finished: a "waiting" job holds no worker while its child jobs run (Turbo FeetSLAM rounds).
-ACTIVE_STATUSES = ("queued", "running", "waiting")
+ACTIVE_STATUSES = (JobStatus.QUEUED, JobStatus.RUNNING, JobStatus.WAITING)
 #: Roles of an access key, each allowing everything the previous one does.
 KEY_ROLES = ("reader", "contributor", "admin")
 
@@ -91,7 +103,8 @@ class Job(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     kind: Mapped[str] = mapped_column(String(40))
-    status: Mapped[str] = mapped_column(String(20), default="queued")
+    #: a :class:`JobStatus` (stored as its text; rows read back hold plain strings, equal to the members)
+    status: Mapped[str] = mapped_column(String(20), default=JobStatus.QUEUED)
     #: The job that created this one (a Turbo FeetSLAM round's FootSLAM run); None for posted jobs.
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
     site_id: Mapped[int | None] = mapped_column(ForeignKey("sites.id", ondelete="SET NULL"), index=True)
@@ -116,9 +129,7 @@ class Job(Base):
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
     __table_args__ = (
-        CheckConstraint(
-            "status IN ('queued', 'running', 'waiting', 'succeeded', 'failed', 'cancelled')", name="status"
-        ),
+        CheckConstraint(f"status IN ({', '.join(repr(s.value) for s in JobStatus)})", name="status"),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         Index("ix_jobs_status_created", "status", "created_at"),
     )

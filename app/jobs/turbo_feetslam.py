@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import Job, Walk
+from app.db.models import Job, JobStatus, Walk
 from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
 from app.engine import turbo_steps
@@ -167,7 +167,7 @@ def _load_round(session: Session, child_ids: list[int]) -> tuple[int, list[turbo
     results = []
     for cid in child_ids:
         child = rows[cid]
-        if child.status != "succeeded":
+        if child.status != JobStatus.SUCCEEDED:
             raise JobFailed(
                 f"the FootSLAM run of walk {child.inputs['walk_id']} in round {child.inputs['round']} "
                 f"(job {cid}) {child.status}: {child.error or child.message}"

@@ -11,7 +11,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
-from app.db.models import Job, JobArtifact
+from app.db.models import Job, JobArtifact, JobStatus
 from app.services import queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, NotFoundError
@@ -67,13 +67,15 @@ def _cancel(session: Session, which) -> int:
     """Cancel the queued or waiting jobs among ``which`` at once, flag the running ones; how many."""
     n = session.execute(
         update(Job)
-        .where(which, Job.status.in_(("queued", "waiting")))
-        .values(status="cancelled", cancel_requested=True, message="cancelled", finished_at=utcnow())
+        .where(which, Job.status.in_((JobStatus.QUEUED, JobStatus.WAITING)))
+        .values(
+            status=JobStatus.CANCELLED, cancel_requested=True, message="cancelled", finished_at=utcnow()
+        )
         .execution_options(synchronize_session=False)
     ).rowcount
     n += session.execute(
         update(Job)
-        .where(which, Job.status == "running")
+        .where(which, Job.status == JobStatus.RUNNING)
         .values(cancel_requested=True, message="cancel requested")
         .execution_options(synchronize_session=False)
     ).rowcount
@@ -99,7 +101,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
 def get_artifact(session: Session, job_id: int, name: str):
     """A job's stored output ``name`` (e.g. the best path): 409 while the job has not succeeded."""
     job = get_job(session, job_id)
-    if job.status != "succeeded":
+    if job.status != JobStatus.SUCCEEDED:
         raise ConflictError(f"job {job_id} is {job.status}; its {name} exists once it has succeeded")
     data = session.scalar(
         select(JobArtifact.data).where(JobArtifact.job_id == job_id, JobArtifact.name == name)

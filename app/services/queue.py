@@ -21,9 +21,7 @@ from sqlalchemy import and_, case, exists, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from app.db.base import utcnow
-from app.db.models import ACTIVE_STATUSES, Job
-
-TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
+from app.db.models import ACTIVE_STATUSES, Job, JobStatus
 
 
 @dataclass(frozen=True)
@@ -48,7 +46,7 @@ def enqueue(
     """Stage a queued job, a child of ``parent_id`` if given (the caller commits)."""
     job = Job(
         kind=kind,
-        status="queued",
+        status=JobStatus.QUEUED,
         parent_id=parent_id,
         site_id=site_id,
         inputs=inputs,
@@ -65,17 +63,17 @@ def enqueue(
 def fail_exhausted(session: Session, now: dt.datetime | None = None) -> int:
     """Fail running jobs whose lease expired on their last allowed attempt; returns how many. Commits."""
     now = now or utcnow()
-    expired = and_(Job.status == "running", Job.lease_expires_at < now)
+    expired = and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now)
     n_cancelled = session.execute(
         update(Job)
         .where(expired, Job.cancel_requested.is_(True))
-        .values(status="cancelled", message="cancelled", finished_at=now, lease_token=None)
+        .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=now, lease_token=None)
     ).rowcount
     n_failed = session.execute(
         update(Job)
         .where(expired, Job.attempts >= Job.max_attempts)
         .values(
-            status="failed",
+            status=JobStatus.FAILED,
             finished_at=now,
             lease_token=None,
             error="the worker stopped responding (lease expired) on the last allowed attempt",
@@ -98,9 +96,9 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
     child = aliased(Job)
     unfinished_child = exists().where(child.parent_id == Job.id, child.status.in_(ACTIVE_STATUSES))
     runnable = or_(
-        Job.status == "queued",
-        and_(Job.status == "running", Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
-        and_(Job.status == "waiting", ~unfinished_child),
+        Job.status == JobStatus.QUEUED,
+        and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
+        and_(Job.status == JobStatus.WAITING, ~unfinished_child),
     )
     candidate = (
         select(Job.id)
@@ -115,7 +113,7 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
         update(Job)
         .where(Job.id == candidate.scalar_subquery())
         .values(
-            status="running",
+            status=JobStatus.RUNNING,
             attempts=Job.attempts + 1,
             lease_token=token,
             lease_expires_at=now + dt.timedelta(seconds=lease_s),
@@ -132,7 +130,7 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
 
 
 def _fenced(job_id: int, token: str):
-    return and_(Job.id == job_id, Job.lease_token == token, Job.status == "running")
+    return and_(Job.id == job_id, Job.lease_token == token, Job.status == JobStatus.RUNNING)
 
 
 def heartbeat(
@@ -179,7 +177,7 @@ def finish_succeeded(
         result = write(session)
         if isinstance(result, Wait):
             values = {
-                "status": "waiting",
+                "status": JobStatus.WAITING,
                 "attempts": 0,
                 "lease_expires_at": None,
                 "progress": min(max(float(result.progress), 0.0), 1.0),
@@ -187,7 +185,7 @@ def finish_succeeded(
             }
         else:
             values = {
-                "status": "succeeded",
+                "status": JobStatus.SUCCEEDED,
                 "progress": 1.0,
                 "message": "succeeded",
                 "finished_at": utcnow(),
@@ -206,15 +204,20 @@ def finish_succeeded(
 def finish_failed(session: Session, job_id: int, token: str, error: str, retry: bool) -> str | None:
     """Record an error: queued again if ``retry`` and attempts remain, else failed; the new status."""
     job = session.get(Job, job_id, populate_existing=True)
-    if job is None or job.lease_token != token or job.status != "running":
+    if job is None or job.lease_token != token or job.status != JobStatus.RUNNING:
         session.rollback()
         return None
     again = retry and job.attempts < job.max_attempts
     values = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
     if again:
-        values |= {"status": "queued", "message": f"attempt {job.attempts} failed; queued again"}
+        values |= {"status": JobStatus.QUEUED, "message": f"attempt {job.attempts} failed; queued again"}
     else:
-        values |= {"status": "failed", "error": error[:10000], "message": "failed", "finished_at": utcnow()}
+        values |= {
+            "status": JobStatus.FAILED,
+            "error": error[:10000],
+            "message": "failed",
+            "finished_at": utcnow(),
+        }
     n = session.execute(
         update(Job)
         .where(_fenced(job_id, token))
@@ -229,7 +232,7 @@ def finish_cancelled(session: Session, job_id: int, token: str) -> bool:
     n = session.execute(
         update(Job)
         .where(_fenced(job_id, token))
-        .values(status="cancelled", message="cancelled", finished_at=utcnow(), lease_token=None)
+        .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=utcnow(), lease_token=None)
         .execution_options(synchronize_session=False)
     ).rowcount
     session.commit()
@@ -242,7 +245,7 @@ def release(session: Session, job_id: int, token: str) -> bool:
         update(Job)
         .where(_fenced(job_id, token))
         .values(
-            status="queued",
+            status=JobStatus.QUEUED,
             attempts=Job.attempts - 1,
             lease_token=None,
             lease_expires_at=None,
@@ -260,7 +263,7 @@ def advance_parent(session: Session, parent_id: int, fraction: float, message: s
     raised = Job.progress + float(fraction)
     session.execute(
         update(Job)
-        .where(Job.id == parent_id, Job.status == "waiting")
+        .where(Job.id == parent_id, Job.status == JobStatus.WAITING)
         .values(progress=case((raised > 0.99, 0.99), else_=raised), message=message[:2000])
         .execution_options(synchronize_session=False)
     )

@@ -8,7 +8,7 @@ import re
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import ACTIVE_STATUSES, Job, Walk
+from app.db.models import ACTIVE_STATUSES, Job, JobStatus, Walk
 from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
 from app.services import queue, scope
@@ -118,7 +118,8 @@ def require_ready(session: Session, walk: Walk) -> None:
     if walk.status == "ready":
         return
     job = session.get(Job, walk.job_id) if walk.job_id is not None else None
-    if walk.status == "failed" or (job is not None and job.status in ("failed", "cancelled")):
+    job_ended = job is not None and job.status in (JobStatus.FAILED, JobStatus.CANCELLED)
+    if walk.status == "failed" or job_ended:
         why = f": {job.error}" if job is not None and job.error else ""
         raise ConflictError(
             f"walk {walk.id} has no steps: the conversion of its IMU recording (job {walk.job_id}) "

@@ -27,7 +27,7 @@ import scipy.stats
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.db.models import Job, JobArtifact, Map, Walk
+from app.db.models import Job, JobArtifact, JobStatus, Map, Walk
 from app.engine import entropy
 from app.engine import transition_map as tm
 from app.engine.transition_map import TransitionMap
@@ -113,7 +113,7 @@ def map_overlay(session: Session, row: Map) -> MapOverlay:
     if row.job_id is None:
         return MapOverlay()
     job = session.get(Job, row.job_id)
-    if job is None or job.status != "succeeded":
+    if job is None or job.status != JobStatus.SUCCEEDED:
         return MapOverlay()
     arts = job_artifacts(session, row.job_id)
     if isinstance(arts.get("paths"), dict):

@@ -19,7 +19,7 @@ from fastapi.responses import Response
 from sqlalchemy.orm import Session
 
 from app.api.deps import IdPath, SessionDep
-from app.db.models import Job
+from app.db.models import Job, JobStatus
 from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import sites as site_service
@@ -314,7 +314,7 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
 
 def results_html(request: Request, session: Session, job, units: str, shade: str) -> str:
     """The results part of a job page, by what the job produced."""
-    if job.status != "succeeded":
+    if job.status != JobStatus.SUCCEEDED:
         return views.job_not_done(job)
     arts = data.job_artifacts(session, job.id)
     res = job.result or {}

@@ -12,7 +12,7 @@ from urllib.parse import urlencode
 
 import numpy as np
 
-from app.db.models import ACTIVE_STATUSES
+from app.db.models import ACTIVE_STATUSES, JobStatus
 from app.web import colours
 from app.web.data import MapOverlay
 from app.web.html import entropy_value, esc, link, pretty_json, progress_bar, table, when
@@ -371,7 +371,7 @@ def job_head(job) -> str:
 def job_not_done(job) -> str:
     if job.status in ACTIVE:
         return '<p class="waiting">The results appear here when the job has finished.</p>'
-    if job.status == "failed":
+    if job.status == JobStatus.FAILED:
         return f'<div class="error-box"><h2>Failed</h2><pre>{esc(job.error or job.last_error)}</pre></div>'
     return '<p class="cancelled">The job was cancelled; it has no results.</p>'
 
