@@ -2,6 +2,7 @@
 lease alive from a heartbeat thread (progress and cancel flag every ``heartbeat_s``), and commits the
 results in the transaction that marks the job succeeded (or, for a step that fanned out child jobs,
 waiting for them). Any number of workers, on any number of hosts, share one database's queue.
+Handlers run in the internal scope (app/services/scope.py): a job reads what its inputs name, of any site.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from app.config import Settings
 from app.db.models import Job
 from app.jobs import REGISTRY
 from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
-from app.services import queue
+from app.services import queue, scope
 
 log = logging.getLogger("feetslam.worker")
 
@@ -105,7 +106,8 @@ class Worker:
                 row.id, row.kind, row.site_id, dict(row.inputs), dict(row.params), row.attempts, row.parent_id
             )
         log.info("job %s (%s) claimed, attempt %s", job_id, snap.kind, snap.attempts)
-        self._run(snap, token)
+        with scope.internal():
+            self._run(snap, token)
         return job_id
 
     def _run(self, job: JobSnapshot, token: str) -> None:

@@ -121,9 +121,9 @@ def app(settings, session_factory):
 
 def make_key(session_factory, site_id: int | None, role: str) -> str:
     """A new access key of ``site_id`` (None: global) and ``role``, made the way `feetslam keys` does."""
-    from app.services import keys
+    from app.services import keys, scope
 
-    with session_factory() as session:
+    with scope.internal(), session_factory() as session:
         return keys.create_key(session, site_id, role, f"test {role}")[1]
 
 

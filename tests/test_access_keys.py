@@ -14,7 +14,7 @@ from sqlalchemy import inspect, select, text
 
 from app.cli import main as cli_main
 from app.db.models import ApiKey
-from app.services import keys
+from app.services import keys, scope
 
 KEY_RE = re.compile(r"^fs_([0-9a-f]{12})_([A-Za-z0-9_-]{43})$")
 
@@ -134,7 +134,7 @@ def test_the_key_cookie_for_the_pages(anonymous, session_factory, site_id):
 
 
 def test_the_first_key_of_a_fresh_database(session_factory):
-    with session_factory() as s:
+    with scope.internal(), session_factory() as s:
         first = keys.bootstrap_admin_key(s)
         assert KEY_RE.match(first)
         assert keys.bootstrap_admin_key(s) is None  # the database has a key now

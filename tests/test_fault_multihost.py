@@ -37,7 +37,7 @@ from app.engine import feetslam as turbo
 from app.engine import transition_map as tm
 from app.engine.simulate import simulate_office
 from app.engine.walk import parse_walk, walk_to_csv
-from app.services import keys
+from app.services import keys, scope
 
 REPO = Path(__file__).resolve().parents[1]
 # runs long enough (seconds each) that "early in a run" is still true when the fault strikes
@@ -229,7 +229,7 @@ def _post_turbo_job(session_factory, settings, csvs: list[str]) -> int:
 
     from app.main import create_app
 
-    with session_factory() as s:
+    with scope.internal(), session_factory() as s:
         key = keys.create_key(s, None, "admin", "fault test")[1]
     app = create_app(settings, session_factory)
     with TestClient(app, headers={"Authorization": f"Bearer {key}"}) as client:

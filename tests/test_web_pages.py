@@ -20,7 +20,7 @@ from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk
 from app.jobs import REGISTRY
 from app.services import maps as map_service
-from app.services import queue
+from app.services import queue, scope
 from app.web import colours, data, png
 from app.web.svg_map import fmt_entropy, view_box_m
 
@@ -413,7 +413,7 @@ def test_stored_maps_are_read_back_exactly(client, rng, session_factory):
     tmap = TransitionMap.from_crossings(*np.array([[0, 0, 0], [3, -2, 4], [-1, 5, 2]]).T, [0.25, 1.5, 7.0])
     for m in (tmap, walked_map(rng)[0], TransitionMap.empty(0.7, 1.1)):
         map_id = upload_map(client, m)
-        with session_factory() as s:
+        with scope.internal(), session_factory() as s:
             got = data.stored_map(s, map_id)
         assert got.equals(tm.loads(client.get(f"/v1/maps/{map_id}/file").content)) and got.equals(m)
 

@@ -59,13 +59,13 @@ def run(args) -> int:
     from sqlalchemy.exc import SQLAlchemyError
 
     from app.db.session import engine_for, make_session_factory
-    from app.services import keys
+    from app.services import keys, scope
     from app.services.errors import ServiceError
 
     settings = settings_from(args)
     engine = engine_for(settings)
     try:
-        with make_session_factory(engine)() as session:
+        with scope.internal(), make_session_factory(engine)() as session:
             if args.action == "create":
                 site_id = None if args.global_ else _site_id(session, args.site)
                 row, text = keys.create_key(session, site_id, args.role, args.name)

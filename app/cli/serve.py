@@ -55,9 +55,10 @@ KEY_LINE_PREFIX = "admin key: "
 
 def bootstrap_key(app) -> str | None:
     """The first admin key of a database without keys (created now), else None."""
+    from app.services import scope
     from app.services.keys import bootstrap_admin_key
 
-    with app.state.session_factory() as session:
+    with scope.internal(), app.state.session_factory() as session:
         return bootstrap_admin_key(session)
 
 

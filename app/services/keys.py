@@ -44,11 +44,13 @@ def parse_key(text: str) -> tuple[str, str] | None:
 
 def create_key(session: Session, site_id: int | None, role: str, name: str = "") -> tuple[ApiKey, str]:
     """Store a new key of ``site_id`` (None: global) and ``role``; returns the row and the key text,
-    which exists nowhere else afterwards. A site key's holder may create keys of its own site only."""
+    which exists nowhere else afterwards. A site key's holder may create keys of its own site only,
+    a global key (or the internal scope) global keys too."""
     if role not in KEY_ROLES:
         raise InvalidInputError(f"role must be one of {', '.join(KEY_ROLES)}, got {role!r}", field="role")
-    own = scope.own_site()
-    if site_id is None and own is not None:
+    if site_id is None and not scope.is_global():
+        if scope.current() is None:
+            raise ForbiddenError("only a global key can create global keys")
         raise ForbiddenError("a site key cannot create global keys; give the site_id of your site")
     if site_id is not None:
         get_site(session, site_id, field="site_id")  # another site's id: 404, as if it did not exist

@@ -22,7 +22,7 @@ from app.engine import entropy, transition_map
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
 from app.services import scope
 from app.services.common import get_or_404, paginate
-from app.services.errors import InvalidInputError, NotFoundError
+from app.services.errors import ForbiddenError, InvalidInputError, NotFoundError
 from app.services.sites import get_site
 
 UNITS = entropy.UNITS
@@ -117,10 +117,13 @@ def add_map(
 
 
 def upload_map(session: Session, data: bytes | str, site_id: int | None, name: str = "") -> Map:
-    """Validate and store an uploaded map file, then commit; a site key's map goes to its site."""
+    """Validate and store an uploaded map file, then commit; a site key's map goes to its site, and
+    only a global key stores a map of no site."""
     site_id = site_id if site_id is not None else scope.own_site()
     if site_id is not None:
         get_site(session, site_id, field="site_id")
+    elif not scope.is_global():
+        raise ForbiddenError("only a global key can store a map of no site; give a site_id")
     tmap = parse_map(data)
     row = add_map(session, tmap, site_id=site_id, name=name, origin="uploaded")
     session.commit()

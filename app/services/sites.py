@@ -8,11 +8,13 @@ from sqlalchemy.orm import Session
 from app.db.models import Site
 from app.services import scope
 from app.services.common import get_or_404, paginate
-from app.services.errors import ConflictError
+from app.services.errors import ConflictError, ForbiddenError
 
 
 def create_site(session: Session, name: str, description: str = "") -> Site:
-    """Add a site (names are unique, 409 otherwise) and commit."""
+    """Add a site (names are unique, 409 otherwise) and commit; a global key (or internal) only."""
+    if not scope.is_global():
+        raise ForbiddenError("only a global key can create sites")
     if session.scalar(select(Site.id).where(Site.name == name)) is not None:
         raise ConflictError(f"a site named {name!r} already exists; choose another name", field="name")
     site = Site(name=name, description=description)
