@@ -1,10 +1,10 @@
 """The FastAPI application: routers under /v1, problem+json errors, upload limit, stable OpenAPI.
 
 ``create_app()`` is the factory (uvicorn ``--factory app.main:create_app``); it does not migrate the
-database, ``feetslam migrate`` / ``feetslam serve`` do. Browser pages (app/web) plug in through
-:data:`EXTRA_ROUTERS`. Every route but ``/healthz``, the documentation, ``/login`` and the pages'
-static files needs an access key (app/api/auth.py); the extra routers get a reader check and a site
-check of the ids in their paths.
+database, ``feetslam migrate`` / ``feetslam serve`` do. Every route but ``/healthz``, the
+documentation, ``/login`` and the pages' static files needs an access key (app/api/auth.py); the
+routers of app/web (the browser pages and the map render endpoints) get a reader check and a site
+check of the ids in their paths (``auth.page_access``).
 """
 
 from __future__ import annotations
@@ -20,12 +20,11 @@ from app.api.schemas import MapFile
 from app.config import Settings, get_settings
 from app.db.session import engine_for, make_session_factory
 from app.services.maps import MapCache
+from app.web import pages, render
 
 API_VERSION = __version__  #: the OpenAPI document's version is the package version
 #: Operations answered without an access key (the session endpoints check the key they are given).
 _KEYLESS_PATHS = frozenset({"/healthz", "/v1/session"}) | auth.PUBLIC_PATHS
-#: Routers added by later issues (e.g. app.web pages): module paths exposing ``router``.
-EXTRA_ROUTERS: list[str] = ["app.web.pages", "app.web.render"]
 
 
 def create_app(
@@ -49,10 +48,8 @@ def create_app(
     for router in (health.router, sites.router, walks.router, maps.router, jobs.router, keys.router):
         app.include_router(router)
     app.include_router(keys.session_router)
-    for path in EXTRA_ROUTERS:
-        app.include_router(
-            __import__(path, fromlist=["router"]).router, dependencies=[Depends(auth.page_access)]
-        )
+    for router in (pages.router, render.router):
+        app.include_router(router, dependencies=[Depends(auth.page_access)])
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
     app.openapi = lambda: openapi_document(app)
     return app

@@ -1,31 +1,16 @@
 """The `feetslam` command line: one module per sub-command in this package.
 
 Each module `app/cli/<name>.py` defines `add_parser(subparsers)` (which registers the command and
-sets `func` to the function that runs it) and is listed in COMMANDS. A command returns its exit code;
-user errors (bad files, bad arguments) raise `UsageError` and exit with code 2 and one line.
+sets `func` to the function that runs it) and is imported and listed in `build_parser`. A command
+returns its exit code; user errors (bad files, bad arguments) raise `UsageError` and exit with code 2
+and one line.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
-
-COMMANDS = [
-    "entropy",
-    "compare",
-    "simulate",
-    "run",
-    "align",
-    "turbo",
-    "imu",
-    "serve",
-    "worker",
-    "migrate",
-    "openapi",
-    "keys",
-]
 
 
 class UsageError(Exception):
@@ -49,15 +34,26 @@ def print_figures(doc: dict, as_json: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # the command modules import UsageError and print_figures from this module, so they are imported
+    # once it is complete
+    from app.cli import (
+        align,
+        compare,
+        entropy,
+        imu,
+        keys,
+        migrate,
+        openapi,
+        run,
+        serve,
+        simulate,
+        turbo,
+        worker,
+    )
+
     parser = argparse.ArgumentParser(prog="feetslam", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"app.cli.{name}")
-        except ModuleNotFoundError as exc:  # a command whose module is not written yet
-            if exc.name != f"app.cli.{name}":
-                raise
-            continue
+    for module in (entropy, compare, simulate, run, align, turbo, imu, serve, worker, migrate, openapi, keys):
         module.add_parser(sub)
     return parser
 

@@ -1,37 +1,28 @@
 """The registry of job kinds: ``kind -> JobKind`` (request schema, prepare, handler).
 
-A new kind is one module here defining ``KIND`` and one line in ``_MODULES``. Like the CLI's command
-list, a kind whose engine module is not in the tree yet is left out (and so absent from the API schema).
+A new kind is one module here defining ``KIND``, imported below and listed in :data:`REGISTRY` (whose
+order is the order of the kinds' request schemas in the API).
 """
 
 from __future__ import annotations
 
-import importlib
-import logging
-
 from sqlalchemy.orm import Session
 
+from app.jobs import align, footslam, imu_to_walk, transform_map, turbo_feetslam, turbo_footslam_run
 from app.jobs.base import JobKind, Prepared
 from app.services.errors import InvalidInputError
 
-_MODULES = ["footslam", "align", "turbo_feetslam", "turbo_footslam_run", "transform_map", "imu_to_walk"]
-
-
-def _load() -> dict[str, JobKind]:
-    kinds = {}
-    for name in _MODULES:
-        try:
-            kind = importlib.import_module(f"app.jobs.{name}").KIND
-        except ModuleNotFoundError as exc:
-            if not (exc.name or "").startswith("app.engine."):
-                raise
-            logging.getLogger("feetslam.jobs").warning("job kind %s left out: %s is missing", name, exc.name)
-            continue
-        kinds[kind.name] = kind
-    return kinds
-
-
-REGISTRY: dict[str, JobKind] = _load()
+REGISTRY: dict[str, JobKind] = {
+    kind.name: kind
+    for kind in (
+        footslam.KIND,
+        align.KIND,
+        turbo_feetslam.KIND,
+        turbo_footslam_run.KIND,
+        transform_map.KIND,
+        imu_to_walk.KIND,
+    )
+}
 
 
 def prepare(session: Session, request) -> Prepared:

@@ -1,4 +1,4 @@
-"""The browser view (issue 7): server-rendered pages at ``/`` and ``/v1/maps/{id}/render.svg|png``.
+"""The browser view: server-rendered pages at ``/`` and ``/v1/maps/{id}/render.svg|png``.
 
 Modules: ``pages`` (routes of the HTML pages), ``render`` (the image endpoints), ``views`` and
 ``html`` (HTML builders), ``svg_map`` and ``png`` (the hexagon map drawn as SVG / PNG), ``plots``

@@ -20,7 +20,6 @@ from sqlalchemy.orm import Session
 
 from app.api.deps import IdPath, SessionDep
 from app.db.models import Job, JobStatus
-from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import sites as site_service
 from app.services import walks as walk_service
@@ -95,11 +94,12 @@ def site_html(session: Session, site_id: int, units: str) -> str:
     walks, n_walks = walk_service.list_walks(session, LIST_LIMIT, 0, site_id)
     maps, n_maps = map_service.list_maps(session, LIST_LIMIT, 0, site_id=site_id)
     jobs, n_jobs = data.site_jobs(session, site_id, LIST_LIMIT)
-    forms = [views.upload_walk_form(site.id), views.upload_map_form(site.id)]
-    if "turbo_feetslam" in REGISTRY:
-        forms.append(views.run_turbo_form(walks))
-    if "align" in REGISTRY:
-        forms.append(views.align_form(maps))
+    forms = [
+        views.upload_walk_form(site.id),
+        views.upload_map_form(site.id),
+        views.run_turbo_form(walks),
+        views.align_form(maps),
+    ]
     body = (
         f'<p class="lead">{html.esc(site.description)}</p>'
         f"<section><h2>Walks</h2>{views.walks_table(walks)}{views.more(len(walks), n_walks, 'walks')}"

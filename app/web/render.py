@@ -20,11 +20,8 @@ from app.web import data, png
 from app.web.pages import layer_and_overlay, send
 from app.web.svg_map import hex_map_svg
 
-#: The render endpoints are left out of openapi/openapi.json until that file is regenerated with them
-#: (`feetslam openapi`); set True then.
-IN_OPENAPI = False
-
-router = APIRouter(prefix="/v1/maps", tags=["maps"], include_in_schema=IN_OPENAPI)
+#: The render endpoints are not part of the OpenAPI document (openapi/openapi.json).
+router = APIRouter(prefix="/v1/maps", tags=["maps"], include_in_schema=False)
 Units = Annotated[Literal["bits", "nats"], Query(description="entropy units of the hover values")]
 Shade = Annotated[
     Literal["visits", "map_entropy", "step_entropy"],
