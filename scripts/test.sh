@@ -27,4 +27,6 @@ if [ "$(id -u)" = 0 ]; then
     export FEETSLAM_REQUIRE_NETNS="${FEETSLAM_REQUIRE_NETNS:-1}"
 fi
 .venv/bin/ruff check .
+.venv/bin/lint-imports
+.venv/bin/mypy
 exec .venv/bin/python -m pytest -q "$@"

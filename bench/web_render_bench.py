@@ -1,8 +1,6 @@
 """Time the browser view's drawing of a 20,000-hexagon map: per-hexagon layer, SVG, page, PNG.
 
-A benchmark script (not a timed test), kept in app/web next to the code it measures:
-
-    .venv/bin/python -m app.web.benchmark [--hexes 20000] [--repeat 5]
+    .venv/bin/python bench/web_render_bench.py [--hexes 20000] [--repeat 5]
 
 Prints min/median wall time of each stage (server side; the browser's load time is measured by
 tests/test_browser.py) and the SVG / page sizes. Uses a fresh SQLite database in a temporary folder.
@@ -42,17 +40,20 @@ def main() -> None:
     from app.db.migrate import upgrade
     from app.db.session import make_engine, make_session_factory
     from app.main import create_app
+    from app.services import keys, scope
     from app.web import data, png, views
 
     url = f"sqlite:///{tempfile.mkdtemp(prefix='web-bench-')}/bench.db"
     upgrade(url)
     factory = make_session_factory(make_engine(url))
     app = create_app(Settings(database_url=url), factory)
+    with scope.internal(), factory() as session:
+        key = keys.create_key(session, None, "admin", "web render bench")[1]
     tmap = disc_map(args.hexes, np.random.default_rng(7))
-    with TestClient(app) as client:
+    with TestClient(app, headers={"Authorization": f"Bearer {key}"}) as client:
         r = client.post("/v1/maps", content=tm.dumps(tmap), headers={"content-type": "application/json"})
         map_id = r.json()["id"]
-        with factory() as session:
+        with scope.internal(), factory() as session:
             row = data.map_service.get_map(session, map_id)
             stages = {
                 "layer (parse + per-hexagon entropies)": lambda: data.map_layer(session, map_id, "bits"),
