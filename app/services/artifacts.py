@@ -9,6 +9,7 @@ from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import JobArtifact
+from app.services.common import rowcount
 
 
 def add_artifact(session: Session, job_id: int, name: str, data: Any) -> None:
@@ -19,12 +20,14 @@ def add_artifact(session: Session, job_id: int, name: str, data: Any) -> None:
 
 def put_artifact(session: Session, job_id: int, name: str, data: Any) -> None:
     """Stage ``data`` as the job's artifact ``name``, replacing an earlier one (a parent's state)."""
-    n = session.execute(
-        update(JobArtifact)
-        .where(JobArtifact.job_id == job_id, JobArtifact.name == name)
-        .values(data=data)
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    n = rowcount(
+        session.execute(
+            update(JobArtifact)
+            .where(JobArtifact.job_id == job_id, JobArtifact.name == name)
+            .values(data=data)
+            .execution_options(synchronize_session=False)
+        )
+    )
     if n == 0:
         add_artifact(session, job_id, name, data)
 

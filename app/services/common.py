@@ -1,10 +1,11 @@
-"""Helpers shared by the use cases: pagination and fetch-or-404 (scoped to the caller's site)."""
+"""Helpers shared by the use cases: pagination, fetch-or-404 (scoped to the caller's site), the row
+count of an UPDATE or DELETE."""
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
-from sqlalchemy import Select, func, select
+from sqlalchemy import CursorResult, Result, Select, func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Site
@@ -19,13 +20,21 @@ def site_of(row) -> int | None:
     return row.id if isinstance(row, Site) else row.site_id
 
 
-def get_or_404(session: Session, model: type[T], ident: int, resource: str, field: str | None = None) -> T:
+def get_or_404(
+    session: Session, model: type[T], ident: int | str, resource: str, field: str | None = None
+) -> T:
     """The row with primary key ``ident`` or NotFoundError naming the resource (and the request field);
     a row of a site the caller may not see is not found either, with the very same error."""
     row = session.get(model, ident)
     if row is None or not scope.site_visible(site_of(row)):
         raise NotFoundError(resource, ident, field=field)
     return row
+
+
+def rowcount(result: Result[Any]) -> int:
+    """The rows matched by an UPDATE or DELETE run with ``Session.execute``: it returns a CursorResult
+    for them, but SQLAlchemy types its result as a plain Result, which has no ``rowcount``."""
+    return cast(CursorResult[Any], result).rowcount
 
 
 def paginate(session: Session, stmt: Select, limit: int, offset: int) -> tuple[list, int]:

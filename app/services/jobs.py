@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 from app.db.base import utcnow
 from app.db.models import Job, JobArtifact, JobStatus
 from app.services import queue, scope
-from app.services.common import get_or_404, paginate
+from app.services.common import get_or_404, paginate, rowcount
 from app.services.errors import ConflictError, NotFoundError
 
 
@@ -65,20 +65,24 @@ def list_jobs(
 
 def _cancel(session: Session, which) -> int:
     """Cancel the queued or waiting jobs among ``which`` at once, flag the running ones; how many."""
-    n = session.execute(
-        update(Job)
-        .where(which, Job.status.in_((JobStatus.QUEUED, JobStatus.WAITING)))
-        .values(
-            status=JobStatus.CANCELLED, cancel_requested=True, message="cancelled", finished_at=utcnow()
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(which, Job.status.in_((JobStatus.QUEUED, JobStatus.WAITING)))
+            .values(
+                status=JobStatus.CANCELLED, cancel_requested=True, message="cancelled", finished_at=utcnow()
+            )
+            .execution_options(synchronize_session=False)
         )
-        .execution_options(synchronize_session=False)
-    ).rowcount
-    n += session.execute(
-        update(Job)
-        .where(which, Job.status == JobStatus.RUNNING)
-        .values(cancel_requested=True, message="cancel requested")
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    )
+    n += rowcount(
+        session.execute(
+            update(Job)
+            .where(which, Job.status == JobStatus.RUNNING)
+            .values(cancel_requested=True, message="cancel requested")
+            .execution_options(synchronize_session=False)
+        )
+    )
     return int(n)
 
 
@@ -90,7 +94,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
     if n:
         _cancel(session, Job.parent_id == job_id)
     session.commit()
-    job = session.get(Job, job_id, populate_existing=True)
+    job = session.get_one(Job, job_id, populate_existing=True)
     if n == 0:
         raise ConflictError(
             f"job {job_id} has already {job.status}; only queued or running jobs can be cancelled"

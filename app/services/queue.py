@@ -16,12 +16,14 @@ import datetime as dt
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import and_, case, exists, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from app.db.base import utcnow
 from app.db.models import ACTIVE_STATUSES, Job, JobStatus
+from app.services.common import rowcount
 
 
 @dataclass(frozen=True)
@@ -64,21 +66,25 @@ def fail_exhausted(session: Session, now: dt.datetime | None = None) -> int:
     """Fail running jobs whose lease expired on their last allowed attempt; returns how many. Commits."""
     now = now or utcnow()
     expired = and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now)
-    n_cancelled = session.execute(
-        update(Job)
-        .where(expired, Job.cancel_requested.is_(True))
-        .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=now, lease_token=None)
-    ).rowcount
-    n_failed = session.execute(
-        update(Job)
-        .where(expired, Job.attempts >= Job.max_attempts)
-        .values(
-            status=JobStatus.FAILED,
-            finished_at=now,
-            lease_token=None,
-            error="the worker stopped responding (lease expired) on the last allowed attempt",
+    n_cancelled = rowcount(
+        session.execute(
+            update(Job)
+            .where(expired, Job.cancel_requested.is_(True))
+            .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=now, lease_token=None)
         )
-    ).rowcount
+    )
+    n_failed = rowcount(
+        session.execute(
+            update(Job)
+            .where(expired, Job.attempts >= Job.max_attempts)
+            .values(
+                status=JobStatus.FAILED,
+                finished_at=now,
+                lease_token=None,
+                error="the worker stopped responding (lease expired) on the last allowed attempt",
+            )
+        )
+    )
     session.commit()
     return int(n_cancelled or 0) + int(n_failed or 0)
 
@@ -165,12 +171,14 @@ def finish_succeeded(
     """
     try:
         # the fence first: it takes the job's row (lock) before anything of the result is staged
-        n = session.execute(
-            update(Job)
-            .where(_fenced(job_id, token))
-            .values(lease_token=None)
-            .execution_options(synchronize_session=False)
-        ).rowcount
+        n = rowcount(
+            session.execute(
+                update(Job)
+                .where(_fenced(job_id, token))
+                .values(lease_token=None)
+                .execution_options(synchronize_session=False)
+            )
+        )
         if n != 1:
             session.rollback()
             return False
@@ -208,7 +216,7 @@ def finish_failed(session: Session, job_id: int, token: str, error: str, retry: 
         session.rollback()
         return None
     again = retry and job.attempts < job.max_attempts
-    values = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
+    values: dict[str, Any] = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
     if again:
         values |= {"status": JobStatus.QUEUED, "message": f"attempt {job.attempts} failed; queued again"}
     else:
@@ -218,41 +226,47 @@ def finish_failed(session: Session, job_id: int, token: str, error: str, retry: 
             "message": "failed",
             "finished_at": utcnow(),
         }
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(**values)
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(**values)
+            .execution_options(synchronize_session=False)
+        )
+    )
     session.commit()
     return values["status"] if n == 1 else None
 
 
 def finish_cancelled(session: Session, job_id: int, token: str) -> bool:
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=utcnow(), lease_token=None)
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=utcnow(), lease_token=None)
+            .execution_options(synchronize_session=False)
+        )
+    )
     session.commit()
     return n == 1
 
 
 def release(session: Session, job_id: int, token: str) -> bool:
     """Give a claimed job back to the queue (worker shutting down); the attempt does not count."""
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(
-            status=JobStatus.QUEUED,
-            attempts=Job.attempts - 1,
-            lease_token=None,
-            lease_expires_at=None,
-            message="worker stopped; queued again",
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(
+                status=JobStatus.QUEUED,
+                attempts=Job.attempts - 1,
+                lease_token=None,
+                lease_expires_at=None,
+                message="worker stopped; queued again",
+            )
+            .execution_options(synchronize_session=False)
         )
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    )
     session.commit()
     return n == 1
 
