@@ -1,27 +1,36 @@
-"""Jobs as the API sees them: post (checked by the kind's ``prepare``), list, get, cancel, artifacts."""
+"""Jobs as the API sees them: post (already checked by its kind's ``prepare``), list, get, cancel,
+artifacts. The job kinds (app/jobs) sit above this layer: the caller looks the kind up and passes what
+its ``prepare`` made."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
-from app.db.models import Job, JobArtifact
-from app.jobs import get_kind
+from app.db.models import Job, JobArtifact, JobStatus
 from app.services import queue, scope
-from app.services.common import get_or_404, paginate
-from app.services.errors import ConflictError, InvalidInputError, NotFoundError
+from app.services.common import get_or_404, paginate, rowcount
+from app.services.errors import ConflictError, NotFoundError
 
 
-def create_job(session: Session, request, max_attempts: int) -> Job:
-    """Check a job request with its kind's ``prepare`` and queue it; commits."""
-    kind = get_kind(request.kind)
-    if kind is None or kind.prepare is None:  # the API's schema restricts kinds; this guards direct callers
-        raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
-    prepared = kind.prepare(session, request)
+@dataclass(frozen=True)
+class Prepared:
+    """A posted job after its references and params were checked: what goes into the jobs row."""
+
+    site_id: int | None
+    inputs: dict[str, Any]
+    params: dict[str, Any]
+
+
+def create_job(session: Session, kind: str, prepared: Prepared, max_attempts: int) -> Job:
+    """Queue a job of ``kind`` as its kind's ``prepare`` checked it; commits."""
     job = queue.enqueue(
         session,
-        kind.name,
+        kind,
         site_id=prepared.site_id,
         inputs=prepared.inputs,
         params=prepared.params,
@@ -56,18 +65,24 @@ def list_jobs(
 
 def _cancel(session: Session, which) -> int:
     """Cancel the queued or waiting jobs among ``which`` at once, flag the running ones; how many."""
-    n = session.execute(
-        update(Job)
-        .where(which, Job.status.in_(("queued", "waiting")))
-        .values(status="cancelled", cancel_requested=True, message="cancelled", finished_at=utcnow())
-        .execution_options(synchronize_session=False)
-    ).rowcount
-    n += session.execute(
-        update(Job)
-        .where(which, Job.status == "running")
-        .values(cancel_requested=True, message="cancel requested")
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(which, Job.status.in_((JobStatus.QUEUED, JobStatus.WAITING)))
+            .values(
+                status=JobStatus.CANCELLED, cancel_requested=True, message="cancelled", finished_at=utcnow()
+            )
+            .execution_options(synchronize_session=False)
+        )
+    )
+    n += rowcount(
+        session.execute(
+            update(Job)
+            .where(which, Job.status == JobStatus.RUNNING)
+            .values(cancel_requested=True, message="cancel requested")
+            .execution_options(synchronize_session=False)
+        )
+    )
     return int(n)
 
 
@@ -79,7 +94,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
     if n:
         _cancel(session, Job.parent_id == job_id)
     session.commit()
-    job = session.get(Job, job_id, populate_existing=True)
+    job = session.get_one(Job, job_id, populate_existing=True)
     if n == 0:
         raise ConflictError(
             f"job {job_id} has already {job.status}; only queued or running jobs can be cancelled"
@@ -90,7 +105,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
 def get_artifact(session: Session, job_id: int, name: str):
     """A job's stored output ``name`` (e.g. the best path): 409 while the job has not succeeded."""
     job = get_job(session, job_id)
-    if job.status != "succeeded":
+    if job.status != JobStatus.SUCCEEDED:
         raise ConflictError(f"job {job_id} is {job.status}; its {name} exists once it has succeeded")
     data = session.scalar(
         select(JobArtifact.data).where(JobArtifact.job_id == job_id, JobArtifact.name == name)

@@ -16,14 +16,14 @@ import datetime as dt
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import and_, case, exists, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from app.db.base import utcnow
-from app.db.models import ACTIVE_STATUSES, Job
-
-TERMINAL_STATUSES = ("succeeded", "failed", "cancelled")
+from app.db.models import ACTIVE_STATUSES, Job, JobStatus
+from app.services.common import rowcount
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ def enqueue(
     """Stage a queued job, a child of ``parent_id`` if given (the caller commits)."""
     job = Job(
         kind=kind,
-        status="queued",
+        status=JobStatus.QUEUED,
         parent_id=parent_id,
         site_id=site_id,
         inputs=inputs,
@@ -65,22 +65,26 @@ def enqueue(
 def fail_exhausted(session: Session, now: dt.datetime | None = None) -> int:
     """Fail running jobs whose lease expired on their last allowed attempt; returns how many. Commits."""
     now = now or utcnow()
-    expired = and_(Job.status == "running", Job.lease_expires_at < now)
-    n_cancelled = session.execute(
-        update(Job)
-        .where(expired, Job.cancel_requested.is_(True))
-        .values(status="cancelled", message="cancelled", finished_at=now, lease_token=None)
-    ).rowcount
-    n_failed = session.execute(
-        update(Job)
-        .where(expired, Job.attempts >= Job.max_attempts)
-        .values(
-            status="failed",
-            finished_at=now,
-            lease_token=None,
-            error="the worker stopped responding (lease expired) on the last allowed attempt",
+    expired = and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now)
+    n_cancelled = rowcount(
+        session.execute(
+            update(Job)
+            .where(expired, Job.cancel_requested.is_(True))
+            .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=now, lease_token=None)
         )
-    ).rowcount
+    )
+    n_failed = rowcount(
+        session.execute(
+            update(Job)
+            .where(expired, Job.attempts >= Job.max_attempts)
+            .values(
+                status=JobStatus.FAILED,
+                finished_at=now,
+                lease_token=None,
+                error="the worker stopped responding (lease expired) on the last allowed attempt",
+            )
+        )
+    )
     session.commit()
     return int(n_cancelled or 0) + int(n_failed or 0)
 
@@ -98,9 +102,9 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
     child = aliased(Job)
     unfinished_child = exists().where(child.parent_id == Job.id, child.status.in_(ACTIVE_STATUSES))
     runnable = or_(
-        Job.status == "queued",
-        and_(Job.status == "running", Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
-        and_(Job.status == "waiting", ~unfinished_child),
+        Job.status == JobStatus.QUEUED,
+        and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now, Job.attempts < Job.max_attempts),
+        and_(Job.status == JobStatus.WAITING, ~unfinished_child),
     )
     candidate = (
         select(Job.id)
@@ -115,7 +119,7 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
         update(Job)
         .where(Job.id == candidate.scalar_subquery())
         .values(
-            status="running",
+            status=JobStatus.RUNNING,
             attempts=Job.attempts + 1,
             lease_token=token,
             lease_expires_at=now + dt.timedelta(seconds=lease_s),
@@ -132,7 +136,7 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
 
 
 def _fenced(job_id: int, token: str):
-    return and_(Job.id == job_id, Job.lease_token == token, Job.status == "running")
+    return and_(Job.id == job_id, Job.lease_token == token, Job.status == JobStatus.RUNNING)
 
 
 def heartbeat(
@@ -167,19 +171,21 @@ def finish_succeeded(
     """
     try:
         # the fence first: it takes the job's row (lock) before anything of the result is staged
-        n = session.execute(
-            update(Job)
-            .where(_fenced(job_id, token))
-            .values(lease_token=None)
-            .execution_options(synchronize_session=False)
-        ).rowcount
+        n = rowcount(
+            session.execute(
+                update(Job)
+                .where(_fenced(job_id, token))
+                .values(lease_token=None)
+                .execution_options(synchronize_session=False)
+            )
+        )
         if n != 1:
             session.rollback()
             return False
         result = write(session)
         if isinstance(result, Wait):
             values = {
-                "status": "waiting",
+                "status": JobStatus.WAITING,
                 "attempts": 0,
                 "lease_expires_at": None,
                 "progress": min(max(float(result.progress), 0.0), 1.0),
@@ -187,7 +193,7 @@ def finish_succeeded(
             }
         else:
             values = {
-                "status": "succeeded",
+                "status": JobStatus.SUCCEEDED,
                 "progress": 1.0,
                 "message": "succeeded",
                 "finished_at": utcnow(),
@@ -206,50 +212,61 @@ def finish_succeeded(
 def finish_failed(session: Session, job_id: int, token: str, error: str, retry: bool) -> str | None:
     """Record an error: queued again if ``retry`` and attempts remain, else failed; the new status."""
     job = session.get(Job, job_id, populate_existing=True)
-    if job is None or job.lease_token != token or job.status != "running":
+    if job is None or job.lease_token != token or job.status != JobStatus.RUNNING:
         session.rollback()
         return None
     again = retry and job.attempts < job.max_attempts
-    values = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
+    values: dict[str, Any] = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
     if again:
-        values |= {"status": "queued", "message": f"attempt {job.attempts} failed; queued again"}
+        values |= {"status": JobStatus.QUEUED, "message": f"attempt {job.attempts} failed; queued again"}
     else:
-        values |= {"status": "failed", "error": error[:10000], "message": "failed", "finished_at": utcnow()}
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(**values)
-        .execution_options(synchronize_session=False)
-    ).rowcount
+        values |= {
+            "status": JobStatus.FAILED,
+            "error": error[:10000],
+            "message": "failed",
+            "finished_at": utcnow(),
+        }
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(**values)
+            .execution_options(synchronize_session=False)
+        )
+    )
     session.commit()
     return values["status"] if n == 1 else None
 
 
 def finish_cancelled(session: Session, job_id: int, token: str) -> bool:
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(status="cancelled", message="cancelled", finished_at=utcnow(), lease_token=None)
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(status=JobStatus.CANCELLED, message="cancelled", finished_at=utcnow(), lease_token=None)
+            .execution_options(synchronize_session=False)
+        )
+    )
     session.commit()
     return n == 1
 
 
 def release(session: Session, job_id: int, token: str) -> bool:
     """Give a claimed job back to the queue (worker shutting down); the attempt does not count."""
-    n = session.execute(
-        update(Job)
-        .where(_fenced(job_id, token))
-        .values(
-            status="queued",
-            attempts=Job.attempts - 1,
-            lease_token=None,
-            lease_expires_at=None,
-            message="worker stopped; queued again",
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token))
+            .values(
+                status=JobStatus.QUEUED,
+                attempts=Job.attempts - 1,
+                lease_token=None,
+                lease_expires_at=None,
+                message="worker stopped; queued again",
+            )
+            .execution_options(synchronize_session=False)
         )
-        .execution_options(synchronize_session=False)
-    ).rowcount
+    )
     session.commit()
     return n == 1
 
@@ -260,7 +277,7 @@ def advance_parent(session: Session, parent_id: int, fraction: float, message: s
     raised = Job.progress + float(fraction)
     session.execute(
         update(Job)
-        .where(Job.id == parent_id, Job.status == "waiting")
+        .where(Job.id == parent_id, Job.status == JobStatus.WAITING)
         .values(progress=case((raised > 0.99, 0.99), else_=raised), message=message[:2000])
         .execution_options(synchronize_session=False)
     )
