@@ -29,6 +29,8 @@ JOB_STATUSES = ("queued", "running", "waiting", "succeeded", "failed", "cancelle
 ACTIVE_STATUSES = ("queued", "running", "waiting")
 #: Roles of an access key, each allowing everything the previous one does.
 KEY_ROLES = ("reader", "contributor", "admin")
+#: SQLite reuses the largest id after a delete unless the table is AUTOINCREMENT (PostgreSQL never does)
+NEVER_REUSE_IDS = {"sqlite_autoincrement": True}
 
 
 class Site(Base):
@@ -40,6 +42,8 @@ class Site(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+    __table_args__ = (NEVER_REUSE_IDS,)
 
 
 class Walk(Base):
@@ -61,6 +65,8 @@ class Walk(Base):
     imu_csv: Mapped[str | None] = mapped_column(Text, default=None)
     job_id: Mapped[int | None] = mapped_column(Integer, default=None)
 
+    __table_args__ = (NEVER_REUSE_IDS,)
+
 
 class Map(Base):
     """An immutable transition map: the feetslam-hexmap file and its figures (cached at insert)."""
@@ -81,7 +87,7 @@ class Map(Base):
     figures: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
 
-    __table_args__ = (CheckConstraint("origin IN ('uploaded', 'job')", name="origin"),)
+    __table_args__ = (CheckConstraint("origin IN ('uploaded', 'job')", name="origin"), NEVER_REUSE_IDS)
 
 
 class Job(Base):
@@ -121,6 +127,7 @@ class Job(Base):
         ),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         Index("ix_jobs_status_created", "status", "created_at"),
+        NEVER_REUSE_IDS,
     )
 
 
@@ -134,7 +141,10 @@ class JobArtifact(Base):
     name: Mapped[str] = mapped_column(String(40))
     data: Mapped[Any] = mapped_column(JSON)
 
-    __table_args__ = (UniqueConstraint("job_id", "name", name="uq_job_artifacts_job_id_name"),)
+    __table_args__ = (
+        UniqueConstraint("job_id", "name", name="uq_job_artifacts_job_id_name"),
+        NEVER_REUSE_IDS,
+    )
 
 
 class ApiKey(Base):
