@@ -14,7 +14,7 @@ from fastapi.openapi.utils import get_openapi
 from sqlalchemy.orm import Session, sessionmaker
 
 from app import __version__
-from app.api import auth, health, jobs, keys, maps, problems, sites, walks
+from app.api import auth, docs, health, jobs, keys, maps, problems, sites, walks
 from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
@@ -37,6 +37,8 @@ def create_app(
         title="feetslam",
         version=API_VERSION,
         description="FootSLAM maps of human motion, their map entropy metrics and Turbo FeetSLAM.",
+        docs_url=None,
+        redoc_url=None,
     )
     if session_factory is None:
         session_factory = make_session_factory(engine_for(settings))
@@ -45,6 +47,7 @@ def create_app(
     app.state.map_cache = MapCache(settings.figures_cache_size)
     app.state.key_cache = auth.KeyCache(settings.key_cache_s)
     problems.install(app)
+    docs.install(app)
     auth.install(app)
     for router in (health.router, sites.router, walks.router, maps.router, jobs.router, keys.router):
         app.include_router(router)

@@ -101,3 +101,16 @@ def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, ad
             continue
         fuzzed += 1
     assert fuzzed >= (len(operations) if mode is GenerationMode.POSITIVE else 12)
+
+
+def test_docs_pages_load_their_assets_from_this_server_without_a_key(anonymous):
+    import re
+
+    for page in ("/docs", "/redoc"):
+        r = anonymous.get(page)
+        assert r.status_code == 200
+        urls = re.findall(r'(?:src|href)="([^"]+)"', r.text)
+        assert urls and all(u.startswith("/docs-assets/") for u in urls), urls
+        for url in urls:
+            asset = anonymous.get(url)
+            assert asset.status_code == 200 and len(asset.content) > 1000, url

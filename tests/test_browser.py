@@ -429,3 +429,18 @@ def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, admin_key, 
     page.locator(".map-viewer .hex-tip").wait_for(state="visible")
     assert page.inner_text(".map-viewer .hex-tip").startswith("hexagon (q, r) = (")
     _shot(page, "7-map-20000-hexagons")
+
+
+def test_the_api_docs_render_offline_from_packaged_assets(server, page):
+    """/docs (Swagger UI) and /redoc load every script and style from this server: no CDN request."""
+    requested: list[str] = []
+    page.on("request", lambda r: requested.append(r.url))
+    page.goto(f"{server}/docs")
+    page.locator(".swagger-ui .info .title").wait_for(state="visible", timeout=20_000)
+    assert page.inner_text(".swagger-ui .info .title").startswith("feetslam")
+    assert page.locator(".opblock").count() > 20  # every operation of the document is listed
+    _shot(page, "docs-swagger")
+    page.goto(f"{server}/redoc")
+    page.locator("h1", has_text="feetslam").first.wait_for(state="visible", timeout=20_000)
+    foreign = [u for u in requested if not u.startswith(server) and not u.startswith("data:")]
+    assert foreign == [], foreign

@@ -35,7 +35,7 @@ KEY_COOKIE = "feetslam_key"
 #: Paths answered without a key: the health check, the API's documentation, the login page.
 PUBLIC_PATHS = frozenset({"/healthz", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json", "/login"})
 #: Static assets of the pages (style sheet, script, icon): no site data, needed by the login page.
-PUBLIC_PREFIXES = ("/static/",)
+PUBLIC_PREFIXES = ("/static/", "/docs-assets/")
 LOGIN_PATH = "/login"
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 _WWW_AUTHENTICATE = {"WWW-Authenticate": 'Bearer realm="feetslam"'}
