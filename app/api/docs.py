@@ -12,12 +12,12 @@ from fastapi.staticfiles import StaticFiles
 
 #: Where the Swagger UI / ReDoc scripts and styles are served (public, like the pages' static files).
 ASSETS_PATH = "/docs-assets"
-DOCS_PATHS = frozenset({"/docs", "/docs/oauth2-redirect", "/redoc"})
 
 
 def install(app: FastAPI) -> None:
     """Add /docs, /docs/oauth2-redirect and /redoc to an app created with docs_url=redoc_url=None."""
-    app.mount(ASSETS_PATH, StaticFiles(directory=str(files("fastapi_offline") / "static")), name="docs-assets")
+    assets = StaticFiles(directory=str(files("fastapi_offline") / "static"))
+    app.mount(ASSETS_PATH, assets, name="docs-assets")
     openapi_url = app.openapi_url or "/openapi.json"
 
     @app.get("/docs", include_in_schema=False)
