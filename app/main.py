@@ -56,6 +56,7 @@ def create_app(
         app.include_router(
             __import__(path, fromlist=["router"]).router, dependencies=[Depends(auth.page_access)]
         )
+    app.add_middleware(problems.JsonDepthLimit)  # inside the size limit: only bounded bodies are buffered
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
     app.openapi = lambda: openapi_document(app)
     return app

@@ -114,6 +114,7 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
         client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("big.csv", big)}), 413
     )
     assert str(settings.max_upload_bytes) in body["detail"]
+    assert body["type"] == "urn:feetslam:problem:too-large"
 
     def chunks():  # no Content-Length: the limit must stop the stream itself
         boundary = b"--xyz\r\n"
@@ -126,7 +127,12 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
     r = client.post(
         "/v1/walks", content=chunks(), headers={"content-type": "multipart/form-data; boundary=xyz"}
     )
-    _is_problem(r, 413)
+    assert _is_problem(r, 413)["type"] == "urn:feetslam:problem:too-large"  # one type for every 413
+    streamed_json = (
+        b'{"name": "' + b"x" * 100_000 + b'"}' for _ in range(settings.max_upload_bytes // 100_000 + 2)
+    )
+    r = client.post("/v1/sites", content=streamed_json, headers={"content-type": "application/json"})
+    assert _is_problem(r, 413)["type"] == "urn:feetslam:problem:too-large"
     assert client.get("/v1/walks").json()["total"] == 0
 
 

@@ -17,7 +17,8 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.services.errors import ServiceError
+from app.engine import jsondoc
+from app.services.errors import PayloadTooLargeError, ServiceError
 
 log = logging.getLogger("feetslam.api")
 
@@ -128,8 +129,13 @@ def install(app: FastAPI) -> None:
             detail = f"no resource at {request.url.path}; see /docs for the API"
         if exc.status_code == 405:
             detail = f"{request.method} is not allowed on {request.url.path}"
+        slug = PayloadTooLargeError.slug if exc.status_code == 413 else None  # one type for every 413
         return problem(
-            exc.status_code, detail, instance=request.url.path, headers=getattr(exc, "headers", None)
+            exc.status_code,
+            detail,
+            slug=slug,
+            instance=request.url.path,
+            headers=getattr(exc, "headers", None),
         )
 
     @app.exception_handler(Exception)
@@ -187,8 +193,57 @@ class BodySizeLimit:
         response = problem(
             413,
             f"the request body is larger than the limit of {self.max_bytes} bytes; send a smaller file",
-            slug="too-large",
+            slug=PayloadTooLargeError.slug,
             instance=scope.get("path"),
             headers={"Connection": "close"},
         )
         await response(scope, receive, send)
+
+
+class JsonDepthLimit:
+    """ASGI middleware: a JSON request body nested deeper than :data:`jsondoc.MAX_JSON_DEPTH` gets a 422
+    before any handler parses it (``json.loads`` would hit Python's recursion limit: a 500). The body is
+    read once here (the size limit, outside this middleware, bounds it) and replayed to the app."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or not _is_json(scope):
+            await self.app(scope, receive, send)
+            return
+        chunks, more = [], True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                await self.app(scope, _replay([message], receive), send)
+                return
+            chunks.append(message.get("body", b""))
+            more = message.get("more_body", False)
+        body = b"".join(chunks)
+        depth = jsondoc.json_depth(body)
+        if depth > jsondoc.MAX_JSON_DEPTH:
+            detail = (
+                f"the JSON body is nested {depth} levels deep; at most {jsondoc.MAX_JSON_DEPTH} are accepted"
+            )
+            response = problem(422, detail, slug="validation", instance=scope.get("path"))
+            await response(scope, receive, send)
+            return
+        await self.app(
+            scope, _replay([{"type": "http.request", "body": body, "more_body": False}], receive), send
+        )
+
+
+def _is_json(scope) -> bool:
+    for name, value in scope.get("headers", ()):
+        if name == b"content-type":
+            ctype = value.split(b";", 1)[0].strip().lower()
+            return ctype == b"application/json" or ctype.endswith(b"+json")
+    return False
+
+
+def _replay(messages, receive):
+    async def replayed():
+        return messages.pop(0) if messages else await receive()
+
+    return replayed

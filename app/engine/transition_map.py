@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.engine import hexgrid
+from app.engine import hexgrid, jsondoc
 from app.engine.hexgrid import DEFAULT_HEX_RADIUS_M, NEIGHBOUR_OFFSETS
 
 DEFAULT_ALPHA = 0.8
@@ -266,7 +266,9 @@ def save(tmap: TransitionMap, path) -> None:
 def loads(text: str | bytes) -> TransitionMap:
     """Parse and validate a feetslam-hexmap document; raises MapFormatError naming the first problem."""
     try:
-        doc = json.loads(text)
+        doc = jsondoc.loads(text)
+    except jsondoc.JsonTooDeepError as exc:
+        raise MapFormatError(str(exc)) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise MapFormatError(f"not valid JSON: {exc}") from None
     return from_json_dict(doc)

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.engine import jsondoc
+
 MAX_STEP_M = 3.0
 MAX_STEPS = 1_000_000
 FORMAT_NAME = "feetslam-walk"
@@ -434,7 +436,9 @@ def _json_number(value, where: str, key: str, prefix: str, step_index: int | Non
 
 def _parse_json(text: str, prefix: str):
     try:
-        doc = json.loads(text)
+        doc = jsondoc.loads(text)
+    except jsondoc.JsonTooDeepError as exc:
+        raise WalkFormatError(f"{prefix}{exc}") from None
     except json.JSONDecodeError as exc:
         raise WalkFormatError(
             f"{prefix}invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", line=exc.lineno
