@@ -41,6 +41,18 @@ class Settings(BaseSettings):
     #: PostgreSQL: the server ends a transaction left idle this long (its client's network died), so
     #: that the rows it locked are free again; longer than any step inside one of our transactions.
     db_idle_in_transaction_s: float = Field(60.0, gt=0)
+    #: Slow clients: the request head must arrive within this (from connecting or the last response) ...
+    header_timeout_s: float = Field(10.0, gt=0)
+    #: ... a request body may pause at most this long between chunks ...
+    body_timeout_s: float = Field(20.0, gt=0)
+    #: ... and must be complete this long after the request started (408 otherwise; nothing is stored).
+    body_deadline_s: float = Field(300.0, gt=0)
+    #: Proxies trusted to set X-Forwarded-For/-Proto (comma-separated addresses, "*" for any): behind a
+    #: TLS proxy the request scheme is https, so the session cookie is Secure.
+    forwarded_allow_ips: str = "127.0.0.1"
+    #: Serve https directly with this certificate and key (PEM files), instead of behind a proxy.
+    ssl_certfile: str | None = None
+    ssl_keyfile: str | None = None
     #: Responses of immutable maps' figures kept in memory per API process.
     figures_cache_size: int = Field(4096, ge=0)
     #: How long an API process trusts a key it has verified (a revocation elsewhere takes this long).

@@ -12,9 +12,10 @@ from __future__ import annotations
 from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from sqlalchemy.orm import Session, sessionmaker
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from app import __version__
-from app.api import auth, docs, health, jobs, keys, maps, problems, sites, walks
+from app.api import auth, docs, health, jobs, keys, maps, problems, sites, slow_clients, walks
 from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
@@ -58,6 +59,14 @@ def create_app(
         )
     app.add_middleware(problems.JsonDepthLimit)  # inside the size limit: only bounded bodies are buffered
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(
+        slow_clients.BodyTimeout,
+        body_timeout_s=settings.body_timeout_s,
+        body_deadline_s=settings.body_deadline_s,
+    )
+    # X-Forwarded-Proto from a trusted proxy makes the scheme https (the key cookie is then Secure);
+    # here rather than in uvicorn, so the app behaves alike under any server and in the tests
+    app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.forwarded_allow_ips)
     app.openapi = lambda: openapi_document(app)
     return app
 

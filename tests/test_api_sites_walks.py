@@ -138,3 +138,19 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
 
 def test_healthz(client):
     assert client.get("/healthz").json() == {"status": "ok", "database": "ok"}
+
+
+def test_two_file_parts_are_refused_not_last_wins(client, site_id, rng):
+    a, b = steps_csv(random_walk_steps(rng, 20)), steps_csv(random_walk_steps(rng, 30))
+    files = [("file", ("a.csv", a)), ("file", ("b.csv", b))]
+    body = _is_problem(client.post("/v1/walks", data={"site_id": site_id}, files=files), 422)
+    assert body["errors"][0]["field"] == "file" and "2 times" in body["detail"]
+    twice = _is_problem(
+        client.post("/v1/walks", data={"site_id": [site_id, site_id]}, files={"file": ("a.csv", a)}), 422
+    )
+    assert twice["errors"][0]["field"] == "site_id"
+    hexmap = '{"format":"feetslam-hexmap","version":1,"hex_radius_m":0.5,"alpha":0.8,"hexes":[]}'
+    files = [("file", ("m.json", hexmap)), ("file", ("n.json", hexmap))]
+    body = _is_problem(client.post("/v1/maps", data={"site_id": site_id}, files=files), 422)
+    assert body["errors"][0]["field"] == "file"
+    assert client.get("/v1/walks").json()["total"] == 0 and client.get("/v1/maps").json()["total"] == 0

@@ -9,6 +9,7 @@ from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.services.errors import InvalidInputError
 from app.services.maps import MapCache
 
 
@@ -34,6 +35,20 @@ MAX_ID = 2**31 - 1
 #: An id in a path or query (bounded so that every dialect's INTEGER holds it).
 IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
 IdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID)]
+
+
+async def single_form_parts(request: Request) -> None:
+    """422 for a multipart form that repeats a field (two ``file`` parts): FastAPI would keep the last."""
+    form = await request.form()  # the form FastAPI parsed for the endpoint (cached on the request)
+    repeated = sorted({k for k in form.keys() if len(form.getlist(k)) > 1})
+    if repeated:
+        raise InvalidInputError(
+            f"field {repeated[0]!r} is sent {len(form.getlist(repeated[0]))} times; send each field once",
+            field=repeated[0],
+        )
+
+
+SingleFormParts = Depends(single_form_parts)
 
 
 def problems(*codes: int) -> dict:

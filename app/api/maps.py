@@ -89,7 +89,12 @@ async def upload_map(
     if ctype == "application/json" or ctype.endswith("+json"):
         data = await request.body()
     elif ctype == "multipart/form-data":
-        async with request.form(max_files=1, max_fields=10) as form:
+        async with request.form(max_files=2, max_fields=10) as form:
+            files = form.getlist("file")
+            if len(files) > 1:
+                raise InvalidInputError(
+                    f"field 'file' is sent {len(files)} times; send one map file", field="file"
+                )
             upload = form.get("file")
             if isinstance(upload, UploadFile):
                 data = await upload.read()

@@ -7,7 +7,17 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile
 
 from app.api.auth import Admin, Contributor, Reader
-from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
+from app.api.deps import (
+    MAX_ID,
+    IdPath,
+    IdQuery,
+    Limit,
+    Offset,
+    SessionDep,
+    SettingsDep,
+    SingleFormParts,
+    problems,
+)
 from app.api.schemas import TEXT_PATTERN, WalkOut, WalkPage, WalkSteps
 from app.services import walks as service
 
@@ -22,7 +32,7 @@ _COLS = Form(max_length=200, pattern=r"^[^,]+,[^,]+,[^,]+$", description="three 
     status_code=201,
     operation_id="uploadWalk",
     responses=problems(404, 413, 422),
-    dependencies=[Contributor],
+    dependencies=[Contributor, SingleFormParts],
     description="Upload a walk file (format=walk, the default), or a raw foot-mounted IMU recording "
     "(format=imu: CSV with a header; time in seconds, column names and units chosen by the fields "
     "below). An IMU recording is checked at once (422 naming the line) and answers 201 with the walk "

@@ -64,6 +64,7 @@ def bootstrap_key(app) -> str | None:
 def run(args) -> int:
     import uvicorn
 
+    from app.api import slow_clients
     from app.main import create_app
 
     if args.workers < 0:
@@ -74,8 +75,9 @@ def run(args) -> int:
     app = create_app(settings)
     first_key = bootstrap_key(app)
     procs = start_workers(args.workers, settings.database_url)
+    scheme = "https" if settings.ssl_certfile else "http"
     print(
-        f"feetslam serving on http://{settings.host}:{settings.port} "
+        f"feetslam serving on {scheme}://{settings.host}:{settings.port} "
         f"(database {settings.database_url} at revision {revision}, {args.workers} worker(s))",
         flush=True,
     )
@@ -89,7 +91,17 @@ def run(args) -> int:
     # was installed before it: this one, so that the workers are stopped and the exit code is 0.
     previous = signal.signal(signal.SIGTERM, _stop_serving)
     try:
-        uvicorn.run(app, host=settings.host, port=settings.port, access_log=args.access_log, log_level="info")
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            access_log=args.access_log,
+            log_level="info",
+            http=slow_clients.head_deadline_protocol(settings.header_timeout_s),
+            proxy_headers=False,  # the app has its own ProxyHeadersMiddleware (app/main.py)
+            ssl_certfile=settings.ssl_certfile,
+            ssl_keyfile=settings.ssl_keyfile,
+        )
     except (_StopServing, KeyboardInterrupt):
         pass
     finally:
