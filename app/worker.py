@@ -20,7 +20,7 @@ from app.config import Settings
 from app.db.models import Job
 from app.jobs import REGISTRY
 from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
-from app.services import queue
+from app.services import queue, workers
 
 log = logging.getLogger("feetslam.worker")
 
@@ -81,17 +81,44 @@ class Worker:
         self.worker_id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.registry = REGISTRY if registry is None else registry
         self.stop = threading.Event()
+        #: the job being run now (reported with the worker's heartbeat)
+        self.current_job: int | None = None
 
     def run_forever(self) -> None:
         log.info("worker %s polling every %.2f s", self.worker_id, self.settings.poll_interval_s)
-        while not self.stop.is_set():
+        beat = threading.Thread(target=self._beat_forever, name="worker-heartbeat", daemon=True)
+        beat.start()
+        try:
+            while not self.stop.is_set():
+                try:
+                    ran = self.run_once()
+                except Exception:  # database unavailable or similar: wait and retry
+                    log.exception("worker loop error")
+                    ran = None
+                if ran is None:
+                    self.stop.wait(self.settings.poll_interval_s)
+        finally:
+            self.stop.set()
+            beat.join()
             try:
-                ran = self.run_once()
-            except Exception:  # database unavailable or similar: wait and retry
-                log.exception("worker loop error")
-                ran = None
-            if ran is None:
-                self.stop.wait(self.settings.poll_interval_s)
+                with self.session_factory() as session:
+                    workers.deregister(session, self.worker_id)
+            except Exception:  # the row then ages out; /healthz counts only fresh heartbeats
+                log.exception("worker %s could not deregister", self.worker_id)
+
+    def _beat_forever(self) -> None:
+        """This worker's liveness row, renewed every ``heartbeat_s`` while it runs (idle or busy)."""
+        registered = False
+        while True:
+            try:
+                with self.session_factory() as session:
+                    if not registered or not workers.beat(session, self.worker_id, self.current_job):
+                        workers.register(session, self.worker_id, socket.gethostname(), os.getpid())
+                        registered = True
+            except Exception:  # a busy or unreachable database: try again at the next beat
+                log.exception("worker heartbeat failed")
+            if self.stop.wait(self.settings.heartbeat_s):
+                return
 
     def run_once(self) -> int | None:
         """Claim and run one job; returns its id, or None when nothing was runnable."""
@@ -105,7 +132,11 @@ class Worker:
                 row.id, row.kind, row.site_id, dict(row.inputs), dict(row.params), row.attempts, row.parent_id
             )
         log.info("job %s (%s) claimed, attempt %s", job_id, snap.kind, snap.attempts)
-        self._run(snap, token)
+        self.current_job = job_id
+        try:
+            self._run(snap, token)
+        finally:
+            self.current_job = None
         return job_id
 
     def _run(self, job: JobSnapshot, token: str) -> None:

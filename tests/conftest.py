@@ -22,7 +22,7 @@ from app.db.session import make_engine, make_session_factory
 
 POSTGRES_URL = os.environ.get("FEETSLAM_TEST_POSTGRES_URL")
 REQUIRE_POSTGRES = os.environ.get("FEETSLAM_REQUIRE_POSTGRES", "") not in ("", "0")
-_TABLES = ("api_keys", "job_artifacts", "maps", "jobs", "walks", "sites")
+_TABLES = ("workers", "api_keys", "job_artifacts", "maps", "jobs", "walks", "sites")
 
 
 @functools.cache

@@ -137,7 +137,13 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
 
 
 def test_healthz(client):
-    assert client.get("/healthz").json() == {"status": "ok", "database": "ok"}
+    body = client.get("/healthz").json()
+    assert (body["status"], body["database"], body["queue"]["queued"], body["queue"]["live_workers"]) == (
+        "ok",
+        "ok",
+        0,
+        0,
+    )
 
 
 def test_two_file_parts_are_refused_not_last_wins(client, site_id, rng):

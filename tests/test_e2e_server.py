@@ -239,3 +239,55 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/status").read_text().split("State:")[1].splitlines()[0].lower()
     except (FileNotFoundError, IndexError):
         return "gone"
+
+
+def test_serve_restarts_a_killed_worker_and_healthz_reports_the_queue(procs):
+    server = procs.serve(workers=1)
+    deadline = time.monotonic() + 30
+    while httpx.get(f"{procs.base_url}/healthz").json()["queue"]["live_workers"] != 1:
+        assert time.monotonic() < deadline, "the embedded worker never sent a heartbeat"
+        time.sleep(0.1)
+    (first,) = _children_of(server.pid)
+    os.kill(first, signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while True:  # serve notices (within ~1 s) and starts a new worker
+        children = [c for c in _children_of(server.pid) if "zombie" not in _state(c)]
+        if children and children != [first]:
+            break
+        assert time.monotonic() < deadline, (procs.tmp_path / "serve.log").read_text()
+        time.sleep(0.1)
+    assert (
+        f"worker pid {first} exited with code -9; restarting it" in (procs.tmp_path / "serve.log").read_text()
+    )
+    with procs.client() as client:  # the new worker runs jobs
+        site = client.post("/v1/sites", json={"name": "after the kill"}).json()["id"]
+        csv = steps_csv(random_walk_steps(np.random.default_rng(2), 50))
+        walk = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()["id"]
+        job = client.post(
+            "/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 50}}
+        )
+        _wait_job(client, job.json()["id"], lambda j: j["status"] == "succeeded")
+    health = httpx.get(f"{procs.base_url}/healthz")
+    assert health.status_code == 200 and health.json()["queue"]["live_workers"] == 1
+
+
+def test_healthz_is_503_when_jobs_wait_and_no_worker_lives(procs):
+    procs.serve(workers=0)
+    with procs.client() as client:
+        site = client.post("/v1/sites", json={"name": "no workers"}).json()["id"]
+        csv = steps_csv(random_walk_steps(np.random.default_rng(3), 50))
+        walk = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()["id"]
+        client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 50}})
+        time.sleep(0.3)
+    r = httpx.get(f"{procs.base_url}/healthz")
+    assert r.status_code == 503, r.text
+    body = r.json()
+    assert (
+        body["status"] == "no-worker" and body["queue"]["queued"] == 1 and body["queue"]["live_workers"] == 0
+    )
+    assert body["queue"]["oldest_queued_age_s"] >= 0.3
+    procs.spawn("worker", log="worker.log")
+    deadline = time.monotonic() + 60
+    while httpx.get(f"{procs.base_url}/healthz").status_code != 200:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)

@@ -22,9 +22,17 @@ class _Out(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
+class QueueStatus(BaseModel):
+    queued: int
+    running: int
+    oldest_queued_age_s: float | None = Field(description="age of the oldest queued job; null if none")
+    live_workers: int = Field(description="workers whose heartbeat is younger than a lease")
+
+
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "no-worker"]
     database: Literal["ok"]
+    queue: QueueStatus
 
 
 # -- sites --------------------------------------------------------------------------------------------

@@ -10,6 +10,8 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 
 from app.cli import UsageError
 from app.cli.migrate import migrate, settings_from
@@ -29,11 +31,55 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def start_workers(n: int, database_url: str) -> list[subprocess.Popen]:
-    """Spawn ``n`` `feetslam worker` processes on ``database_url`` that stop when this process does."""
+def start_worker(database_url: str) -> subprocess.Popen:
+    """Spawn one `feetslam worker` process on ``database_url`` that stops when this process does."""
     env = dict(os.environ, FEETSLAM_DATABASE_URL=database_url)
     cmd = [sys.executable, "-m", "app", "worker", "--parent-pid", str(os.getpid())]
-    return [subprocess.Popen(cmd, env=env) for _ in range(n)]
+    return subprocess.Popen(cmd, env=env)
+
+
+def start_workers(n: int, database_url: str) -> list[subprocess.Popen]:
+    return [start_worker(database_url) for _ in range(n)]
+
+
+class Supervisor(threading.Thread):
+    """Restarts embedded workers that exit (killed, out of memory, crashed) while `serve` runs; a worker
+    that keeps dying at once is restarted after a delay doubling up to a minute, not in a tight loop."""
+
+    def __init__(self, procs: list[subprocess.Popen], database_url: str, interval_s: float = 1.0):
+        super().__init__(name="worker-supervisor", daemon=True)
+        self.procs, self.database_url, self.interval_s = procs, database_url, interval_s
+        self.stopping = threading.Event()
+        self.restarts = 0
+
+    def run(self) -> None:
+        n = len(self.procs)
+        started, backoff, retry_at = [time.monotonic()] * n, [0.0] * n, [0.0] * n
+        while not self.stopping.wait(self.interval_s):
+            for i, p in enumerate(self.procs):
+                code = p.poll()
+                if code is None:
+                    continue
+                now = time.monotonic()
+                if retry_at[i] == 0.0:  # just found dead
+                    died_young = now - started[i] < 10.0
+                    backoff[i] = min(60.0, max(1.0, 2 * backoff[i])) if died_young else 0.0
+                    retry_at[i] = now + backoff[i]
+                    print(
+                        f"worker pid {p.pid} exited with code {code}; restarting it in {backoff[i]:.0f} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                if now < retry_at[i] or self.stopping.is_set():
+                    continue
+                self.procs[i] = start_worker(self.database_url)
+                started[i], retry_at[i] = now, 0.0
+                self.restarts += 1
+
+    def stop(self) -> None:
+        self.stopping.set()
+        if self.is_alive():
+            self.join()
 
 
 def stop_workers(procs: list[subprocess.Popen], timeout_s: float = 10.0) -> None:
@@ -75,6 +121,8 @@ def run(args) -> int:
     app = create_app(settings)
     first_key = bootstrap_key(app)
     procs = start_workers(args.workers, settings.database_url)
+    supervisor = Supervisor(procs, settings.database_url)
+    supervisor.start()
     scheme = "https" if settings.ssl_certfile else "http"
     print(
         f"feetslam serving on {scheme}://{settings.host}:{settings.port} "
@@ -106,6 +154,7 @@ def run(args) -> int:
         pass
     finally:
         signal.signal(signal.SIGTERM, previous)
+        supervisor.stop()
         stop_workers(procs)
     return 0
 

@@ -165,3 +165,18 @@ class ApiKey(Base):
     revoked_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
     __table_args__ = (CheckConstraint("role IN ('reader', 'contributor', 'admin')", name="role"),)
+
+
+class WorkerRow(Base):
+    """A running worker: registered when it starts, its heartbeat renewed every ``heartbeat_s`` (idle or
+    busy), removed when it stops cleanly. A worker whose heartbeat is older than a lease is dead."""
+
+    __tablename__ = "workers"
+
+    id: Mapped[str] = mapped_column(String(100), primary_key=True)
+    host: Mapped[str] = mapped_column(String(255))
+    pid: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, index=True)
+    #: the job it runs now, if any (informational: the job's own lease is what the queue trusts)
+    job_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
