@@ -13,9 +13,14 @@ from app.db.base import utcnow
 from app.db.models import Job, WorkerRow
 
 
+#: rows of workers silent this long (killed without deregistering) are removed when another registers
+FORGET_AFTER = dt.timedelta(days=1)
+
+
 def register(session: Session, worker_id: str, host: str, pid: int) -> None:
     """Record a starting worker (again, if a row of a previous run with its id is left); commits."""
-    session.execute(delete(WorkerRow).where(WorkerRow.id == worker_id))
+    stale = utcnow() - FORGET_AFTER
+    session.execute(delete(WorkerRow).where((WorkerRow.id == worker_id) | (WorkerRow.heartbeat_at < stale)))
     now = utcnow()
     session.add(WorkerRow(id=worker_id, host=host, pid=pid, started_at=now, heartbeat_at=now))
     session.commit()
@@ -51,8 +56,7 @@ class QueueHealth:
 
 
 def queue_health(session: Session, stale_after_s: float) -> QueueHealth:
-    """The queue as /healthz reports it; workers silent for ``stale_after_s`` count as dead (and their
-    rows, older than ten times that, are removed)."""
+    """The queue as /healthz reports it; workers silent for ``stale_after_s`` count as dead."""
     now = utcnow()
     queued, oldest = session.execute(
         select(func.count(Job.id), func.min(Job.created_at)).where(Job.status == "queued")
@@ -62,11 +66,3 @@ def queue_health(session: Session, stale_after_s: float) -> QueueHealth:
     live = session.scalar(select(func.count(WorkerRow.id)).where(WorkerRow.heartbeat_at >= fresh)) or 0
     age = None if oldest is None else max(0.0, (now - oldest).total_seconds())
     return QueueHealth(int(queued), int(running), age, int(live))
-
-
-def forget_dead(session: Session, older_than_s: float) -> int:
-    """Remove the rows of workers silent for ``older_than_s`` (killed without deregistering); commits."""
-    cutoff = utcnow() - dt.timedelta(seconds=older_than_s)
-    n = session.execute(delete(WorkerRow).where(WorkerRow.heartbeat_at < cutoff)).rowcount
-    session.commit()
-    return int(n)
