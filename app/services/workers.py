@@ -12,7 +12,6 @@ from sqlalchemy.orm import Session
 from app.db.base import utcnow
 from app.db.models import Job, WorkerRow
 
-
 #: rows of workers silent this long (killed without deregistering) are removed when another registers
 FORGET_AFTER = dt.timedelta(days=1)
 
