@@ -41,6 +41,11 @@ class Settings(BaseSettings):
     #: PostgreSQL: the server ends a transaction left idle this long (its client's network died), so
     #: that the rows it locked are free again; longer than any step inside one of our transactions.
     db_idle_in_transaction_s: float = Field(60.0, gt=0)
+    #: Most hexagons one map may have (uploads): bounds the memory and time of everything done with it.
+    max_map_hexes: int = Field(200_000, ge=1)
+    #: Processes that parse uploads and load stored maps for the API, off its event loop (0: in the
+    #: request's thread, as the workers and the CLI do).
+    cpu_processes: int = Field(2, ge=0, le=64)
     #: Slow clients: the request head must arrive within this (from connecting or the last response) ...
     header_timeout_s: float = Field(10.0, gt=0)
     #: ... a request body may pause at most this long between chunks ...

@@ -20,6 +20,7 @@ from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
 from app.db.session import engine_for, make_session_factory
+from app.services import cpu
 from app.services.maps import MapCache
 
 API_VERSION = __version__  #: the OpenAPI document's version is the package version
@@ -44,6 +45,7 @@ def create_app(
     if session_factory is None:
         session_factory = make_session_factory(engine_for(settings))
     app.state.settings = settings
+    cpu.configure(settings.cpu_processes)
     app.state.session_factory = session_factory
     app.state.map_cache = MapCache(settings.figures_cache_size)
     app.state.key_cache = auth.KeyCache(settings.key_cache_s)

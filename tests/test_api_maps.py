@@ -183,9 +183,20 @@ def test_map_over_the_limit_is_413_and_not_stored(client, settings, rng):
     assert client.get("/v1/maps").json()["total"] == 0
 
 
-def test_map_whose_entropy_overflows_is_rejected(client):
-    doc = {"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 1.0, "alpha": 1e308}
-    doc["hexes"] = [{"q": 0, "r": 0, "counts": [0, 0, 0, 0, 0, 0]}]
-    r = client.post("/v1/maps", content=json.dumps(doc), headers={"content-type": "application/json"})
-    assert r.status_code == 422 and "not a finite number" in r.json()["detail"]
+def test_map_fields_out_of_physical_bounds_are_rejected(client):
+    for field, value, says in (
+        ("alpha", 1e308, "'alpha' must be a number from 1e-06 to 1e+06"),
+        ("alpha", 1e-300, "'alpha' must be a number from 1e-06 to 1e+06"),
+        ("hex_radius_m", 1e-300, "'hex_radius_m' must be a number from 0.01 to 100"),
+        ("hex_radius_m", 1e300, "'hex_radius_m' must be a number from 0.01 to 100"),
+        ("counts", 1e300, "counts[0] must be a number from 0 to 1e12"),
+    ):
+        doc = {"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 1.0, "alpha": 0.8}
+        doc["hexes"] = [{"q": 0, "r": 0, "counts": [0, 0, 0, 0, 0, 0]}]
+        if field == "counts":
+            doc["hexes"][0]["counts"][0] = value
+        else:
+            doc[field] = value
+        r = client.post("/v1/maps", content=json.dumps(doc), headers={"content-type": "application/json"})
+        assert r.status_code == 422 and says in r.json()["detail"], (field, r.json()["detail"])
     assert client.get("/v1/maps").json()["total"] == 0

@@ -133,11 +133,14 @@ PAIR = [{"q": 0, "r": 0, "counts": [2, 0, 0, 0, 0, 0]}, {"q": 1, "r": 0, "counts
             _doc([{"q": 0, "r": 0, "counts": [0] * 5}]),
             r"hexes\[0\] \(q=0, r=0\): 'counts' must be a list of six",
         ),
-        (_doc([{"q": 0, "r": 0, "counts": [0, 0, -1, 0, 0, 0]}]), r"counts\[2\] must be a finite"),
+        (
+            _doc([{"q": 0, "r": 0, "counts": [0, 0, -1, 0, 0, 0]}]),
+            r"counts\[2\] must be a number from 0 to 1e12, got -1",
+        ),
         (
             '{"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 0.5, "alpha": 0.8, "hexes": '
             '[{"q": 0, "r": 0, "counts": [NaN, 0, 0, 0, 0, 0]}]}',
-            r"counts\[0\] must be a finite",
+            r"counts\[0\] must be a number from 0 to 1e12, got nan",
         ),
         (_doc(PAIR + [{"q": 0, "r": 0, "counts": [0] * 6}]), r"hexes\[2\] \(q=0, r=0\): duplicate"),
         (_doc(PAIR[:1]), r"hexes\[0\] \(q=0, r=0\): counts\[0\] = 2 but its neighbour \(q=1, r=0\)"),

@@ -32,6 +32,10 @@ from app.services import maps as service
 from app.services import scope
 from app.services.errors import InvalidInputError, NotFoundError
 
+#: hex-entropies page size: the default and the largest (a page is computed and sent at once)
+HEX_PAGE_DEFAULT = 10_000
+HEX_PAGE_MAX = 50_000
+
 router = APIRouter(prefix="/v1/maps", tags=["maps"], dependencies=[Reader])
 UnitsQuery = Annotated[Units, Query(description="bits (default) or nats")]
 
@@ -108,7 +112,8 @@ async def upload_map(
         raise HTTPException(
             415, f"send the map file as application/json or multipart/form-data, not {ctype or 'nothing'!r}"
         )
-    row = await run_in_threadpool(service.upload_map, session, data, site_id, name)
+    max_hexes = request.app.state.settings.max_map_hexes
+    row = await run_in_threadpool(service.upload_map, session, data, site_id, name, max_hexes)
     return MapOut.of(row)
 
 
@@ -184,10 +189,15 @@ async def get_map_entropy(request: Request, map_id: IdPath, units: UnitsQuery = 
 
 @router.get("/{map_id}/hex-entropies", operation_id="getMapHexEntropies", responses=problems(404, 422))
 def get_hex_entropies(
-    session: SessionDep, cache: MapCacheDep, map_id: IdPath, units: UnitsQuery = "bits"
+    session: SessionDep,
+    cache: MapCacheDep,
+    map_id: IdPath,
+    units: UnitsQuery = "bits",
+    limit: Annotated[int, Query(ge=1, le=HEX_PAGE_MAX, description="hexagons per page")] = HEX_PAGE_DEFAULT,
+    offset: Offset = 0,
 ) -> HexEntropies:
-    """Every hexagon's map entropy (eq. 28) and step entropy (eq. 31)."""
-    return HexEntropies.model_validate(service.hex_entropies(session, map_id, units, cache))
+    """Each hexagon's map entropy (eq. 28) and step entropy (eq. 31), a page at a time in (q, r) order."""
+    return HexEntropies.model_validate(service.hex_entropies(session, map_id, units, cache, limit, offset))
 
 
 @router.get("/{map_id}/compare/{other_id}", operation_id="compareMaps", responses=problems(404, 422))

@@ -203,8 +203,9 @@ class BodySizeLimit:
 
 class JsonDepthLimit:
     """ASGI middleware: a JSON request body nested deeper than :data:`jsondoc.MAX_JSON_DEPTH` gets a 422
-    before any handler parses it (``json.loads`` would hit Python's recursion limit: a 500). The body is
-    read once here (the size limit, outside this middleware, bounds it) and replayed to the app."""
+    before any handler parses it (``json.loads`` would hit Python's recursion limit: a 500). The depth
+    is measured chunk by chunk as the body arrives (microseconds per chunk, on the event loop); the
+    chunks are kept (the size limit, outside this middleware, bounds them) and replayed to the app."""
 
     def __init__(self, app):
         self.app = app
@@ -213,26 +214,23 @@ class JsonDepthLimit:
         if scope["type"] != "http" or not _is_json(scope):
             await self.app(scope, receive, send)
             return
-        chunks, more = [], True
+        messages, meter, more = [], jsondoc.DepthMeter(), True
         while more:
             message = await receive()
+            messages.append(message)
             if message["type"] != "http.request":
-                await self.app(scope, _replay([message], receive), send)
-                return
-            chunks.append(message.get("body", b""))
+                break
+            depth = meter.feed(message.get("body", b""))
             more = message.get("more_body", False)
-        body = b"".join(chunks)
-        depth = jsondoc.json_depth(body)
-        if depth > jsondoc.MAX_JSON_DEPTH:
-            detail = (
-                f"the JSON body is nested {depth} levels deep; at most {jsondoc.MAX_JSON_DEPTH} are accepted"
-            )
-            response = problem(422, detail, slug="validation", instance=scope.get("path"))
-            await response(scope, receive, send)
-            return
-        await self.app(
-            scope, _replay([{"type": "http.request", "body": body, "more_body": False}], receive), send
-        )
+            if depth > jsondoc.MAX_JSON_DEPTH:
+                detail = (
+                    f"the JSON body is nested more than {jsondoc.MAX_JSON_DEPTH} levels deep; "
+                    f"at most {jsondoc.MAX_JSON_DEPTH} levels are accepted"
+                )
+                response = problem(422, detail, slug="validation", instance=scope.get("path"))
+                await response(scope, receive, send)
+                return
+        await self.app(scope, _replay(messages, receive), send)
 
 
 def _is_json(scope) -> bool:

@@ -165,8 +165,13 @@ class HexEntropy(BaseModel):
 
 
 class HexEntropies(BaseModel):
+    """One page of a map's hexagons in (q, r) order; ``total`` hexagons in all."""
+
     map_id: int
     units: Units
+    total: int
+    limit: int
+    offset: int
     hexes: list[HexEntropy]
 
 

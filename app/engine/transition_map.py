@@ -22,6 +22,11 @@ DEFAULT_ALPHA = 0.8
 FORMAT_NAME = "feetslam-hexmap"
 FORMAT_VERSION = 1
 _COORD_LIMIT = 2**30
+#: physical bounds of a map file's hexagon radius (metres) and Dirichlet prior (per edge, eq. 18)
+HEX_RADIUS_RANGE_M = (0.01, 100.0)
+ALPHA_RANGE = (1e-6, 1e6)
+#: most crossings of one edge a map file may count (far beyond any walk; keeps every entropy finite)
+MAX_EDGE_COUNT = 1e12
 SYMMETRY_RTOL = 1e-9
 
 
@@ -263,15 +268,16 @@ def save(tmap: TransitionMap, path) -> None:
         fh.write(dumps(tmap))
 
 
-def loads(text: str | bytes) -> TransitionMap:
-    """Parse and validate a feetslam-hexmap document; raises MapFormatError naming the first problem."""
+def loads(text: str | bytes, max_hexes: int | None = None) -> TransitionMap:
+    """Parse and validate a feetslam-hexmap document; raises MapFormatError naming the first problem
+    (also when it lists more than ``max_hexes`` hexagons, checked before any is read)."""
     try:
         doc = jsondoc.loads(text)
     except jsondoc.JsonTooDeepError as exc:
         raise MapFormatError(str(exc)) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise MapFormatError(f"not valid JSON: {exc}") from None
-    return from_json_dict(doc)
+    return from_json_dict(doc, max_hexes)
 
 
 def load(path) -> TransitionMap:
@@ -279,16 +285,16 @@ def load(path) -> TransitionMap:
         return loads(fh.read())
 
 
-def _positive_number(doc: dict, key: str) -> float:
+def _bounded_number(doc: dict, key: str, lo: float, hi: float) -> float:
     value = doc.get(key)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MapFormatError(f"'{key}' must be a number, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise MapFormatError(f"'{key}' must be a positive finite number, got {value!r}")
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise MapFormatError(f"'{key}' must be a number from {lo:g} to {hi:g}, got {value!r}")
     return float(value)
 
 
-def from_json_dict(doc) -> TransitionMap:
+def from_json_dict(doc, max_hexes: int | None = None) -> TransitionMap:
     """Validate a parsed document (see the module docstring of the format) and build the map."""
     if not isinstance(doc, dict):
         raise MapFormatError("a map file must be a JSON object")
@@ -299,11 +305,16 @@ def from_json_dict(doc) -> TransitionMap:
     unknown = set(doc) - {"format", "version", "hex_radius_m", "alpha", "hexes"}
     if unknown:
         raise MapFormatError(f"unknown top-level field(s): {', '.join(sorted(unknown))}")
-    radius = _positive_number(doc, "hex_radius_m")
-    alpha = _positive_number(doc, "alpha")
+    radius = _bounded_number(doc, "hex_radius_m", *HEX_RADIUS_RANGE_M)
+    alpha = _bounded_number(doc, "alpha", *ALPHA_RANGE)
     hexes = doc.get("hexes")
     if not isinstance(hexes, list):
         raise MapFormatError("'hexes' must be a list")
+    if max_hexes is not None and len(hexes) > max_hexes:
+        raise MapFormatError(
+            f"the map lists {len(hexes)} hexagons; this service takes at most {max_hexes} per map "
+            "(FEETSLAM_MAX_MAP_HEXES)"
+        )
     qr = np.zeros((len(hexes), 2), np.int64)
     counts = np.zeros((len(hexes), 6))
     for i, h in enumerate(hexes):
@@ -322,8 +333,8 @@ def from_json_dict(doc) -> TransitionMap:
         if not isinstance(c, list) or len(c) != 6:
             raise MapFormatError(f"{where}: 'counts' must be a list of six numbers")
         for k, v in enumerate(c):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-                raise MapFormatError(f"{where}: counts[{k}] must be a finite number >= 0, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= MAX_EDGE_COUNT:
+                raise MapFormatError(f"{where}: counts[{k}] must be a number from 0 to 1e12, got {v!r}")
         qr[i] = (h["q"], h["r"])
         counts[i] = c
     keys = hex_keys(qr[:, 0], qr[:, 1])

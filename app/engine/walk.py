@@ -63,6 +63,9 @@ class WalkFormatError(ValueError):
         self.line = line
         self.step_index = step_index
 
+    def __reduce__(self):  # pickles with its line and step (parsing runs in a process pool)
+        return (type(self), (str(self), self.line, self.step_index))
+
 
 # A locator turns a 0-based step index into (text for the message, CSV line or None).
 _Locator = Callable[[int], tuple[str, int | None]]

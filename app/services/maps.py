@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session
 from app.db.models import Map
 from app.engine import entropy, transition_map
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
-from app.services import scope
+from app.services import cpu, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import InvalidInputError, NotFoundError
 from app.services.sites import get_site
@@ -65,25 +65,40 @@ def _finite(values: dict, what: str, field: str | None = "file") -> dict:
     return values
 
 
-def compute_figures(tmap: TransitionMap) -> dict | None:
-    """Map entropy (eq. 26) and step entropy rate (eq. 32) in bits and nats; None for an empty map."""
+def _raw_figures(tmap: TransitionMap) -> dict | None:
     if tmap.n_hexes == 0:
         return None
     with np.errstate(all="ignore"):  # overflow shows as inf/nan, refused by _finite
-        figures = {
+        return {
             units: {
                 "map_entropy": float(entropy.map_entropy(tmap, units)),
                 "step_entropy_rate": float(entropy.step_entropy_rate(tmap, units)),
             }
             for units in UNITS
         }
+
+
+def _checked(figures: dict | None) -> dict | None:
+    if figures is None:
+        return None
     return {units: _finite(values, "the map's entropy") for units, values in figures.items()}
 
 
-def parse_map(data: bytes | str) -> TransitionMap:
+def compute_figures(tmap: TransitionMap) -> dict | None:
+    """Map entropy (eq. 26) and step entropy rate (eq. 32) in bits and nats; None for an empty map."""
+    return _checked(_raw_figures(tmap))
+
+
+def _parse_measured(data: bytes | str, max_hexes: int | None) -> tuple[TransitionMap, str, dict | None]:
+    """Parse, re-serialise and measure a map file: the CPU-heavy part of an upload (run in cpu's pool)."""
+    tmap = transition_map.loads(data, max_hexes)
+    return tmap, transition_map.dumps(tmap), _raw_figures(tmap)
+
+
+def parse_map(data: bytes | str, max_hexes: int | None = None) -> TransitionMap:
     """Parse a feetslam-hexmap document; a format problem becomes a 422 naming the hexagon."""
     try:
-        return transition_map.loads(data)
+        return cpu.run(transition_map.loads, data, max_hexes)
     except MapFormatError as exc:
         raise InvalidInputError(f"invalid map file: {exc}", field="file") from None
 
@@ -97,8 +112,11 @@ def add_map(
     origin: str = "uploaded",
     job_id: int | None = None,
     role: str = "",
+    map_file: str | None = None,
+    figures: dict | None = None,
 ) -> Map:
-    """Stage a map row (file text and figures) in ``session`` and flush it to get its id; no commit."""
+    """Stage a map row (file text and figures, computed unless given) in ``session`` and flush it to
+    get its id; no commit."""
     row = Map(
         site_id=site_id,
         name=name,
@@ -108,21 +126,29 @@ def add_map(
         n_hexes=tmap.n_hexes,
         hex_radius_m=tmap.hex_radius_m,
         alpha=tmap.alpha,
-        map_file=transition_map.dumps(tmap),
-        figures=compute_figures(tmap),
+        map_file=map_file if map_file is not None else transition_map.dumps(tmap),
+        figures=_checked(figures) if map_file is not None else compute_figures(tmap),
     )
     session.add(row)
     session.flush()
     return row
 
 
-def upload_map(session: Session, data: bytes | str, site_id: int | None, name: str = "") -> Map:
-    """Validate and store an uploaded map file, then commit; a site key's map goes to its site."""
+def upload_map(
+    session: Session, data: bytes | str, site_id: int | None, name: str = "", max_hexes: int | None = None
+) -> Map:
+    """Validate and store an uploaded map file (at most ``max_hexes`` hexagons), then commit; a site
+    key's map goes to its site. Parsing and measuring run in :mod:`cpu`'s pool."""
     site_id = site_id if site_id is not None else scope.own_site()
     if site_id is not None:
         get_site(session, site_id, field="site_id")
-    tmap = parse_map(data)
-    row = add_map(session, tmap, site_id=site_id, name=name, origin="uploaded")
+    try:
+        tmap, text, figures = cpu.run(_parse_measured, data, max_hexes)
+    except MapFormatError as exc:
+        raise InvalidInputError(f"invalid map file: {exc}", field="file") from None
+    row = add_map(
+        session, tmap, site_id=site_id, name=name, origin="uploaded", map_file=text, figures=figures
+    )
     session.commit()
     return row
 
@@ -148,7 +174,7 @@ def load_map(session: Session, map_id: int, cache: MapCache | None = None, field
     hit = cache.get(key) if cache is not None else None
     if hit is None:
         row = get_map(session, map_id, field)
-        hit = (row.site_id, transition_map.loads(row.map_file))
+        hit = (row.site_id, cpu.run(transition_map.loads, row.map_file))
         if cache is not None:
             cache.put(key, hit)
     site_id, tmap = hit
@@ -172,17 +198,30 @@ def map_entropy_figures(session: Session, map_id: int, units: str) -> dict:
     }
 
 
-def hex_entropies(session: Session, map_id: int, units: str, cache: MapCache | None = None) -> dict:
-    """Per hexagon: its map entropy (eq. 28) and its step entropy (eq. 31 with the sum, erratum 4)."""
+def hex_entropies(
+    session: Session,
+    map_id: int,
+    units: str,
+    cache: MapCache | None = None,
+    limit: int | None = None,
+    offset: int = 0,
+) -> dict:
+    """Per hexagon, in (q, r) order, one page of ``limit`` from ``offset``: its map entropy (eq. 28) and
+    its step entropy (eq. 31 with the sum, erratum 4). Only the page is computed."""
     tmap = load_map(session, map_id, cache)
-    h_map = entropy.hex_entropies(tmap, units)
-    h_step = scipy.stats.entropy(tmap.u(), axis=1, base=2.0 if units == "bits" else None)
+    stop = tmap.n_hexes if limit is None else min(tmap.n_hexes, offset + limit)
+    page = TransitionMap(tmap.qr[offset:stop], tmap.counts[offset:stop], tmap.hex_radius_m, tmap.alpha)
+    h_map = entropy.hex_entropies(page, units) if page.n_hexes else np.zeros(0)
+    h_step = scipy.stats.entropy(page.u(), axis=1, base=2.0 if units == "bits" else None)
     return {
         "map_id": map_id,
         "units": units,
+        "total": tmap.n_hexes,
+        "limit": limit,
+        "offset": offset,
         "hexes": [
             {"q": int(q), "r": int(r), "map_entropy": float(hm), "step_entropy": float(hs)}
-            for (q, r), hm, hs in zip(tmap.qr.tolist(), h_map, np.atleast_1d(h_step), strict=True)
+            for (q, r), hm, hs in zip(page.qr.tolist(), h_map, np.atleast_1d(h_step), strict=True)
         ],
     }
 

@@ -11,10 +11,14 @@ from sqlalchemy.orm import Session
 from app.db.models import ACTIVE_STATUSES, Job, Walk
 from app.engine import imu_io, zupt
 from app.engine import walk as walk_io
-from app.services import queue, scope
+from app.services import cpu, queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
 from app.services.sites import get_site
+
+
+def _parse_walk(data: bytes, filename: str | None, fmt: str | None) -> walk_io.Walk:
+    return walk_io.parse_walk(data, filename=filename, fmt=fmt)
 
 
 def parse_upload(data: bytes, filename: str | None) -> walk_io.Walk:
@@ -25,7 +29,7 @@ def parse_upload(data: bytes, filename: str | None) -> walk_io.Walk:
     elif filename and filename.lower().endswith(".csv"):
         fmt = "csv"
     try:
-        return walk_io.parse_walk(data, filename=filename or None, fmt=fmt)
+        return cpu.run(_parse_walk, data, filename or None, fmt)
     except walk_io.WalkFormatError as exc:
         raise InvalidInputError(f"invalid walk file: {exc}", field="file", line=exc.line) from None
 
@@ -48,6 +52,11 @@ def create_walk(session: Session, site_id: int, data: bytes, filename: str | Non
     return row
 
 
+def _check_imu(data: bytes, options: dict) -> None:
+    recording = imu_io.parse_imu_csv(data, **options)
+    zupt._check_units(recording)  # g read as m/s^2, deg/s as rad/s: refuse at upload, not in the job
+
+
 def create_imu_walk(
     session: Session,
     site_id: int,
@@ -62,8 +71,7 @@ def create_imu_walk(
     get_site(session, site_id, field="site_id")
     filename = (filename or "").replace("\x00", "")[:255]
     try:
-        recording = imu_io.parse_imu_csv(data, **options)
-        zupt._check_units(recording)  # g read as m/s^2, deg/s as rad/s: refuse at upload, not in the job
+        cpu.run(_check_imu, data, options)
     except imu_io.ImuFormatError as exc:
         raise InvalidInputError(
             f"invalid IMU recording: {exc}", field=_imu_field(str(exc)), line=_line(exc)

@@ -1,0 +1,109 @@
+"""CPU-heavy parsing and measuring off the API's event loop: in a bounded pool of processes.
+
+``json.loads`` of a 50 MB map or walk holds the GIL for seconds, so a thread would still stall every
+other request (``/healthz`` took 2.8 s). The API configures a pool (:func:`configure`); anywhere else (a
+worker, the CLI, a test of a service) :func:`run` calls the function in place. At most ``2 x processes``
+calls are submitted at once (the rest wait), so queued uploads cannot pile up in the pool.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import tempfile
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+_lock = threading.Lock()
+_pool: ProcessPoolExecutor | None = None
+_processes = 0
+_slots: threading.BoundedSemaphore | None = None
+
+
+def configure(processes: int) -> None:
+    """Run :func:`run`'s calls in ``processes`` worker processes (0: in the calling thread). The
+    processes start now, in the background: started by the first upload, their imports took the CPU
+    from the requests being served."""
+    global _processes, _slots, _pool
+    with _lock:
+        if processes == _processes:
+            return
+        if _pool is not None:
+            _pool.shutdown(wait=False, cancel_futures=True)
+            _pool = None
+        _processes = processes
+        _slots = threading.BoundedSemaphore(2 * processes) if processes else None
+    if processes:
+        pool = _get_pool()
+        for _ in range(processes):
+            pool.submit(_warm)
+
+
+def _warm() -> None:
+    """Import what the pool's calls use (the services import the engine) and compile its kernels."""
+    from app.engine import jsondoc
+    from app.services import maps, walks  # noqa: F401
+
+    jsondoc.json_depth(b"[]")
+
+
+def _get_pool() -> ProcessPoolExecutor:
+    global _pool
+    with _lock:
+        if _pool is None:
+            # spawn: forking a process with live threads (uvicorn, numba) is unsafe
+            _pool = ProcessPoolExecutor(_processes, mp_context=multiprocessing.get_context("spawn"))
+        return _pool
+
+
+#: bytes arguments larger than this go to the pool through a temporary file: pickling them would
+#: hold the GIL for the copy, writing a file does not
+_FILE_ARG_BYTES = 1 << 20
+
+
+def run(fn: Callable[..., T], *args: Any) -> T:
+    """``fn(*args)`` in the pool if one is configured, else here; exceptions propagate as raised.
+    ``fn`` and its arguments must pickle (a module-level function)."""
+    slots = _slots
+    if slots is None:
+        return fn(*args)
+    with slots, tempfile.TemporaryDirectory(prefix="feetslam-cpu-") as folder:
+        sent = tuple(_FileArg.of(a, folder, i) for i, a in enumerate(args))
+        try:
+            return _get_pool().submit(_call, fn, sent).result()
+        except BrokenProcessPool:  # a pool process died (killed, out of memory): start a new pool once
+            global _pool
+            with _lock:
+                _pool = None
+            return _get_pool().submit(_call, fn, sent).result()
+
+
+class _FileArg:
+    """A large bytes argument, passed as the path of a file holding it."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+    @classmethod
+    def of(cls, value: Any, folder: str, i: int) -> Any:
+        if not isinstance(value, bytes) or len(value) <= _FILE_ARG_BYTES:
+            return value
+        path = os.path.join(folder, f"arg{i}")
+        with open(path, "wb") as fh:
+            fh.write(value)
+        return cls(path)
+
+
+def _call(fn: Callable[..., T], args: tuple) -> T:
+    loaded = []
+    for a in args:
+        if isinstance(a, _FileArg):
+            with open(a.path, "rb") as fh:
+                a = fh.read()
+        loaded.append(a)
+    return fn(*loaded)
