@@ -293,39 +293,32 @@ def test_healthz_is_503_when_jobs_wait_and_no_worker_lives(procs):
         time.sleep(0.1)
 
 
-def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs):
-    """Parsing runs in the API's process pool: the event loop keeps answering (it took 2.8 s before)."""
+def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs, tmp_path):
+    """Parsing runs in the API's process pool: the event loop keeps answering (it took 2.8 s before).
+    The upload comes from another process (curl), so that this one's polls measure only the server."""
     procs.env["FEETSLAM_MAX_UPLOAD_BYTES"] = str(60 * 1024 * 1024)
     procs.serve(workers=0)
+    time.sleep(5)  # the API's parsing processes start with it (their imports take the CPU a while)
     rows = [{"q": q, "r": 0, "counts": [0] * 6} for q in range(0, 1_900_000, 2)]
     doc = {"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 0.5, "alpha": 0.8, "hexes": rows}
-    body = json.dumps(doc).encode()
-    assert 45e6 < len(body) < 60e6
-    latencies, done = [], []
-
-    def upload():
-        with procs.client() as client:
-            client.timeout = httpx.Timeout(120)
-            site = client.post("/v1/sites", json={"name": "big"}).json()["id"]
-            done.append(
-                client.post(
-                    f"/v1/maps?site_id={site}", content=body, headers={"content-type": "application/json"}
-                )
-            )
-
-    import threading
-
-    t = threading.Thread(target=upload)
+    big = tmp_path / "big.json"
+    big.write_text(json.dumps(doc))
+    assert 45e6 < big.stat().st_size < 60e6
+    with procs.client() as client:
+        site = client.post("/v1/sites", json={"name": "big"}).json()["id"]
+    upload = subprocess.Popen(
+        ["curl", "-s", "-H", f"Authorization: Bearer {procs.key}", "-H", "Content-Type: application/json"]
+        + ["--data-binary", f"@{big}", f"{procs.base_url}/v1/maps?site_id={site}"],
+        stdout=subprocess.PIPE,
+    )
+    latencies = []
     with httpx.Client(base_url=procs.base_url, timeout=10) as health:
-        health.get("/healthz")
-        t.start()
-        while t.is_alive():
+        while upload.poll() is None:
             t0 = time.perf_counter()
             assert health.get("/healthz").status_code == 200
             latencies.append(time.perf_counter() - t0)
             time.sleep(0.02)
-    t.join()
-    (r,) = done
-    assert r.status_code == 422 and "FEETSLAM_MAX_MAP_HEXES" in r.json()["detail"]  # 950,000 hexagons
+    answer = json.loads(upload.stdout.read())
+    assert answer["status"] == 422 and "FEETSLAM_MAX_MAP_HEXES" in answer["detail"]  # 950,000 hexagons
     assert len(latencies) > 20  # the upload took a while: the polls overlapped its parsing
     assert max(latencies) < 0.1, sorted(latencies)[-5:]
