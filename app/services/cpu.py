@@ -12,6 +12,7 @@ import multiprocessing
 import os
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -44,6 +45,17 @@ def configure(processes: int) -> None:
             pool.submit(_warm)
 
 
+def _watch_parent(pid: int) -> None:
+    """In each pool process: exit when the API process is gone (killed: nothing would shut us down)."""
+
+    def watch() -> None:
+        while os.getppid() == pid:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="watch-parent", daemon=True).start()
+
+
 def _warm() -> None:
     """Import what the pool's calls use (the services import the engine) and compile its kernels."""
     from app.engine import jsondoc
@@ -57,7 +69,12 @@ def _get_pool() -> ProcessPoolExecutor:
     with _lock:
         if _pool is None:
             # spawn: forking a process with live threads (uvicorn, numba) is unsafe
-            _pool = ProcessPoolExecutor(_processes, mp_context=multiprocessing.get_context("spawn"))
+            _pool = ProcessPoolExecutor(
+                _processes,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_watch_parent,
+                initargs=(os.getpid(),),
+            )
         return _pool
 
 
