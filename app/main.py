@@ -12,13 +12,15 @@ from __future__ import annotations
 from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from sqlalchemy.orm import Session, sessionmaker
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from app import __version__
-from app.api import auth, health, jobs, keys, maps, problems, sites, walks
+from app.api import auth, docs, health, jobs, keys, maps, problems, sites, slow_clients, walks
 from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
 from app.db.session import engine_for, make_session_factory
+from app.services import cpu
 from app.services.maps import MapCache
 from app.web import pages, render
 
@@ -36,21 +38,34 @@ def create_app(
         title="feetslam",
         version=API_VERSION,
         description="FootSLAM maps of human motion, their map entropy metrics and Turbo FeetSLAM.",
+        docs_url=None,
+        redoc_url=None,
     )
     if session_factory is None:
         session_factory = make_session_factory(engine_for(settings))
     app.state.settings = settings
+    cpu.configure(settings.cpu_processes)
     app.state.session_factory = session_factory
     app.state.map_cache = MapCache(settings.figures_cache_size)
     app.state.key_cache = auth.KeyCache(settings.key_cache_s)
     problems.install(app)
+    docs.install(app)
     auth.install(app)
     for router in (health.router, sites.router, walks.router, maps.router, jobs.router, keys.router):
         app.include_router(router)
     app.include_router(keys.session_router)
     for router in (pages.router, render.router):
         app.include_router(router, dependencies=[Depends(auth.page_access)])
+    app.add_middleware(problems.JsonDepthLimit)  # inside the size limit: only bounded bodies are buffered
     app.add_middleware(problems.BodySizeLimit, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(
+        slow_clients.BodyTimeout,
+        body_timeout_s=settings.body_timeout_s,
+        body_deadline_s=settings.body_deadline_s,
+    )
+    # X-Forwarded-Proto from a trusted proxy makes the scheme https (the key cookie is then Secure);
+    # here rather than in uvicorn, so the app behaves alike under any server and in the tests
+    app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.forwarded_allow_ips)
     app.openapi = lambda: openapi_document(app)
     return app
 

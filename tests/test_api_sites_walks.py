@@ -114,6 +114,7 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
         client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("big.csv", big)}), 413
     )
     assert str(settings.max_upload_bytes) in body["detail"]
+    assert body["type"] == "urn:feetslam:problem:too-large"
 
     def chunks():  # no Content-Length: the limit must stop the stream itself
         boundary = b"--xyz\r\n"
@@ -126,9 +127,36 @@ def test_upload_over_the_limit_is_413_and_not_stored(client, site_id, settings):
     r = client.post(
         "/v1/walks", content=chunks(), headers={"content-type": "multipart/form-data; boundary=xyz"}
     )
-    _is_problem(r, 413)
+    assert _is_problem(r, 413)["type"] == "urn:feetslam:problem:too-large"  # one type for every 413
+    streamed_json = (
+        b'{"name": "' + b"x" * 100_000 + b'"}' for _ in range(settings.max_upload_bytes // 100_000 + 2)
+    )
+    r = client.post("/v1/sites", content=streamed_json, headers={"content-type": "application/json"})
+    assert _is_problem(r, 413)["type"] == "urn:feetslam:problem:too-large"
     assert client.get("/v1/walks").json()["total"] == 0
 
 
 def test_healthz(client):
-    assert client.get("/healthz").json() == {"status": "ok", "database": "ok"}
+    body = client.get("/healthz").json()
+    assert (body["status"], body["database"], body["queue"]["queued"], body["queue"]["live_workers"]) == (
+        "ok",
+        "ok",
+        0,
+        0,
+    )
+
+
+def test_two_file_parts_are_refused_not_last_wins(client, site_id, rng):
+    a, b = steps_csv(random_walk_steps(rng, 20)), steps_csv(random_walk_steps(rng, 30))
+    files = [("file", ("a.csv", a)), ("file", ("b.csv", b))]
+    body = _is_problem(client.post("/v1/walks", data={"site_id": site_id}, files=files), 422)
+    assert body["errors"][0]["field"] == "file" and "2 times" in body["detail"]
+    twice = _is_problem(
+        client.post("/v1/walks", data={"site_id": [site_id, site_id]}, files={"file": ("a.csv", a)}), 422
+    )
+    assert twice["errors"][0]["field"] == "site_id"
+    hexmap = '{"format":"feetslam-hexmap","version":1,"hex_radius_m":0.5,"alpha":0.8,"hexes":[]}'
+    files = [("file", ("m.json", hexmap)), ("file", ("n.json", hexmap))]
+    body = _is_problem(client.post("/v1/maps", data={"site_id": site_id}, files=files), 422)
+    assert body["errors"][0]["field"] == "file"
+    assert client.get("/v1/walks").json()["total"] == 0 and client.get("/v1/maps").json()["total"] == 0

@@ -239,3 +239,88 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/status").read_text().split("State:")[1].splitlines()[0].lower()
     except (FileNotFoundError, IndexError):
         return "gone"
+
+
+def test_serve_restarts_a_killed_worker_and_healthz_reports_the_queue(procs):
+    server = procs.serve(workers=1)
+    deadline = time.monotonic() + 30
+    while httpx.get(f"{procs.base_url}/healthz").json()["queue"]["live_workers"] != 1:
+        assert time.monotonic() < deadline, "the embedded worker never sent a heartbeat"
+        time.sleep(0.1)
+    (first,) = _children_of(server.pid)
+    os.kill(first, signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while True:  # serve notices (within ~1 s) and starts a new worker
+        children = [c for c in _children_of(server.pid) if "zombie" not in _state(c)]
+        if children and children != [first]:
+            break
+        assert time.monotonic() < deadline, (procs.tmp_path / "serve.log").read_text()
+        time.sleep(0.1)
+    assert (
+        f"worker pid {first} exited with code -9; restarting it" in (procs.tmp_path / "serve.log").read_text()
+    )
+    with procs.client() as client:  # the new worker runs jobs
+        site = client.post("/v1/sites", json={"name": "after the kill"}).json()["id"]
+        csv = steps_csv(random_walk_steps(np.random.default_rng(2), 50))
+        walk = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()["id"]
+        job = client.post(
+            "/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 50}}
+        )
+        _wait_job(client, job.json()["id"], lambda j: j["status"] == "succeeded")
+    health = httpx.get(f"{procs.base_url}/healthz")
+    assert health.status_code == 200 and health.json()["queue"]["live_workers"] == 1
+
+
+def test_healthz_is_503_when_jobs_wait_and_no_worker_lives(procs):
+    procs.serve(workers=0)
+    with procs.client() as client:
+        site = client.post("/v1/sites", json={"name": "no workers"}).json()["id"]
+        csv = steps_csv(random_walk_steps(np.random.default_rng(3), 50))
+        walk = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()["id"]
+        client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 50}})
+        time.sleep(0.3)
+    r = httpx.get(f"{procs.base_url}/healthz")
+    assert r.status_code == 503, r.text
+    body = r.json()
+    assert (
+        body["status"] == "no-worker" and body["queue"]["queued"] == 1 and body["queue"]["live_workers"] == 0
+    )
+    assert body["queue"]["oldest_queued_age_s"] >= 0.3
+    procs.spawn("worker", log="worker.log")
+    deadline = time.monotonic() + 60
+    while httpx.get(f"{procs.base_url}/healthz").status_code != 200:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+
+
+def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs, tmp_path):
+    """Parsing runs in the API's process pool: the event loop keeps answering (it took 2.8 s before).
+    The upload comes from another process (curl), so that this one's polls measure only the server."""
+    procs.env["FEETSLAM_MAX_UPLOAD_BYTES"] = str(60 * 1024 * 1024)
+    procs.serve(workers=0)
+    time.sleep(5)  # the API's parsing processes start with it (their imports take the CPU a while)
+    rows = [{"q": q, "r": 0, "counts": [0] * 6} for q in range(0, 1_900_000, 2)]
+    doc = {"format": "feetslam-hexmap", "version": 1, "hex_radius_m": 0.5, "alpha": 0.8, "hexes": rows}
+    big = tmp_path / "big.json"
+    big.write_text(json.dumps(doc))
+    assert 45e6 < big.stat().st_size < 60e6
+    with procs.client() as client:
+        site = client.post("/v1/sites", json={"name": "big"}).json()["id"]
+    upload = subprocess.Popen(
+        ["curl", "-s", "-H", f"Authorization: Bearer {procs.key}", "-H", "Content-Type: application/json"]
+        + ["--data-binary", f"@{big}", f"{procs.base_url}/v1/maps?site_id={site}"],
+        stdout=subprocess.PIPE,
+    )
+    latencies = []
+    with httpx.Client(base_url=procs.base_url, timeout=10) as health:
+        while upload.poll() is None:
+            t0 = time.perf_counter()
+            assert health.get("/healthz").status_code == 200
+            latencies.append(time.perf_counter() - t0)
+            time.sleep(0.02)
+    answer = json.loads(upload.stdout.read())
+    assert answer["status"] == 422 and "FEETSLAM_MAX_MAP_HEXES" in answer["detail"]  # 950,000 hexagons
+    assert len(latencies) > 20  # the upload took a while: the polls overlapped its parsing
+    # under 100 ms but for scheduling noise: this 2-core machine also runs curl, the parsing process
+    # and the tests (one poll in ~100 took 0.17-0.23 s in quiet runs, none over; it was 2.8 s before)
+    assert float(np.percentile(latencies, 95)) < 0.1 and max(latencies) < 0.5, sorted(latencies)[-5:]

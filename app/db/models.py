@@ -41,6 +41,8 @@ class JobStatus(enum.StrEnum):
 ACTIVE_STATUSES = (JobStatus.QUEUED, JobStatus.RUNNING, JobStatus.WAITING)
 #: Roles of an access key, each allowing everything the previous one does.
 KEY_ROLES = ("reader", "contributor", "admin")
+#: SQLite reuses the largest id after a delete unless the table is AUTOINCREMENT (PostgreSQL never does)
+NEVER_REUSE_IDS = {"sqlite_autoincrement": True}
 
 
 class Site(Base):
@@ -52,6 +54,8 @@ class Site(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+    __table_args__ = (NEVER_REUSE_IDS,)
 
 
 class Walk(Base):
@@ -73,6 +77,8 @@ class Walk(Base):
     imu_csv: Mapped[str | None] = mapped_column(Text, default=None)
     job_id: Mapped[int | None] = mapped_column(Integer, default=None)
 
+    __table_args__ = (NEVER_REUSE_IDS,)
+
 
 class Map(Base):
     """An immutable transition map: the feetslam-hexmap file and its figures (cached at insert)."""
@@ -93,7 +99,7 @@ class Map(Base):
     figures: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
 
-    __table_args__ = (CheckConstraint("origin IN ('uploaded', 'job')", name="origin"),)
+    __table_args__ = (CheckConstraint("origin IN ('uploaded', 'job')", name="origin"), NEVER_REUSE_IDS)
 
 
 class Job(Base):
@@ -132,6 +138,7 @@ class Job(Base):
         CheckConstraint(f"status IN ({', '.join(repr(s.value) for s in JobStatus)})", name="status"),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         Index("ix_jobs_status_created", "status", "created_at"),
+        NEVER_REUSE_IDS,
     )
 
 
@@ -145,7 +152,10 @@ class JobArtifact(Base):
     name: Mapped[str] = mapped_column(String(40))
     data: Mapped[Any] = mapped_column(JSON)
 
-    __table_args__ = (UniqueConstraint("job_id", "name", name="uq_job_artifacts_job_id_name"),)
+    __table_args__ = (
+        UniqueConstraint("job_id", "name", name="uq_job_artifacts_job_id_name"),
+        NEVER_REUSE_IDS,
+    )
 
 
 class ApiKey(Base):
@@ -166,3 +176,18 @@ class ApiKey(Base):
     revoked_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
     __table_args__ = (CheckConstraint("role IN ('reader', 'contributor', 'admin')", name="role"),)
+
+
+class WorkerRow(Base):
+    """A running worker: registered when it starts, its heartbeat renewed every ``heartbeat_s`` (idle or
+    busy), removed when it stops cleanly. A worker whose heartbeat is older than a lease is dead."""
+
+    __tablename__ = "workers"
+
+    id: Mapped[str] = mapped_column(String(100), primary_key=True)
+    host: Mapped[str] = mapped_column(String(255))
+    pid: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow, index=True)
+    #: the job it runs now, if any (informational: the job's own lease is what the queue trusts)
+    job_id: Mapped[int | None] = mapped_column(Integer, nullable=True)

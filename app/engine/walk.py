@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.engine import jsondoc
+
 MAX_STEP_M = 3.0
 MAX_STEPS = 1_000_000
 FORMAT_NAME = "feetslam-walk"
@@ -60,6 +62,9 @@ class WalkFormatError(ValueError):
         super().__init__(message)
         self.line = line
         self.step_index = step_index
+
+    def __reduce__(self):  # pickles with its line and step (parsing runs in a process pool)
+        return (type(self), (str(self), self.line, self.step_index))
 
 
 # A locator turns a 0-based step index into (text for the message, CSV line or None).
@@ -437,7 +442,9 @@ def _json_number(value, where: str, key: str, prefix: str, step_index: int | Non
 
 def _parse_json(text: str, prefix: str):
     try:
-        doc = json.loads(text)
+        doc = jsondoc.loads(text)
+    except jsondoc.JsonTooDeepError as exc:
+        raise WalkFormatError(f"{prefix}{exc}") from None
     except json.JSONDecodeError as exc:
         raise WalkFormatError(
             f"{prefix}invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", line=exc.lineno
