@@ -156,24 +156,39 @@ class SearchScores:
     def best(self, k: int) -> list[tuple[int, int, int]]:
         """The k lowest (a, i, j) on the disk, lowest first (one representative cell per outside value).
 
-        Per rotation, on views of ``inner`` (whose off-disk cells hold +inf): no copy of the grid.
+        Per rotation, on views of ``inner`` (whose off-disk cells hold +inf): no copy of the grid. Ties
+        keep the order rotation by rotation, then the outside values.
         """
         n_i, n_j = self.inner.shape[1:]
-        found: list[tuple[float, int, int, int]] = []
+        values: list[np.ndarray] = []
+        rot: list[np.ndarray] = []
+        cell_i: list[np.ndarray] = []
+        cell_j: list[np.ndarray] = []
         if n_i * n_j:
             kk = min(k, n_i * n_j)
             for a in range(len(self.inner)):
                 flat = self.inner[a].reshape(-1)
-                for c in np.argpartition(flat, kk - 1)[:kk]:
-                    if np.isfinite(flat[c]):
-                        found.append((float(flat[c]), a, int(c) // n_j + self.i0, int(c) % n_j + self.j0))
+                c = np.argpartition(flat, kk - 1)[:kk]
+                c = c[np.isfinite(flat[c])]
+                values.append(flat[c])
+                rot.append(np.full(len(c), a))
+                cell_i.append(c // n_j + self.i0)
+                cell_j.append(c % n_j + self.j0)
         rest = self.mask.copy()
         rest[self.i0 : self.i0 + n_i, self.j0 : self.j0 + n_j] = False
         if rest.any():
             i, j = (int(v) for v in np.argwhere(rest)[0])
-            found.extend((float(v), a, i, j) for a, v in enumerate(self.outside) if np.isfinite(v))
-        found.sort(key=lambda t: t[0])
-        return [(a, i, j) for _, a, i, j in found[:k]]
+            a_out = np.flatnonzero(np.isfinite(self.outside))
+            values.append(np.asarray(self.outside, np.float64)[a_out])
+            rot.append(a_out)
+            cell_i.append(np.full(len(a_out), i))
+            cell_j.append(np.full(len(a_out), j))
+        if not values:
+            return []
+        all_values = np.concatenate(values)
+        best = np.argsort(all_values, kind="stable")[:k]
+        a_all, i_all, j_all = (np.concatenate(x)[best] for x in (rot, cell_i, cell_j))
+        return [(int(a), int(i), int(j)) for a, i, j in zip(a_all, i_all, j_all, strict=True)]
 
 
 def search_scores(inner, i0, j0, outside, mask) -> SearchScores:
