@@ -44,6 +44,7 @@ import numpy as np
 
 from app.engine import entropy, hexgrid
 from app.engine.alignment_fft import SearchScores, fft_search, search_scores
+from app.engine.cancel import CancelCheck, check
 from app.engine.transition_map import TransitionMap, check_compatible
 
 METRICS = ("relative_map_entropy", "relative_step_entropy_rate")
@@ -183,12 +184,13 @@ def exact_score(p_moved: TransitionMap, q: TransitionMap, metric: str, units: st
     return float(entropy.relative_step_entropy_rate(p_moved, q, units))
 
 
-def _brute_force_grid(rotated, q, dq, dr, mask, metric) -> np.ndarray:
+def _brute_force_grid(rotated, q, dq, dr, mask, metric, cancelled: CancelCheck = None) -> np.ndarray:
     """Scores (nats) of every rotation and every shift in the disk, each by the definition."""
     out = np.full((len(rotated), len(dq), len(dr)), np.nan)
     cells = np.argwhere(mask)
     for a, moved in enumerate(rotated):
         for i, j in cells:
+            check(cancelled)
             out[a, i, j] = exact_score(_shifted(moved, int(dq[i]), int(dr[j])), q, metric, "nats")
     return out
 
@@ -248,6 +250,7 @@ def align_maps(
     rotations_rad=None,
     method: str = "fft",
     top_k: int = DEFAULT_TOP_K,
+    cancelled: CancelCheck = None,
 ) -> AlignmentResult:
     """Best rotation about ``pivot_m`` + lattice translation of P onto Q (paper 5.2.2, eqs. 35/37, 40).
 
@@ -255,6 +258,8 @@ def align_maps(
     circle) x every lattice shift with |t| <= ``max_shift_m``. ``method="fft"`` is the fast search,
     ``"brute_force"`` the definition at every point; either way the ``top_k`` best are re-scored exactly.
     Raises ``ValueError`` for bad arguments or an empty map, ``MapMismatchError`` for different radii.
+    ``cancelled()`` is checked before every rotation and every chunk of the search: it raises
+    :class:`app.engine.cancel.Cancelled` once that answers True.
     """
     pivot = _check_args(p, q, metric, units, method, pivot_m, top_k)
     if rotations_rad is None:
@@ -264,11 +269,14 @@ def align_maps(
         if len(rotations) == 0 or not np.all(np.isfinite(rotations)):
             raise ValueError("rotations_rad must be a non-empty list of finite angles")
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
-    rotated = [_rotated(p, a, pivot) for a in rotations]
+    rotated = []
+    for angle in rotations:
+        check(cancelled)
+        rotated.append(_rotated(p, angle, pivot))
     if method == "fft":
-        scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
+        scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric, cancelled)
     else:
-        brute = _brute_force_grid(rotated, q, dq, dr, mask, metric)
+        brute = _brute_force_grid(rotated, q, dq, dr, mask, metric, cancelled)
         scores = search_scores(brute, 0, 0, np.full(len(rotations), np.nan), mask)
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
@@ -345,6 +353,7 @@ def align_path(
     sub_cells: int = 4,
     units: str = "bits",
     rotations_rad=None,
+    cancelled: CancelCheck = None,
 ) -> PathAlignment:
     """Align a walked path (its map re-built for every candidate) onto Q by relative map entropy (eq. 35/37).
 
@@ -356,7 +365,9 @@ def align_path(
     ``secondary_minima`` further local minima of the rotation profile (30 deg or more from those):
     +/- ``refine_span_deg`` at ``refine_step_deg``, ``sub_cells``^2 pre-shifts, lattice shifts within
     2 hexagons. Every refined candidate is re-scored exactly (``candidates``), the best is the result.
-    ``rotations_rad`` replaces the coarse rotations (a local search).
+    ``rotations_rad`` replaces the coarse rotations (a local search). ``cancelled()`` is checked
+    before every candidate map is built and every chunk of the search (raises
+    :class:`app.engine.cancel.Cancelled`).
     """
     xy = np.asarray(path_xy_m, np.float64).reshape(-1, 2)
     if len(xy) < 2 or not np.all(np.isfinite(xy)):
@@ -372,6 +383,7 @@ def align_path(
     b2 = np.array(hexgrid.hex_to_point(0, 1, radius))
 
     def build(a, shift):
+        check(cancelled)
         return TransitionMap.from_path(_moved_path(xy, a, pivot, shift), radius, alpha)
 
     def offsets(n):
@@ -386,7 +398,7 @@ def align_path(
     n_off = len(coarse_off)
     dq, dr, mask = lattice_shifts(max_shift_m, radius)
     coarse = [build(a, o) for a in rotations for o in coarse_off]
-    scores = fft_search(coarse, q, alpha, dq, dr, mask, metric)
+    scores = fft_search(coarse, q, alpha, dq, dr, mask, metric, cancelled)
     per_cand = np.array(scores.outside, dtype=np.float64)
     if scores.inner.size:
         per_cand = np.fmin(per_cand, scores.inner.reshape(len(coarse), -1).min(axis=1))
@@ -430,7 +442,7 @@ def align_path(
         best = (math.inf, 0.0, np.zeros(2))
         for da in np.linspace(-refine_span_deg, refine_span_deg, n_fine):
             ang = a0 + math.radians(da)
-            s2 = fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric)
+            s2 = fft_search([build(ang, t0 + o) for o in sub], q, alpha, fdq, fdr, fmask, metric, cancelled)
             ci, i, j = s2.best(1)[0]
             val = float(s2.at(ci, i, j))
             if val < best[0]:

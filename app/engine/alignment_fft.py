@@ -39,6 +39,7 @@ from numba import njit
 from scipy.special import digamma, gammaln, xlogy
 
 from app.engine import hexgrid
+from app.engine.cancel import CancelCheck, check
 from app.engine.transition_map import TransitionMap
 
 _FFT_WORKERS = 2
@@ -198,23 +199,26 @@ def search_scores(inner, i0, j0, outside, mask) -> SearchScores:
     return SearchScores(inner, int(i0), int(j0), outside, mask)
 
 
-def fft_search(rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str) -> SearchScores:
+def fft_search(
+    rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str, cancelled: CancelCheck = None
+) -> SearchScores:
     """Scores (nats) of every rotation x every shift by FFT cross-correlation (module docstring).
 
     Shifts at which no hexagon of any rotated P' can meet Q's box have no overlap: their score is the
     shift-independent part alone. The FFT covers only the other shifts, so its size is bounded by the
-    maps' extent, not by max_shift_m.
+    maps' extent, not by max_shift_m. ``cancelled()`` is checked before every chunk of rotations
+    (raises :class:`app.engine.cancel.Cancelled`).
     """
     p_lo = np.min([m.qr.min(axis=0) for m in rotated], axis=0)
     p_hi = np.max([m.qr.max(axis=0) for m in rotated], axis=0)
     d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
     i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
     j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
-    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric)
+    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric, cancelled)
     return search_scores(inner, i0, j0, outside, mask)
 
 
-def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
+def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, cancelled: CancelCheck = None):
     """Scores (nats) of every rotation x every shift of the box dq x dr, and of no overlap (n_rot,)."""
     kl = metric == "relative_map_entropy"
     a_ubar_scalar, a_ubar = p_terms(metric, np.zeros(6), alpha_p)
@@ -257,6 +261,7 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str):
     inner = np.empty((len(rotated), len(dq), len(dr)))
     outside = np.empty(len(rotated))
     for start in range(0, len(rotated), _ROTATION_CHUNK):
+        check(cancelled)
         chunk = rotated[start : start + _ROTATION_CHUNK]
         base = np.empty(len(chunk))
         mass_p = np.empty(len(chunk))

@@ -52,6 +52,7 @@ import numpy as np
 
 from app.engine import entropy, hexgrid
 from app.engine import resampling as rs
+from app.engine.cancel import CancelCheck, check
 from app.engine.footslam import maptree as mt
 from app.engine.footslam.kernels import normalise_kernel, resample_kernel, step_kernel
 from app.engine.footslam.maptree import EMPTY_KEY, LEAF_LEN, MAX_COUNT, NODE_CHILDREN
@@ -570,10 +571,15 @@ def _series_row(k: int, acc: TransitionMap) -> tuple:
 
 
 def run_footslam(walk_or_steps, params: FootSlamParams | None = None, seed=0, prior_map=None,
-                 prior_weight: float = 1.0, progress=None) -> FootSlamResult:  # fmt: skip
-    """Run the whole walk and return the result; ``progress(status)`` is called after every step."""
+                 prior_weight: float = 1.0, progress=None,
+                 cancelled: CancelCheck = None) -> FootSlamResult:  # fmt: skip
+    """Run the whole walk and return the result; ``progress(status)`` is called after every step and
+    ``cancelled()`` before every step and before the result is built (it raises
+    :class:`app.engine.cancel.Cancelled` once that answers True)."""
     fs = FootSlam(walk_or_steps, params, seed, prior_map, prior_weight)
+    check(cancelled)
     for status in fs:
         if progress is not None:
             progress(status)
+        check(cancelled)
     return fs.result()

@@ -46,9 +46,9 @@ The package: :mod:`.model` (transforms, parameters, outcomes, figures, the other
 rounds in one call with a process pool).
 """
 
+from app.engine.cancel import Cancelled
 from app.engine.turbo import rounds
 from app.engine.turbo.model import (
-    Cancelled,
     RoundFigures,
     Transform,
     TurboParams,

@@ -201,8 +201,3 @@ def mean_pose(poses: np.ndarray) -> Transform:
     """The mean of poses (k, 3) x_m, y_m, heading_rad as a transform: mean position, circular mean heading."""
     heading = float(np.angle(np.mean(np.exp(1j * poses[:, 2]))))
     return Transform(heading, float(poses[:, 0].mean()), float(poses[:, 1].mean()))
-
-
-class Cancelled(Exception):
-    """The caller asked to stop; raised between FootSLAM runs."""
-

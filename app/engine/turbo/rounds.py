@@ -17,6 +17,7 @@ import numpy as np
 
 from app.engine import alignment, entropy
 from app.engine import transition_map as tm
+from app.engine.cancel import CancelCheck, check
 from app.engine.footslam import FootSlamParams, run_footslam
 from app.engine.hexgrid import hex_to_point
 from app.engine.transition_map import TransitionMap
@@ -147,16 +148,19 @@ def footslam_params(params: TurboParams, spread_start: bool) -> FootSlamParams:
     )
 
 
-def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
+def run(
+    walk: Walk, run_: Run, params: TurboParams, progress=None, cancelled: CancelCheck = None
+) -> RunResult:
     """One FootSLAM run, from the run's start pose (if any) with its prior, its best path then re-aligned
-    to the prior (:func:`realign`); ``progress(status)`` per step."""
+    to the prior (:func:`realign`); ``progress(status)`` per step, ``cancelled()`` checked throughout
+    (raises :class:`app.engine.cancel.Cancelled`)."""
     start = run_.start
     placed = walk.with_start(start.tx_m, start.ty_m, start.rotation_rad) if start is not None else walk
     fs_params = footslam_params(params, run_.spread_start)
-    res = run_footslam(placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress)
+    res = run_footslam(placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress, cancelled)
     tmap, path = res.accumulated_map, res.best_path
     if run_.prior is not None:  # rounds >= 1: re-align the whole path to the others' map
-        fix = realign(path, run_.prior, params)
+        fix = realign(path, run_.prior, params, cancelled)
         if fix != Transform():
             tmap, path = fix.apply_map(tmap), fix.apply_poses(path)
     return RunResult(tmap, path, res.log_evidence_nats, res.best_scale_error_frac)
@@ -179,7 +183,7 @@ def _map_extent_m(tmap: TransitionMap) -> float:
 
 
 def merge_round0(
-    outcomes: Sequence[WalkOutcome], params: TurboParams
+    outcomes: Sequence[WalkOutcome], params: TurboParams, cancelled: CancelCheck = None
 ) -> tuple[TransitionMap, list[Transform], list[int], list[list[Transform]]]:
     """Order by entropy; align each walk's best path to the merged-so-far map; sum in the first frame.
 
@@ -195,7 +199,7 @@ def merge_round0(
         path = outcomes[i].best_path[:, :2]
         shift = params.max_shift_m or min(500.0, _extent_m(path) + _map_extent_m(merged) + 2.0)
         res = alignment.align_path(
-            path, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift
+            path, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift, cancelled=cancelled
         )
         transforms[i] = Transform(res.rotation_rad, res.tx_m, res.ty_m)
         alternatives[i] = _alternatives(res, params)
@@ -203,7 +207,9 @@ def merge_round0(
     return merged, transforms, order, alternatives
 
 
-def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Transform:
+def realign(
+    path: np.ndarray, prior: TransitionMap, params: TurboParams, cancelled: CancelCheck = None
+) -> Transform:
     """The correction that best aligns a run's best path (n+1, 3), already in the common frame, to its
     prior (eq. 35/37): a local KL search about the path's centroid, the identity among the candidates."""
     if params.realign_rotation_deg <= 0 and params.realign_shift_m <= 0:
@@ -218,6 +224,7 @@ def realign(path: np.ndarray, prior: TransitionMap, params: TurboParams) -> Tran
         max_shift_m=max(params.realign_shift_m, 2 * prior.hex_radius_m),
         pivot_m=pivot,
         secondary_minima=0,
+        cancelled=cancelled,
     )
     px, py = float(pivot[0]), float(pivot[1])
     # rotation about the pivot, then the shift
@@ -242,17 +249,23 @@ def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Tra
 
 
 def merge(
-    params: TurboParams, state: TurboState | None, results: Sequence[RunResult]
+    params: TurboParams,
+    state: TurboState | None,
+    results: Sequence[RunResult],
+    cancelled: CancelCheck = None,
 ) -> tuple[TurboState, list[WalkOutcome]]:
     """End a round: align, merge and measure the round's ``results`` (in walk order).
 
     Round 0 orders the maps by entropy and aligns each to the merged-so-far map; in rounds >= 1 each
     walk's new transform is its best particle's start pose, and the maps are summed (see
     :mod:`app.engine.turbo`). Returns the new state and the walks' outcomes of this round.
+    ``cancelled()`` is checked throughout round 0's alignments (raises
+    :class:`app.engine.cancel.Cancelled`).
     """
+    check(cancelled)
     if state is None:
         outcomes = [WalkOutcome(r.map, r.best_path, Transform(), native=False) for r in results]
-        merged, transforms, order, alternatives = merge_round0(outcomes, params)
+        merged, transforms, order, alternatives = merge_round0(outcomes, params, cancelled)
         for o, t in zip(outcomes, transforms, strict=True):
             o.transform = t
         reference = order[0]
