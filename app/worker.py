@@ -169,17 +169,15 @@ class Worker:
                     self._interrupted(session, job, token, lease)
                 elif outcome == "succeeded":
                     try:
-                        ok = queue.finish_succeeded(session, job.id, token, writer)
+                        # a cancel requested after the last look at the flag still wins here
+                        status = queue.finish_succeeded(session, job.id, token, writer)
                     except Exception as exc:  # the writer failed: nothing of it was committed
                         log.error("job %s: writing results failed\n%s", job.id, traceback.format_exc())
                         detail = f"storing the results failed: {type(exc).__name__}: {exc}"
                         status = queue.finish_failed(session, job.id, token, detail, retry=True)
                         log.info("job %s -> %s", job.id, status)
                         return
-                    status = (
-                        session.get(Job, job.id, populate_existing=True).status if ok else "lost its lease"
-                    )
-                    log.info("job %s %s in %.2f s", job.id, status, time.monotonic() - t0)
+                    log.info("job %s %s in %.2f s", job.id, status or "lost its lease", time.monotonic() - t0)
                 else:
                     status = queue.finish_failed(session, job.id, token, detail, retry=outcome == "error")
                     log.info("job %s: %s -> %s", job.id, detail, status)

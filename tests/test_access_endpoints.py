@@ -31,8 +31,10 @@ class Site:
     spare_walk: int = 0
     map: int = 0
     map2: int = 0
+    spare_map: int = 0
     job: int = 0
     queued_job: int = 0
+    spare_job: int = 0
     spare_key: str = ""
     keys: dict[str, str] = field(default_factory=dict)
 
@@ -48,6 +50,9 @@ def _site(client, session_factory, rng, name: str) -> Site:
     site.walk, site.spare_walk = walks
     job = {"kind": "footslam", "walk_id": site.walk, "params": {"n_particles": 20}, "seed": 1}
     site.job = client.post("/v1/jobs", json=job).json()["id"]
+    site.spare_map = client.post("/v1/maps", **_map_upload(site)).json()["id"]
+    spare = client.post("/v1/jobs", json={"kind": "transform_map", "map_id": site.spare_map}).json()["id"]
+    site.spare_job = client.post(f"/v1/jobs/{spare}/cancel").json()["id"]  # a finished job
     for role in ("reader", "contributor", "admin"):
         site.keys[role] = make_key(session_factory, site.id, role)
     site.spare_key = client.post("/v1/keys", json={"site_id": site.id, "role": "reader"}).json()["id"]
@@ -89,12 +94,17 @@ def _map_upload(s: Site) -> dict:
     return {"params": {"site_id": s.id}, "content": doc, "headers": {"content-type": "application/json"}}
 
 
+#: deletes the site and its keys: the right-key test runs it last
+SITE_DELETE = ("DELETE", "/v1/sites/{site_id}")
+
+
 ENDPOINTS = [
     Endpoint(
         "POST", "/v1/sites", "global admin", lambda s: {"json": {"name": f"new {next(_names)}"}}, 201, None
     ),
     Endpoint("GET", "/v1/sites", "reader", lambda s: {}, other_site="hidden"),
     Endpoint("GET", "/v1/sites/{site_id}", "reader", lambda s: {"site_id": s.id}),
+    Endpoint(*SITE_DELETE, "admin", lambda s: {"site_id": s.id}, 204),
     Endpoint("POST", "/v1/walks", "contributor", _walk_upload, 201),
     Endpoint("GET", "/v1/walks", "reader", lambda s: {}, other_site="hidden"),
     Endpoint("GET", "/v1/walks/{walk_id}", "reader", lambda s: {"walk_id": s.walk}),
@@ -105,6 +115,7 @@ ENDPOINTS = [
     Endpoint("POST", "/v1/maps/entropy", "reader", lambda s: {"json": {"map_ids": [s.map, s.map2]}}),
     Endpoint("GET", "/v1/maps/{map_id}", "reader", lambda s: {"map_id": s.map}),
     Endpoint("GET", "/v1/maps/{map_id}/file", "reader", lambda s: {"map_id": s.map}),
+    Endpoint("DELETE", "/v1/maps/{map_id}", "admin", lambda s: {"map_id": s.spare_map}, 204),
     Endpoint("GET", "/v1/maps/{map_id}/entropy", "reader", lambda s: {"map_id": s.map}),
     Endpoint("GET", "/v1/maps/{map_id}/hex-entropies", "reader", lambda s: {"map_id": s.map}),
     Endpoint(
@@ -121,6 +132,7 @@ ENDPOINTS = [
     Endpoint("GET", "/v1/jobs", "reader", lambda s: {}, other_site="hidden"),
     Endpoint("GET", "/v1/jobs/{job_id}", "reader", lambda s: {"job_id": s.job}),
     Endpoint("POST", "/v1/jobs/{job_id}/cancel", "contributor", lambda s: {"job_id": s.queued_job}),
+    Endpoint("DELETE", "/v1/jobs/{job_id}", "admin", lambda s: {"job_id": s.spare_job}, 204),
     Endpoint("GET", "/v1/jobs/{job_id}/path", "reader", lambda s: {"job_id": s.job}),
     Endpoint("GET", "/v1/jobs/{job_id}/entropy-series", "reader", lambda s: {"job_id": s.job}),
     Endpoint("POST", "/v1/keys", "admin", lambda s: {"json": {"site_id": s.id, "role": "reader"}}, 201),
@@ -297,6 +309,8 @@ def test_the_right_key_gets_through(app, anonymous, client, world):
     a, _ = world
     wrong = []
     for e in _all_endpoints(app):
+        if (e.method, e.path) == SITE_DELETE:
+            continue
         key = client.headers["Authorization"][7:] if e.role == "global admin" else a.keys[e.role]
         r = _call(anonymous, e, a, key)
         if r.status_code != e.ok:
@@ -305,3 +319,8 @@ def test_the_right_key_gets_through(app, anonymous, client, world):
     # what a site key made landed in its site
     mine = anonymous.get("/v1/maps", headers={"Authorization": f"Bearer {a.keys['reader']}"}).json()
     assert {m["site_id"] for m in mine["items"]} == {a.id} and mine["total"] == 3
+    # last: the site's admin deletes the site, and with it every key of the site
+    (delete_site,) = (e for e in ENDPOINTS if (e.method, e.path) == SITE_DELETE)
+    assert _call(anonymous, delete_site, a, a.keys["admin"]).status_code == 204
+    gone = anonymous.get("/v1/sites", headers={"Authorization": f"Bearer {a.keys['reader']}"})
+    assert gone.status_code == 401

@@ -3,6 +3,9 @@ engine functions called directly with the same inputs."""
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 from conftest import random_walk_steps, upload_walks
 
@@ -47,6 +50,34 @@ def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(client
     assert aligned.equals(alignment.apply_alignment(p, direct))
     # the found transform fits Q better than leaving P where it is (eq. 35/37)
     assert res["score"] < float(entropy.relative_map_entropy(p, q))
+
+
+def test_cancelling_a_long_align_job_ends_it_within_2_s(client, worker, site_id, rng):
+    """3,600 rotations (0.1 deg) of a 600-step map: a search of a minute or more, cancelled while it
+    runs, ends cancelled within 2 s of the request (heartbeat 0.1 s here), storing nothing."""
+    xy = np.vstack([[0.0, 0.0], np.cumsum(random_walk_steps(rng, 600), axis=0)])
+    q = TransitionMap.from_path(xy)
+    pid, qid = _upload_map(client, q.transformed(-0.5, -1.3, 0.9), site_id), _upload_map(client, q, site_id)
+    body = {"kind": "align", "map_id": pid, "reference_map_id": qid}
+    r = client.post("/v1/jobs", json={**body, "params": {"rotation_step_deg": 0.1, "max_shift_m": 10.0}})
+    job_id = r.json()["id"]
+    t = threading.Thread(target=worker.run_once, daemon=True)
+    t.start()
+    for _ in range(3000):
+        if client.get(f"/v1/jobs/{job_id}").json()["message"].startswith("searching rotations"):
+            break
+        time.sleep(0.01)
+    time.sleep(1.0)  # well inside the search
+    t0 = time.monotonic()
+    assert client.post(f"/v1/jobs/{job_id}/cancel").json()["cancel_requested"] is True
+    while client.get(f"/v1/jobs/{job_id}").json()["status"] == "running" and time.monotonic() - t0 < 60:
+        time.sleep(0.02)
+    elapsed_s = time.monotonic() - t0
+    job = client.get(f"/v1/jobs/{job_id}").json()
+    assert job["status"] == "cancelled" and job["result"] is None
+    assert elapsed_s < 2.0, elapsed_s
+    t.join(10)
+    assert client.get("/v1/maps", params={"job_id": job_id}).json()["total"] == 0
 
 
 def test_align_rejects_bad_params_and_other_radii(client, site_id, rng):

@@ -3,6 +3,7 @@ and the footslam / transform_map job kinds checked against the engine run direct
 
 from __future__ import annotations
 
+import datetime as dt
 import threading
 import time
 
@@ -232,11 +233,11 @@ def test_expired_lease_is_claimed_again_and_the_old_holder_cannot_finish(
         return {"maps": {"late": row.id}}
 
     with session_factory() as s:
-        assert queue.finish_succeeded(s, job["id"], first[1], write) is False
+        assert queue.finish_succeeded(s, job["id"], first[1], write) is None
         assert queue.heartbeat(s, job["id"], first[1], 30, 0.5, "zombie") is None
     assert _count(session_factory, Map, role="late") == 0
     with session_factory() as s:
-        assert queue.finish_succeeded(s, job["id"], second[1], write) is True
+        assert queue.finish_succeeded(s, job["id"], second[1], write) == "succeeded"
     final = client.get(f"/v1/jobs/{job['id']}").json()
     assert final["status"] == "succeeded" and _count(session_factory, Map, role="late") == 1
 
@@ -320,3 +321,58 @@ def test_stopping_worker_hands_the_job_back(client, worker, session_factory, sit
     t.join(30)
     back = client.get(f"/v1/jobs/{job['id']}").json()
     assert back["status"] == "queued" and back["attempts"] == 0 and back["result"] is None
+
+
+def test_a_cancel_the_worker_has_not_seen_yet_still_wins(client, session_factory, settings, site_id, rng):
+    """The cancel flag reaches a handler with the heartbeat; one that comes after the handler's last
+    look (here: heartbeats 60 s apart, so it never looks) is honoured when the results are stored:
+    the job ends cancelled, with no maps and no artifacts."""
+    walk_id, _ = _walk(client, site_id, rng, 600)
+    job = _post_job(client, {"kind": "footslam", "walk_id": walk_id, "params": {"n_particles": 100}})
+    slow = settings.model_copy(update={"heartbeat_s": 60.0, "lease_s": 120.0})
+    t = _run_in_thread(Worker(session_factory, slow, "deaf"))
+    _wait(lambda: client.get(f"/v1/jobs/{job['id']}").json()["status"] == "running")
+    r = client.post(f"/v1/jobs/{job['id']}/cancel")
+    assert r.status_code == 200 and r.json()["cancel_requested"] is True
+    t.join(120)
+    assert not t.is_alive()
+    final = client.get(f"/v1/jobs/{job['id']}").json()
+    assert final["status"] == "cancelled" and final["result"] is None and final["finished_at"] is not None
+    assert _count(session_factory, Map) == 0 and _count(session_factory, JobArtifact) == 0
+    assert client.get(f"/v1/jobs/{job['id']}/path").status_code == 409
+
+
+@pytest.mark.parametrize("ending", ["retry", "hand back"])
+def test_a_requested_cancel_is_not_lost_by_a_retry_or_a_hand_back(client, session_factory, rng, ending):
+    """A job flagged for cancel whose attempt then errors (retry) or whose worker stops (hand back)
+    ends cancelled; queued again it could never be claimed (claims skip flagged jobs) nor cancelled."""
+    map_id, _ = _map(client, rng, 20)
+    job = _post_job(client, {"kind": "transform_map", "map_id": map_id})
+    with session_factory() as s:
+        claim = queue.claim_next(s, "w", lease_s=30)
+    assert client.post(f"/v1/jobs/{job['id']}/cancel").json()["status"] == "running"
+    with session_factory() as s:
+        if ending == "retry":
+            assert queue.finish_failed(s, *claim, "a transient error", retry=True) == "cancelled"
+        else:
+            assert queue.release(s, *claim) is True
+    final = client.get(f"/v1/jobs/{job['id']}").json()
+    assert final["status"] == "cancelled" and final["finished_at"] is not None
+    with session_factory() as s:
+        assert queue.claim_next(s, "w2", lease_s=30) is None
+
+
+def test_started_at_is_the_first_claims_time(client, session_factory, rng):
+    """A job claimed again after its lease expired keeps the time it first started."""
+    map_id, _ = _map(client, rng, 20)
+    job = _post_job(client, {"kind": "transform_map", "map_id": map_id})
+    with session_factory() as s:
+        queue.claim_next(s, "worker-a", lease_s=0.05)
+        first = s.get(Job, job["id"]).started_at
+    time.sleep(0.2)
+    with session_factory() as s:
+        assert queue.claim_next(s, "worker-b", lease_s=30)[0] == job["id"]
+        row = s.get(Job, job["id"], populate_existing=True)
+        assert row.attempts == 2 and row.worker_id == "worker-b" and row.heartbeat_at > first
+    shown = dt.datetime.fromisoformat(client.get(f"/v1/jobs/{job['id']}").json()["started_at"])
+    assert shown == first

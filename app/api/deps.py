@@ -26,6 +26,20 @@ def get_map_cache(request: Request) -> MapCache:
     return request.app.state.map_cache
 
 
+#: the ``app.state`` attributes of the per-process caches keyed by map id: the API's figures and the
+#: pages' drawings (app/web/data.py)
+MAP_CACHES = ("map_cache", "web_cache")
+
+
+def forget_maps(request: Request, map_ids) -> None:
+    """Drop deleted maps from this process's caches (another API process keeps its entries until they
+    age out of its LRU)."""
+    for name in MAP_CACHES:
+        cache = getattr(request.app.state, name, None)
+        if isinstance(cache, MapCache):
+            cache.forget_maps(map_ids)
+
+
 SessionDep = Annotated[Session, Depends(get_db)]
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 MapCacheDep = Annotated[MapCache, Depends(get_map_cache)]

@@ -1,13 +1,13 @@
-"""/v1/jobs: post a job (202), follow it, cancel it, fetch its non-map outputs."""
+"""/v1/jobs: post a job (202), follow it, cancel it, fetch its non-map outputs, delete it."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Query, Response
+from fastapi import APIRouter, Body, Query, Request, Response
 
-from app.api.auth import Contributor, Reader
-from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
+from app.api.auth import Admin, Contributor, Reader
+from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, forget_maps, problems
 from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
 from app.jobs import REGISTRY, prepare
 from app.services import jobs as service
@@ -58,9 +58,29 @@ def get_job(session: SessionDep, job_id: IdPath) -> JobOut:
     dependencies=[Contributor],
 )
 def cancel_job(session: SessionDep, job_id: IdPath) -> JobOut:
-    """Cancel a queued or waiting job (and its child jobs) now, or ask the worker running it to stop at
-    its next step (409 if finished)."""
+    """Cancel a queued or waiting job (and its child jobs) now, or ask the worker running it to stop
+    within a second of work (409 if finished); it then ends "cancelled" and stores nothing, even if its
+    work was done already. A Turbo FeetSLAM job keeps the rounds it finished (their merged maps and
+    figures in ``result``)."""
     return JobOut.model_validate(service.cancel_job(session, job_id))
+
+
+@router.delete(
+    "/{job_id}",
+    status_code=204,
+    operation_id="deleteJob",
+    responses=problems(404, 409, 422),
+    dependencies=[Admin],
+    description="Delete a finished job (an admin key of its site, or a global admin) with its child "
+    "jobs, its artifacts and the maps it made, except the maps another job reads: those stay, with "
+    "job_id null. 409 while the job (or a child of it) is queued, running or waiting (cancel it "
+    "first), and for a child job (it is deleted with its parent). A walk converted by an imu_to_walk "
+    "job keeps its steps, with job_id null.",
+)
+def delete_job(request: Request, session: SessionDep, job_id: IdPath) -> Response:
+    deleted = service.delete_job(session, job_id)
+    forget_maps(request, [*deleted.map_ids, *deleted.kept_map_ids])  # the kept ones lose their job's paths
+    return Response(status_code=204)
 
 
 @router.get("/{job_id}/path", operation_id="getJobPath", responses=problems(404, 409, 422))

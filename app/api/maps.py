@@ -1,4 +1,4 @@
-"""/v1/maps: upload (JSON body or multipart file), metadata, file, entropy figures, comparisons.
+"""/v1/maps: upload (JSON body or multipart file), metadata, file, entropy figures, comparisons, delete.
 
 Maps never change, so the entropy figures of one map are served from an in-process cache of encoded
 responses (the hot path measured by bench/api_bench.py); each entry keeps the sites of its maps and is
@@ -14,8 +14,18 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
-from app.api.auth import Contributor, Reader
-from app.api.deps import MAX_ID, IdPath, IdQuery, Limit, MapCacheDep, Offset, SessionDep, problems
+from app.api.auth import Admin, Contributor, Reader
+from app.api.deps import (
+    MAX_ID,
+    IdPath,
+    IdQuery,
+    Limit,
+    MapCacheDep,
+    Offset,
+    SessionDep,
+    forget_maps,
+    problems,
+)
 from app.api.schemas import (
     TEXT_PATTERN,
     CommonEntropy,
@@ -138,6 +148,23 @@ def common_entropy(body: CommonEntropyRequest, session: SessionDep, cache: MapCa
 @router.get("/{map_id}", operation_id="getMap", responses=problems(404, 422))
 def get_map(session: SessionDep, map_id: IdPath) -> MapOut:
     return MapOut.of(service.get_map(session, map_id))
+
+
+@router.delete(
+    "/{map_id}",
+    status_code=204,
+    operation_id="deleteMap",
+    responses=problems(404, 409, 422),
+    dependencies=[Admin],
+    description="Delete a map (an admin key of its site, or a global admin). 409 while a queued, "
+    "running or waiting job reads it (as map_id, reference_map_id or prior_map_id): cancel the job or "
+    "let it finish. Finished jobs that read or made the map keep their inputs and result as they were, "
+    "so a job still names the map it used; that id then answers 404.",
+)
+def delete_map(request: Request, session: SessionDep, map_id: IdPath) -> Response:
+    service.delete_map(session, map_id)
+    forget_maps(request, [map_id])
+    return Response(status_code=204)
 
 
 @router.get(

@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
 from app.engine import alignment
+from app.engine.cancel import Cancelled
 from app.engine.transition_map import MapMismatchError
 from app.jobs.base import (
     DbId,
@@ -85,11 +86,12 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             pivot_m=params.pivot_m,
             metric=params.metric,
             units=params.units,
+            cancelled=is_cancelled,
         )
     except (ValueError, MapMismatchError) as exc:
         raise JobFailed(str(exc)) from None
-    if is_cancelled():
-        raise JobInterrupted()
+    except Cancelled:
+        raise JobInterrupted() from None
     report_progress(0.9, "storing the aligned map")
     aligned = alignment.apply_alignment(p, res)
     doc = res.to_json_dict()

@@ -124,6 +124,8 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             raise JobInterrupted()
     report_progress(0.98, "building the maps")
     res = fs.result()
+    if is_cancelled():
+        raise JobInterrupted()
 
     def write(session: Session) -> dict:
         made = {}

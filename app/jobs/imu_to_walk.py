@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 from app.db.models import Walk
 from app.engine import walk as walk_io
 from app.engine.imu import imu_io, zupt
-from app.jobs.base import JobFailed, JobKind, JobSnapshot
+from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
 
 #: the parser options an upload may set, stored in the job's inputs
 PARSE_OPTIONS = ("time_col", "accel_cols", "gyro_cols", "accel_units", "gyro_units")
@@ -49,6 +49,8 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     except (imu_io.ImuFormatError, walk_io.WalkFormatError) as exc:
         _mark_failed(session_factory, walk_id)
         raise JobFailed(f"walk {walk_id}: the IMU recording gives no usable walk: {exc}") from None
+    if is_cancelled():
+        raise JobInterrupted()
 
     def write(session: Session) -> dict:
         row = session.get(Walk, walk_id)

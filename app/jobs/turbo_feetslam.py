@@ -10,7 +10,10 @@ one :func:`app.engine.turbo.run_turbo` gives for the same seed.
 Outputs: the merged map (common frame) and each walk's last FootSLAM map moved into the common frame,
 as maps; the transforms and per-round figures (map entropy eq. 26, step entropy rate eq. 32, relative
 map entropy eq. 35/37 to the previous round, in bits) in the result; the walks' best paths in the
-common frame as the ``paths`` artifact. ``params.processes`` is not used by the service (the workers
+common frame as the ``paths`` artifact. Every round but the last is kept as it ends: its merged map
+(role ``round-<r>``), the result so far (the rounds, each with its ``map_id``, and the transforms) and
+the paths, written with the step that fans out the next round, so a job cancelled or failed in a
+later round keeps the rounds it finished. ``params.processes`` is not used by the service (the workers
 are the parallelism).
 """
 
@@ -26,6 +29,7 @@ from sqlalchemy.orm import Session
 from app.db.models import Job, JobStatus, Walk
 from app.engine import transition_map as tm
 from app.engine import turbo
+from app.engine.cancel import Cancelled
 from app.engine.turbo import rounds
 from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot, Prepared
 from app.jobs.footslam import MAX_PARTICLES
@@ -202,23 +206,80 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             job, walk_ids, rounds.round_runs(n, params, seed, None), None, max_attempts, total
         )
     report_progress(n * (r + 1) / total, f"round {r}: aligning and merging {n} maps")
-    state, outcomes = rounds.merge(params, state, results)
+    try:
+        state, outcomes = rounds.merge(params, state, results, is_cancelled)
+    except Cancelled:
+        raise JobInterrupted() from None
     if is_cancelled():
         raise JobInterrupted()
     consumed = list(record["children"])
+    so_far = rounds.result(state, outcomes)
     if not state.finished:
         next_runs = rounds.round_runs(n, params, seed, state, outcomes)
-        return _fan_out(job, walk_ids, next_runs, state, max_attempts, total, consumed)
+        return _fan_out(job, walk_ids, next_runs, state, max_attempts, total, consumed, so_far)
     report_progress(0.99, "storing the maps")
-    return _result_writer(job, walk_ids, rounds.result(state, outcomes), consumed)
+    return _result_writer(job, walk_ids, so_far, consumed)
 
 
-def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
-    """A writer staging one child job per run (with its prior) and the parent's record: a Wait."""
+def _round_map_ids(session: Session, job_id: int) -> list[int | None]:
+    """The map of each round the job has stored so far, from its result (empty before round 0 ends)."""
+    res = session.scalar(select(Job.result).where(Job.id == job_id)) or {}
+    return [x.get("map_id") for x in res.get("rounds", [])]
+
+
+def _paths_doc(walk_ids, res: turbo.TurboResult) -> dict:
+    """The ``paths`` artifact: each walk's best path in the common frame."""
+    return {
+        str(wid): {"x_m": p[:, 0].tolist(), "y_m": p[:, 1].tolist(), "heading_rad": p[:, 2].tolist()}
+        for wid, p in zip(walk_ids, (o.path_common() for o in res.walks), strict=True)
+    }
+
+
+def _result_doc(walk_ids, res: turbo.TurboResult, round_map_ids: list[int | None], maps: dict) -> dict:
+    """The job's result: its maps, the reference walk, the transforms and each round's figures with
+    the map that round merged (``round_map_ids``, the last rounds' ones; None for a round not kept)."""
+    round_map_ids = [None] * (len(res.rounds) - len(round_map_ids)) + round_map_ids[-len(res.rounds) :]
+    return {
+        "maps": maps,
+        "reference_walk_id": walk_ids[res.reference_walk],
+        "transforms": {str(w): o.transform.as_dict() for w, o in zip(walk_ids, res.walks, strict=True)},
+        "rounds": [
+            {
+                "round": f.round,
+                "map_entropy": f.map_entropy_bits,
+                "step_entropy_rate": f.step_entropy_rate_bits,
+                "relative_map_entropy": f.relative_map_entropy_bits,
+                "merge_order_walk_ids": [walk_ids[i] for i in f.merge_order],
+                "map_id": map_id,
+            }
+            for f, map_id in zip(res.rounds, round_map_ids, strict=True)
+        ],
+        "units": "bits",
+    }
+
+
+def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=(), so_far=None):
+    """A writer staging one child job per run (with its prior) and the parent's record: a Wait. With
+    ``so_far`` (the rounds merged up to now) it also stores the last round's merged map, the paths and
+    the result so far, which the job keeps if it is cancelled or fails later."""
     r = runs[0].round
     n = len(walk_ids)
 
+    def keep_round(session: Session) -> dict:
+        row = map_service.add_map(
+            session,
+            so_far.merged_map,
+            site_id=job.site_id,
+            name=f"Turbo FeetSLAM job {job.id}, round {r - 1} (merged)",
+            origin="job",
+            job_id=job.id,
+            role=f"round-{r - 1}",
+        )
+        put_artifact(session, job.id, "paths", _paths_doc(walk_ids, so_far))
+        return _result_doc(walk_ids, so_far, [*_round_map_ids(session, job.id), row.id], {"merged": row.id})
+
     def write(session: Session) -> queue.Wait:
+        result = keep_round(session) if so_far is not None else None
         ids = []
         for x in runs:
             child = queue.enqueue(
@@ -251,6 +312,7 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=()):
         return queue.Wait(
             n * r / total,
             f"round {r}: {len(ids)} FootSLAM runs in child jobs {ids[0]}-{ids[-1]}, 0/{len(ids)} done",
+            result,
         )
 
     return write
@@ -282,31 +344,9 @@ def _result_writer(job, walk_ids, res: turbo.TurboResult, consumed):
                 role=f"walk {wid}",
             )
             per_walk[str(wid)] = row.id
-        add_artifact(
-            session,
-            job.id,
-            "paths",
-            {
-                str(wid): {"x_m": p[:, 0].tolist(), "y_m": p[:, 1].tolist(), "heading_rad": p[:, 2].tolist()}
-                for wid, p in zip(walk_ids, (o.path_common() for o in res.walks), strict=True)
-            },
-        )
-        return {
-            "maps": {"merged": merged.id, "walks": per_walk},
-            "reference_walk_id": walk_ids[res.reference_walk],
-            "transforms": {str(w): o.transform.as_dict() for w, o in zip(walk_ids, res.walks, strict=True)},
-            "rounds": [
-                {
-                    "round": f.round,
-                    "map_entropy": f.map_entropy_bits,
-                    "step_entropy_rate": f.step_entropy_rate_bits,
-                    "relative_map_entropy": f.relative_map_entropy_bits,
-                    "merge_order_walk_ids": [walk_ids[i] for i in f.merge_order],
-                }
-                for f in res.rounds
-            ],
-            "units": "bits",
-        }
+        put_artifact(session, job.id, "paths", _paths_doc(walk_ids, res))
+        round_maps = [*_round_map_ids(session, job.id), merged.id]
+        return _result_doc(walk_ids, res, round_maps, {"merged": merged.id, "walks": per_walk})
 
     return write
 

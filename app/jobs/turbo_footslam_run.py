@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 from app.engine import transition_map as tm
 from app.engine import turbo
+from app.engine.cancel import Cancelled
 from app.engine.turbo import rounds
 from app.jobs.base import JobInterrupted, JobKind, JobSnapshot
 from app.jobs.turbo_feetslam import CHILD_KIND, PRIOR_ARTIFACT, RUN_ARTIFACT, transform_of
@@ -42,10 +43,11 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
 
     def progress(status) -> None:
         report_progress(0.98 * status.step / status.n_steps, f"{label}: step {status.step}/{status.n_steps}")
-        if is_cancelled():
-            raise JobInterrupted()
 
-    res = rounds.run(walk, run, params, progress)
+    try:
+        res = rounds.run(walk, run, params, progress, cancelled=is_cancelled)
+    except Cancelled:
+        raise JobInterrupted() from None
 
     def write(session: Session) -> dict:
         add_artifact(

@@ -1,20 +1,21 @@
 """Jobs as the API sees them: post (already checked by its kind's ``prepare``), list, get, cancel,
-artifacts. The job kinds (app/jobs) sit above this layer: the caller looks the kind up and passes what
-its ``prepare`` made."""
+artifacts, delete. The job kinds (app/jobs) sit above this layer: the caller looks the kind up and
+passes what its ``prepare`` made."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
-from app.db.models import Job, JobArtifact, JobStatus
+from app.db.models import ACTIVE_STATUSES, Job, JobArtifact, JobStatus, Map, Walk
 from app.services import queue, scope
 from app.services.common import get_or_404, paginate, rowcount
 from app.services.errors import ConflictError, NotFoundError
+from app.services.usage import maps_read_by_other_jobs
 
 
 @dataclass(frozen=True)
@@ -103,13 +104,81 @@ def cancel_job(session: Session, job_id: int) -> Job:
 
 
 def get_artifact(session: Session, job_id: int, name: str):
-    """A job's stored output ``name`` (e.g. the best path): 409 while the job has not succeeded."""
+    """A job's stored output ``name`` (e.g. the best path): 409 while the job runs, and for a job that
+    ended without storing it (cancelled or failed; a cancelled Turbo FeetSLAM job keeps what its
+    finished rounds stored)."""
     job = get_job(session, job_id)
-    if job.status != JobStatus.SUCCEEDED:
+    if job.status in ACTIVE_STATUSES:
         raise ConflictError(f"job {job_id} is {job.status}; its {name} exists once it has succeeded")
     data = session.scalar(
         select(JobArtifact.data).where(JobArtifact.job_id == job_id, JobArtifact.name == name)
     )
+    if data is None and job.status != JobStatus.SUCCEEDED:
+        raise ConflictError(f"job {job_id} {job.status} before it stored its {name}")
     if data is None:
         raise NotFoundError(f"{name} of job", job_id)
     return data
+
+
+@dataclass(frozen=True)
+class Deleted:
+    """What a delete removed: the jobs and the maps (for the callers' caches), and the maps kept."""
+
+    job_ids: list[int]
+    map_ids: list[int]
+    kept_map_ids: list[int]
+
+
+def _family(session: Session, job_id: int) -> list[Job]:
+    """The job and its child jobs (and theirs), parents first."""
+    rows = [session.get_one(Job, job_id)]
+    frontier = [job_id]
+    while frontier:
+        children = list(session.scalars(select(Job).where(Job.parent_id.in_(frontier)).order_by(Job.id)))
+        rows += children
+        frontier = [c.id for c in children]
+    return rows
+
+
+def delete_jobs_and_outputs(session: Session, job_ids: list[int], keep_maps_read_elsewhere: bool) -> Deleted:
+    """Stage the deletion of these jobs (child jobs included in the list), their artifacts and the maps
+    they made; with ``keep_maps_read_elsewhere`` a made map that another job reads stays, no longer
+    linked to its job. Walks converted by them stay (their steps are the walk's), unlinked."""
+    made = list(session.scalars(select(Map.id).where(Map.job_id.in_(job_ids)).order_by(Map.id)))
+    kept = sorted(maps_read_by_other_jobs(session, made, job_ids)) if keep_maps_read_elsewhere else []
+    gone = [m for m in made if m not in set(kept)]
+    for stmt in (
+        update(Map).where(Map.id.in_(kept)).values(job_id=None),
+        update(Walk).where(Walk.job_id.in_(job_ids)).values(job_id=None),
+        delete(JobArtifact).where(JobArtifact.job_id.in_(job_ids)),
+        delete(Map).where(Map.id.in_(gone)),
+    ):
+        session.execute(stmt.execution_options(synchronize_session=False))
+    # children before their parents (the parent_id foreign key)
+    for jid in sorted(job_ids, reverse=True):
+        session.execute(delete(Job).where(Job.id == jid).execution_options(synchronize_session=False))
+    return Deleted(list(job_ids), gone, kept)
+
+
+def delete_job(session: Session, job_id: int) -> Deleted:
+    """Delete a finished job with its child jobs, artifacts and the maps it made, except those another
+    job reads (they stay, with no job); commits. 409 while it or a child of it is queued, running or
+    waiting, and for a child job (it is deleted with its parent)."""
+    job = get_job(session, job_id)
+    if job.parent_id is not None:
+        raise ConflictError(
+            f"job {job_id} is a step of job {job.parent_id}; it is deleted with that job"
+        )
+    family = _family(session, job_id)
+    if job.status in ACTIVE_STATUSES and job.cancel_requested:
+        raise ConflictError(f"job {job_id} is {job.status}, its cancel requested; retry once it has stopped")
+    if job.status in ACTIVE_STATUSES:
+        raise ConflictError(f"job {job_id} is {job.status}; cancel it first, then delete it")
+    running = [j.id for j in family if j.status in ACTIVE_STATUSES]
+    if running:
+        raise ConflictError(
+            f"child job(s) {running} of job {job_id} are still stopping after its cancel; retry in a moment"
+        )
+    out = delete_jobs_and_outputs(session, [j.id for j in family], keep_maps_read_elsewhere=True)
+    session.commit()
+    return out

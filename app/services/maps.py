@@ -1,8 +1,9 @@
-"""Maps: upload, metadata, the map file and the entropy figures of section 4 of the paper.
+"""Maps: upload, metadata, the map file and the entropy figures of section 4 of the paper, delete.
 
 Maps are immutable, so their map entropy (eq. 26) and step entropy rate (eq. 32) are computed once at
 insert (both units) and parsed maps are kept in a small per-process LRU cache (:class:`MapCache`),
-each with its site, so that a cached map is shown only to callers who may see its site.
+each with its site, so that a cached map is shown only to callers who may see its site. A deleted
+map's entries are dropped from the caches of the process that deleted it (:meth:`MapCache.forget_maps`).
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ from app.engine import entropy, transition_map
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
 from app.services import cpu, scope
 from app.services.common import get_or_404, paginate
-from app.services.errors import ForbiddenError, InvalidInputError, NotFoundError
+from app.services.errors import ConflictError, ForbiddenError, InvalidInputError, NotFoundError
 from app.services.sites import get_site
+from app.services.usage import active_jobs_reading_maps
 
 UNITS = entropy.UNITS
 
@@ -51,6 +53,15 @@ class MapCache:
             self._items.move_to_end(key)
             while len(self._items) > self.size:
                 self._items.popitem(last=False)
+
+    def forget_maps(self, map_ids) -> None:
+        """Drop every entry about these maps: keys are ``(what, map_id, ...)`` or, for a pair of maps,
+        ``(what, map_id, other_id, ...)``."""
+        ids = {int(i) for i in map_ids}
+        with self._lock:
+            stale = [k for k in self._items if any(type(v) is int and v in ids for v in k[1:3])]
+            for k in stale:
+                del self._items[k]
 
 
 def _finite(values: dict, what: str, field: str | None = "file") -> dict:
@@ -158,6 +169,20 @@ def upload_map(
 
 def get_map(session: Session, map_id: int, field: str | None = None) -> Map:
     return get_or_404(session, Map, map_id, "map", field)
+
+
+def delete_map(session: Session, map_id: int) -> None:
+    """Delete a map unless a queued, running or waiting job reads it (409); commits. Finished jobs that
+    read or made it keep their inputs and result as they were, naming its id (which then answers 404)."""
+    row = get_map(session, map_id)
+    users = active_jobs_reading_maps(session, [map_id])
+    if users:
+        raise ConflictError(
+            f"map {map_id} is read by queued or running job(s) {users}; "
+            "cancel them or wait for them to finish"
+        )
+    session.delete(row)
+    session.commit()
 
 
 def list_maps(

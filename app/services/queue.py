@@ -8,6 +8,10 @@ UPDATE SKIP LOCKED``, so any number of workers on any number of hosts share the 
 A job may end a step by staging child jobs and *waiting* (``status='waiting'``, no lease, no worker):
 it becomes runnable again once none of its children is queued, running or waiting, and is claimed
 like a queued job (Turbo FeetSLAM rounds, app/jobs/turbo_feetslam.py).
+
+A cancel request on a running job (``cancel_requested``) wins over whatever its worker reports next:
+results are not stored, a retry or a hand-back ends the job ``cancelled`` instead of queueing it again.
+``started_at`` is the first claim's time and stays (a re-claim after waiting or a retry keeps it).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import and_, case, exists, or_, select, update
+from sqlalchemy import and_, case, exists, func, or_, select, update
 from sqlalchemy.orm import Session, aliased
 
 from app.db.base import utcnow
@@ -29,10 +33,12 @@ from app.services.common import rowcount
 @dataclass(frozen=True)
 class Wait:
     """A writer's answer: the job continues in the child jobs it staged; ``progress`` and ``message``
-    describe it while it waits for them (see app/jobs/base.py)."""
+    describe it while it waits for them (see app/jobs/base.py); ``result``, if given, is its result so
+    far (kept if the job is cancelled or fails later)."""
 
     progress: float
     message: str
+    result: dict | None = None
 
 
 def enqueue(
@@ -125,7 +131,7 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
             lease_expires_at=now + dt.timedelta(seconds=lease_s),
             heartbeat_at=now,
             worker_id=worker_id,
-            started_at=now,
+            started_at=func.coalesce(Job.started_at, now),
             message="started",
         )
         .returning(Job.id)
@@ -137,6 +143,25 @@ def claim_next(session: Session, worker_id: str, lease_s: float, now: dt.datetim
 
 def _fenced(job_id: int, token: str):
     return and_(Job.id == job_id, Job.lease_token == token, Job.status == JobStatus.RUNNING)
+
+
+def _cancel_if_requested(session: Session, job_id: int, token: str) -> bool:
+    """Stage: end the claimed job ``cancelled`` if a cancel was requested for it; True if it was."""
+    n = rowcount(
+        session.execute(
+            update(Job)
+            .where(_fenced(job_id, token), Job.cancel_requested.is_(True))
+            .values(
+                status=JobStatus.CANCELLED,
+                message="cancelled",
+                finished_at=utcnow(),
+                lease_token=None,
+                lease_expires_at=None,
+            )
+            .execution_options(synchronize_session=False)
+        )
+    )
+    return n == 1
 
 
 def heartbeat(
@@ -162,27 +187,33 @@ def heartbeat(
 
 def finish_succeeded(
     session: Session, job_id: int, token: str, write: Callable[[Session], dict | Wait]
-) -> bool:
-    """Mark the job succeeded and write its outputs in one transaction; False if the lease was lost.
+) -> str | None:
+    """Mark the job succeeded and write its outputs in one transaction; returns the job's new status
+    ("succeeded", or "waiting" for a :class:`Wait`), "cancelled" if a cancel was requested meanwhile
+    (nothing is written), None if the lease was lost.
 
     ``write(session)`` stages the result rows (maps, artifacts) and returns the job's ``result`` dict,
     or stages child jobs and returns :class:`Wait`: the job then waits for them, holding no worker, with
     its attempts counted afresh for its next step.
     """
     try:
-        # the fence first: it takes the job's row (lock) before anything of the result is staged
+        # the fence first: it takes the job's row (lock) before anything of the result is staged, so
+        # a cancel request either comes before it (and wins) or waits for the commit (and finds the
+        # job finished)
         n = rowcount(
             session.execute(
                 update(Job)
-                .where(_fenced(job_id, token))
+                .where(_fenced(job_id, token), Job.cancel_requested.is_(False))
                 .values(lease_token=None)
                 .execution_options(synchronize_session=False)
             )
         )
         if n != 1:
-            session.rollback()
-            return False
+            cancelled = _cancel_if_requested(session, job_id, token)
+            session.commit()
+            return JobStatus.CANCELLED if cancelled else None
         result = write(session)
+        values: dict[str, Any]
         if isinstance(result, Wait):
             values = {
                 "status": JobStatus.WAITING,
@@ -191,6 +222,8 @@ def finish_succeeded(
                 "progress": min(max(float(result.progress), 0.0), 1.0),
                 "message": result.message[:2000],
             }
+            if result.result is not None:
+                values["result"] = result.result
         else:
             values = {
                 "status": JobStatus.SUCCEEDED,
@@ -206,15 +239,19 @@ def finish_succeeded(
     except BaseException:
         session.rollback()
         raise
-    return True
+    return values["status"]
 
 
 def finish_failed(session: Session, job_id: int, token: str, error: str, retry: bool) -> str | None:
-    """Record an error: queued again if ``retry`` and attempts remain, else failed; the new status."""
+    """Record an error: queued again if ``retry`` and attempts remain, else failed; the new status.
+    A job whose cancel was requested ends cancelled instead of being queued again."""
     job = session.get(Job, job_id, populate_existing=True)
     if job is None or job.lease_token != token or job.status != JobStatus.RUNNING:
         session.rollback()
         return None
+    if retry and _cancel_if_requested(session, job_id, token):
+        session.commit()
+        return JobStatus.CANCELLED
     again = retry and job.attempts < job.max_attempts
     values: dict[str, Any] = {"last_error": error[:10000], "lease_token": None, "lease_expires_at": None}
     if again:
@@ -252,7 +289,11 @@ def finish_cancelled(session: Session, job_id: int, token: str) -> bool:
 
 
 def release(session: Session, job_id: int, token: str) -> bool:
-    """Give a claimed job back to the queue (worker shutting down); the attempt does not count."""
+    """Give a claimed job back to the queue (worker shutting down); the attempt does not count. A job
+    whose cancel was requested ends cancelled instead."""
+    if _cancel_if_requested(session, job_id, token):
+        session.commit()
+        return True
     n = rowcount(
         session.execute(
             update(Job)

@@ -8,13 +8,14 @@ import re
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import ACTIVE_STATUSES, Job, JobStatus, Walk
+from app.db.models import Job, JobStatus, Walk
 from app.engine import walk as walk_io
 from app.engine.imu import imu_io, zupt
 from app.services import cpu, queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
 from app.services.sites import get_site
+from app.services.usage import active_jobs_reading_walks
 
 
 def _parse_walk(data: bytes, filename: str | None, fmt: str | None) -> walk_io.Walk:
@@ -127,11 +128,12 @@ def require_ready(session: Session, walk: Walk) -> None:
         return
     job = session.get(Job, walk.job_id) if walk.job_id is not None else None
     job_ended = job is not None and job.status in (JobStatus.FAILED, JobStatus.CANCELLED)
-    if walk.status == "failed" or job_ended:
+    if walk.status == "failed" or job_ended or job is None:
         why = f": {job.error}" if job is not None and job.error else ""
+        which = f" (job {walk.job_id})" if job is not None else ""
         raise ConflictError(
-            f"walk {walk.id} has no steps: the conversion of its IMU recording (job {walk.job_id}) "
-            f"{job.status if job is not None else 'failed'}{why}; upload the recording again"
+            f"walk {walk.id} has no steps: the conversion of its IMU recording{which} "
+            f"{job.status if job is not None else 'did not finish'}{why}; upload the recording again"
         )
     raise ConflictError(
         f"walk {walk.id} has no steps yet: its IMU recording is being converted by job {walk.job_id}; "
@@ -169,19 +171,10 @@ def walk_steps(session: Session, walk_id: int, limit: int, offset: int) -> dict:
     }
 
 
-def _jobs_using(session: Session, walk_id: int) -> list[int]:
-    active = session.execute(select(Job.id, Job.inputs).where(Job.status.in_(ACTIVE_STATUSES)))
-    return [
-        jid
-        for jid, inputs in active
-        if inputs.get("walk_id") == walk_id or walk_id in inputs.get("walk_ids", [])
-    ]
-
-
 def delete_walk(session: Session, walk_id: int) -> None:
     """Delete a walk unless a queued or running job reads it (409); commits."""
     row = get_walk(session, walk_id)
-    users = _jobs_using(session, walk_id)
+    users = active_jobs_reading_walks(session, [walk_id])
     if users:
         raise ConflictError(
             f"walk {walk_id} is used by queued or running job(s) {users}; "

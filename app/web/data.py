@@ -10,9 +10,11 @@ Job outputs the pages understand (by artifact name; missing ones are simply not 
 - snapshot maps (FootSLAM, Fig. 11): maps of the job whose role is ``snapshot-<step>``.
 - ``alignment`` (job kind ``align``): ``AlignmentResult.to_json_dict()`` of app/engine/alignment.py.
 - ``paths`` (job kind ``turbo_feetslam``): ``{"<walk id>": {"x_m", "y_m", "heading_rad"}}`` in the
-  common frame, drawn over the job's ``merged`` map one colour per walk (in ``walk_ids`` order), and
-  over each ``walk <id>`` map in that walk's colour. The rounds and transforms are in the job's result
-  (``rounds``: round, map_entropy, step_entropy_rate, relative_map_entropy; ``transforms``); optional
+  common frame, drawn over the job's latest merged map (the result's ``maps.merged``: the ``merged``
+  map of a finished job, the ``round-<r>`` map of its last finished round before) one colour per walk
+  (in ``walk_ids`` order), and over each ``walk <id>`` map in that walk's colour. The rounds and
+  transforms are in the job's result (``rounds``: round, map_entropy, step_entropy_rate,
+  relative_map_entropy, map_id; ``transforms``), kept by a job cancelled after some rounds; optional
   artifact ``alignments``: ``[{"walk_id", "round", **AlignmentResult.to_json_dict()}, ...]``.
 """
 
@@ -113,14 +115,18 @@ def map_overlay(session: Session, row: Map) -> MapOverlay:
     if row.job_id is None:
         return MapOverlay()
     job = session.get(Job, row.job_id)
-    if job is None or job.status != JobStatus.SUCCEEDED:
+    if job is None:
         return MapOverlay()
     arts = job_artifacts(session, row.job_id)
-    if isinstance(arts.get("paths"), dict):
+    if isinstance(arts.get("paths"), dict):  # Turbo FeetSLAM: the paths of its latest merged map
         walk_paths = turbo_paths(job, arts["paths"])
-        if row.role == "merged":
+        if row.id == ((job.result or {}).get("maps") or {}).get("merged"):
             return MapOverlay(tuple(walk_paths))
+        if job.status != JobStatus.SUCCEEDED:
+            return MapOverlay()
         return MapOverlay(tuple(p for p in walk_paths if p.label == row.role))
+    if job.status != JobStatus.SUCCEEDED:
+        return MapOverlay()
     path = arts.get("path")
     if not isinstance(path, dict):
         return MapOverlay()
@@ -147,6 +153,12 @@ def turbo_paths(job: Job, paths: dict) -> list[MapPath]:
         for i, wid in enumerate(turbo_walk_ids(job, paths))
         if wid in paths
     ]
+
+
+def child_jobs(session: Session, job_id: int, limit: int = 500) -> list[Job]:
+    """A job's child jobs (a Turbo FeetSLAM job's FootSLAM runs, round by round), by id."""
+    items, _ = job_service.list_jobs(session, limit, 0, parent_id=job_id)
+    return items
 
 
 def site_counts(session: Session, site_ids: list[int]) -> dict[int, dict[str, int]]:

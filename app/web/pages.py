@@ -272,27 +272,35 @@ def alignment_results(request: Request, session: Session, job, units: str, shade
 
 
 def turbo_results(request: Request, session: Session, job, units: str, shade: str) -> str:
+    """The merged map with the walks' paths, the rounds, the transforms and the child jobs; for a job
+    that has not succeeded, what its finished rounds stored (the last one's merged map)."""
     arts = data.job_artifacts(session, job.id)
     res = job.result or {}
     maps = data.job_maps(session, job.id)
+    rounds = res.get("rounds") or []
     merged = next((m for m in maps if m.role == "merged"), None)
-    out = ["<h2>Results</h2>"]
+    if merged is None:
+        merged = _map_row(session, (res.get("maps") or {}).get("merged"))
+    out = ["<h2>Results</h2>"] if job.status == JobStatus.SUCCEEDED else ["<h2>Finished rounds</h2>"]
+    if job.status != JobStatus.SUCCEEDED:
+        out.append(views.turbo_not_done(job, len(rounds)))
     if merged is not None:
         layer, overlay, svg = drawn_map(request, session, merged, units, shade)
+        last = f" of round {rounds[-1]['round']}" if rounds and merged.role != "merged" else ""
+        which = f"Merged map{last}"
         caption = (
-            f"Merged map in the common frame, each walk's best path in its own colour; "
+            f"{which} in the common frame, each walk's best path in its own colour; "
             f"{html.link(f'/maps/{merged.id}?units={units}', f'map {merged.id}')}"
         )
         out += [
-            "<h3>Merged map</h3>",
+            f"<h3>{which}</h3>",
             views.map_section(merged.id, layer, svg, overlay, _figures(session, merged, units), units, shade,
                               views.units_switch(f"/jobs/{job.id}", units), caption),
         ]  # fmt: skip
-    rounds = res.get("rounds")
     if rounds:
         out += ["<h3>Rounds</h3>", views.rounds_section(rounds, units, res.get("units", "bits"))]
     walk_ids = data.turbo_walk_ids(job, arts.get("paths"))
-    if walk_ids:
+    if walk_ids and rounds:
         walk_maps = {str(k): v for k, v in ((res.get("maps") or {}).get("walks") or {}).items()}
         ref = res.get("reference_walk_id")
         out += [
@@ -308,12 +316,16 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
         for i, al in enumerate(a for a in alignments if a.get("round", 0) == last):
             out.append(f"<h4>walk {html.esc(al.get('walk_id', i + 1))}</h4>")
             out += [views.alignment_summary(al), views.alignment_plots(al, f"align-{i}")]
-    out.append(views.maps_made(maps, units))
+    if maps:
+        out.append(views.maps_made(maps, units))
+    out.append(views.child_jobs_section(data.child_jobs(session, job.id)))
     return "".join(out)
 
 
 def results_html(request: Request, session: Session, job, units: str, shade: str) -> str:
     """The results part of a job page, by what the job produced."""
+    if job.kind == "turbo_feetslam":  # its finished rounds and child jobs, in any state
+        return turbo_results(request, session, job, units, shade)
     if job.status != JobStatus.SUCCEEDED:
         return views.job_not_done(job)
     arts = data.job_artifacts(session, job.id)

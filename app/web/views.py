@@ -553,6 +553,9 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
             entropy_value(float(hh), units),
             entropy_value(float(rr), units),
             "" if np.isnan(dd) else entropy_value(float(dd), units),
+            link(f"/maps/{int(x['map_id'])}?units={units}", f"map {int(x['map_id'])}")
+            if x.get("map_id")
+            else "",
         )
         for x, hh, rr, dd in zip(rounds, h, rate, rel, strict=True)
     ]
@@ -585,9 +588,8 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
                 plot_id="plot-round-relative",
             )
         )
-    tab = table(
-        ["round", "map entropy", "step entropy rate", "relative map entropy to previous"], rows, "rounds"
-    )
+    heads = ["round", "map entropy", "step entropy rate", "relative map entropy to previous", "merged map"]
+    tab = table(heads, rows, "rounds")
     return f'{tab}<div class="plots">{"".join(plots)}</div>'
 
 
@@ -609,6 +611,56 @@ def walk_transforms(walk_ids: list[str], transforms: dict, walk_maps: dict, refe
         )
     heads = ["walk", "rotation (deg)", "shift x (m)", "shift y (m)", "its map in the common frame"]
     return table(heads, rows, "transforms")
+
+
+def turbo_not_done(job, rounds_done: int) -> str:
+    """The note over a Turbo FeetSLAM job that has not succeeded: what of it there is to see."""
+    if job.status in ACTIVE:
+        if not rounds_done:
+            return job_not_done(job)
+        return (
+            f'<p class="waiting">{rounds_done} round(s) finished so far, shown below; the result appears '
+            "here when the job has finished.</p>"
+        )
+    if not rounds_done:
+        return job_not_done(job)
+    last = rounds_done - 1
+    why = "was cancelled" if job.status == JobStatus.CANCELLED else "failed"
+    error = (
+        f'<div class="error-box"><pre>{esc(job.error or job.last_error)}</pre></div>'
+        if job.status == JobStatus.FAILED
+        else ""
+    )
+    return (
+        f'<p class="{esc(job.status)}">The job {why} after round {last}; the rounds it finished are '
+        f"below.</p>{error}"
+    )
+
+
+def child_jobs_section(children) -> str:
+    """A Turbo FeetSLAM job's child jobs (its FootSLAM runs), each linked, round by round."""
+    rows = []
+    for c in children:
+        inputs = c.inputs or {}
+        run = (
+            f"candidate {int(inputs['candidate'])}, " if inputs.get("candidate") else ""
+        ) + f"repeat {int(inputs.get('repeat', 0))}"
+        rows.append(
+            (
+                esc(inputs.get("round", "")),
+                link(f"/sites/{c.site_id}#walk-{inputs['walk_id']}", f"walk {inputs['walk_id']}")
+                if "walk_id" in inputs and c.site_id
+                else esc(inputs.get("walk_id", "")),
+                esc(run),
+                link(f"/jobs/{c.id}", f"job {c.id}"),
+                f'<span class="status status-{esc(c.status)}">{esc(c.status)}</span>',
+            )
+        )
+    done = sum(c.status == JobStatus.SUCCEEDED for c in children)
+    return (
+        f"<h3>Child jobs ({done} of {len(children)} succeeded)</h3>"
+        + table(["round", "walk", "run", "job", "status"], rows, "child-jobs")
+    )
 
 
 def maps_made(maps, units: str) -> str:
