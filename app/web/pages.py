@@ -181,13 +181,14 @@ def _crumbs(session: Session, site_id: int | None) -> list[tuple[str, str]]:
 def map_html(request: Request, session: Session, map_id: int, units: str, shade: str) -> str:
     row = map_service.get_map(session, map_id)
     job = session.get(Job, row.job_id) if row.job_id else None
-    layer, overlay, svg = drawn_map(request, session, row, units, shade)
     switch = views.units_switch(f"/maps/{map_id}", units, shade=shade)
-    body = (
-        views.map_meta(row, job.kind if job else None)
-        + views.map_section(map_id, layer, svg, overlay, _figures(session, row, units), units, shade, switch)
-        + views.downloads(map_id, units, shade)
-    )
+    figures = _figures(session, row, units)
+    if row.n_hexes > views.PAGE_SVG_MAX_HEXES:
+        section = views.map_raster(map_id, row.n_hexes, figures, units, shade, switch)
+    else:
+        layer, overlay, svg = drawn_map(request, session, row, units, shade)
+        section = views.map_section(map_id, layer, svg, overlay, figures, units, shade, switch)
+    body = views.map_meta(row, job.kind if job else None) + section + views.downloads(map_id, units, shade)
     title = f"Map {map_id}" + (f": {row.name}" if row.name else "")
     return html.page(title, body, [*_crumbs(session, row.site_id), (f"/maps/{map_id}", f"map {map_id}")])
 

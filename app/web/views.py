@@ -77,6 +77,10 @@ def map_viewer(layer: HexLayer, svg: str, overlay: MapOverlay, shade: str, capti
     )
 
 
+#: the largest map a page draws as SVG (one path per hexagon); larger ones are shown as a PNG render
+PAGE_SVG_MAX_HEXES = 50_000
+
+
 def map_svg(layer: HexLayer, overlay: MapOverlay, shade: str, detail: bool = True) -> str:
     return hex_map_svg(layer, overlay.paths, here_m=overlay.here_m, shade=shade, detail=detail)
 
@@ -135,6 +139,19 @@ def map_section(
         '<div class="map-layout">'
         f"{map_viewer(layer, svg, overlay, shade, caption)}"
         f"{entropy_box(map_id, figures, units, layer.n_hexes, switch)}</div>"
+    )
+
+
+def map_raster(map_id: int, n_hexes: int, figures, units: str, shade: str, switch: str = "") -> str:
+    """A map too large to draw one SVG path per hexagon: the server's PNG render beside the entropy box
+    (the page stays small: a 10^6-hexagon map's SVG page was 139 MB)."""
+    src = f"/v1/maps/{map_id}/render.png?shade={shade}&paths=false"
+    return (
+        '<div class="map-layout"><figure class="map-raster">'
+        f'<img data-src="{esc(src)}" alt="map {map_id}">'
+        f"<figcaption>{n_hexes:,} hexagons: drawn as an image (pages draw at most "
+        f"{PAGE_SVG_MAX_HEXES:,} as SVG); zoom in the downloaded file or render.svg</figcaption></figure>"
+        f"{entropy_box(map_id, figures, units, n_hexes, switch)}</div>"
     )
 
 
