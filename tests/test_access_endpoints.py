@@ -208,7 +208,8 @@ def test_without_a_key_every_endpoint_answers_401(app, anonymous, world):
             elif not r.headers["content-type"].startswith("application/problem+json"):
                 wrong.append((e.method, e.path, key, r.headers["content-type"]))
     assert wrong == []
-    assert anonymous.get("/healthz").status_code == 200
+    health = anonymous.get("/healthz")  # keyless; 503 here: the world's jobs are queued and no worker runs
+    assert health.status_code == 503 and health.json()["queue"]["live_workers"] == 0
 
 
 def test_a_browser_without_a_key_is_sent_to_the_login_page(anonymous, world):

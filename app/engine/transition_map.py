@@ -271,6 +271,10 @@ def save(tmap: TransitionMap, path) -> None:
 def loads(text: str | bytes, max_hexes: int | None = None) -> TransitionMap:
     """Parse and validate a feetslam-hexmap document; raises MapFormatError naming the first problem
     (also when it lists more than ``max_hexes`` hexagons, checked before any is read)."""
+    if max_hexes is not None:  # a bound before parsing: a too-large document costs no memory
+        listed = (text.encode() if isinstance(text, str) else text).count(b'"counts"')
+        if listed > max_hexes:
+            raise MapFormatError(_too_many(listed, max_hexes))
     try:
         doc = jsondoc.loads(text)
     except jsondoc.JsonTooDeepError as exc:
@@ -278,6 +282,13 @@ def loads(text: str | bytes, max_hexes: int | None = None) -> TransitionMap:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise MapFormatError(f"not valid JSON: {exc}") from None
     return from_json_dict(doc, max_hexes)
+
+
+def _too_many(listed: int, max_hexes: int) -> str:
+    return (
+        f"the map lists {listed} hexagons; this service takes at most {max_hexes} per map "
+        "(FEETSLAM_MAX_MAP_HEXES)"
+    )
 
 
 def load(path) -> TransitionMap:
@@ -311,10 +322,7 @@ def from_json_dict(doc, max_hexes: int | None = None) -> TransitionMap:
     if not isinstance(hexes, list):
         raise MapFormatError("'hexes' must be a list")
     if max_hexes is not None and len(hexes) > max_hexes:
-        raise MapFormatError(
-            f"the map lists {len(hexes)} hexagons; this service takes at most {max_hexes} per map "
-            "(FEETSLAM_MAX_MAP_HEXES)"
-        )
+        raise MapFormatError(_too_many(len(hexes), max_hexes))
     qr = np.zeros((len(hexes), 2), np.int64)
     counts = np.zeros((len(hexes), 6))
     for i, h in enumerate(hexes):
