@@ -62,6 +62,11 @@ class Settings(BaseSettings):
     figures_cache_size: int = Field(4096, ge=0)
     #: How long an API process trusts a key it has verified (a revocation elsewhere takes this long).
     key_cache_s: float = Field(2.0, ge=0)
+    #: A job whose estimated memory (app/engine estimates from its parameters and inputs) is over this
+    #: many bytes is refused when it is posted (422 with the estimate and what to change).
+    max_job_memory_bytes: int = Field(2 * 2**30, gt=0)
+    #: ... and so is one estimated to take longer than this on one worker (all of a Turbo job's runs).
+    max_job_seconds: float = Field(3600.0, gt=0)
 
 
 @lru_cache

@@ -530,9 +530,9 @@ def test_cli_text_output_nats_and_metric(map_files, office_pair, capsys):
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--rotation-step-deg", "0"], "--rotation-step-deg must be in (0, 360]"),
-        (["--max-shift-m", "nan"], "--max-shift-m must be a finite number"),
-        (["--pivot-m", "inf", "0"], "--pivot-m must be two finite numbers"),
+        (["--rotation-step-deg", "0"], "--rotation-step-deg: Input should be greater than or equal to 0.1"),
+        (["--max-shift-m", "nan"], "--max-shift-m: Input should be a finite number"),
+        (["--pivot-m", "inf", "0"], "--pivot-m: Input should be a finite number"),
     ],
 )
 def test_cli_bad_numbers_exit_2_with_one_line(map_files, capsys, extra, message):

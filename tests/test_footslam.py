@@ -371,7 +371,7 @@ def test_cli_run_bad_options_exit_2(tmp_path, capsys):
     write_walk_csv(Walk(meas[:, 0], meas[:, 1]), walk_file)
     out = str(tmp_path / "m.json")
     for extra, message in [
-        (["--particles", "0"], "n_particles"),
+        (["--particles", "0"], "--n-particles: Input should be greater than or equal to 1"),
         (["--prior-weight", "2"], "--prior"),
         (["--prior", str(tmp_path / "missing.json")], "missing.json"),
         (["--threads", "0"], "--threads"),

@@ -111,4 +111,4 @@ def test_turbo_walks_must_exist_and_share_a_site(client, site_id, rng):
     r = client.post(
         "/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": [ids[0]], "params": {"rounds": -1}}
     )
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params.rounds"

@@ -10,6 +10,7 @@ from app.api.auth import Contributor, Reader
 from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, problems
 from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
 from app.jobs import REGISTRY, prepare
+from app.jobs.base import JobLimits
 from app.services import jobs as service
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Reader])
@@ -23,12 +24,15 @@ KINDS = ", ".join(sorted(k.name for k in REGISTRY.values() if k.request_model is
     responses=problems(404, 409, 422),
     dependencies=[Contributor],
     description=f"Queue a job; kinds available: {KINDS}. Answers 202 with the job to poll; 409 for a walk "
-    "whose IMU conversion is pending or failed.",
+    "whose IMU conversion is pending or failed; 422 naming `params.<field>` for a bad parameter, and for a "
+    "job whose estimated memory or time is over the service's limits (FEETSLAM_MAX_JOB_MEMORY_BYTES, "
+    "FEETSLAM_MAX_JOB_SECONDS), with the estimate and what to change.",
 )
 def create_job(
     body: Annotated[JobRequest, Body()], session: SessionDep, settings: SettingsDep, response: Response
 ) -> JobOut:
-    job = service.create_job(session, body.kind, prepare(session, body), settings.max_attempts)
+    prepared = prepare(session, body, JobLimits.of(settings))
+    job = service.create_job(session, body.kind, prepared, settings.max_attempts)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return JobOut.model_validate(job)
 

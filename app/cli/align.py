@@ -11,62 +11,39 @@ import json
 import math
 
 from app.cli import UsageError
-from app.cli.entropy import UNITS_HELP, load_map
-
-METRIC_CHOICES = ("relative_map_entropy", "relative_step_entropy_rate")
+from app.cli import params as cli_params
+from app.cli.entropy import load_map
 
 
 def add_parser(sub) -> None:
+    from app.engine.alignment_params import AlignParams
+
     p = sub.add_parser("align", help="best rotation + translation of map P onto map Q (relative entropy)")
     p.add_argument("p", metavar="P.json", help="the map to move (feetslam-hexmap file)")
     p.add_argument("q", metavar="Q.json", help="the map it is fitted to; the result is in Q's frame")
-    p.add_argument("--rotation-step-deg", type=float, default=1.0, help="rotation step (default 1 deg)")
-    p.add_argument(
-        "--max-shift-m", type=float, default=20.0, help="translations with |t| <= this (default 20 m)"
-    )
-    p.add_argument(
-        "--pivot-m",
-        type=float,
-        nargs=2,
-        default=(0.0, 0.0),
-        metavar=("X", "Y"),
-        help="rotation centre in P's frame (default 0 0: the start of a FootSLAM walk)",
-    )
-    p.add_argument(
-        "--metric", choices=METRIC_CHOICES, default="relative_map_entropy", help="score to minimise"
-    )
-    p.add_argument("--units", choices=("bits", "nats"), default="bits", help=UNITS_HELP)
     p.add_argument("--out", metavar="ALIGNED.json", help="also write P moved into Q's frame to this file")
     p.add_argument("--json", action="store_true", help="print transform, score and profiles as JSON")
-    p.set_defaults(func=run)
-
-
-def _check_numbers(args) -> None:
-    step, shift = args.rotation_step_deg, args.max_shift_m
-    if not (math.isfinite(step) and 0 < step <= 360):
-        raise UsageError(f"--rotation-step-deg must be in (0, 360], got {step:g}")
-    if not (math.isfinite(shift) and shift >= 0):
-        raise UsageError(f"--max-shift-m must be a finite number >= 0, got {shift:g}")
-    if not all(math.isfinite(v) for v in args.pivot_m):
-        raise UsageError("--pivot-m must be two finite numbers")
+    group = p.add_argument_group("alignment parameters (app/engine/alignment_params.py; the API's params)")
+    p.set_defaults(func=run, param_options=cli_params.add_options(group, AlignParams))
 
 
 def run(args) -> int:
     from app.engine import alignment
     from app.engine import transition_map as tm
+    from app.engine.alignment_params import AlignParams
 
-    _check_numbers(args)
+    params = cli_params.build(AlignParams, args, args.param_options)
     p = load_map(args.p)
     q = load_map(args.q)
     try:
         result = alignment.align_maps(
             p,
             q,
-            rotation_step_deg=args.rotation_step_deg,
-            max_shift_m=args.max_shift_m,
-            pivot_m=tuple(args.pivot_m),
-            metric=args.metric,
-            units=args.units,
+            rotation_step_deg=params.rotation_step_deg,
+            max_shift_m=params.max_shift_m,
+            pivot_m=params.pivot_m,
+            metric=params.metric,
+            units=params.units,
         )
     except tm.MapMismatchError as exc:
         raise UsageError(f"{args.p} vs {args.q}: {exc}") from None

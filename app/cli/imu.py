@@ -7,16 +7,14 @@ Runs the SHOE zero-velocity detector, the ZUPT-aided error-state EKF and stride 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 
 import numpy as np
 
 from app.cli import UsageError
+from app.cli import params as cli_params
 from app.engine.imu import imu_io, zupt
 from app.engine.walk import WalkFormatError
-
-_DEFAULTS = zupt.ZuptParams()
 
 
 def add_parser(subparsers) -> None:
@@ -61,34 +59,8 @@ def add_parser(subparsers) -> None:
         default="drop",
         help="what to do with rows whose time does not increase",
     )
-    p.add_argument(
-        "--threshold",
-        type=float,
-        default=_DEFAULTS.threshold,
-        help="SHOE zero-velocity threshold (statistic below it = foot at rest)",
-    )
-    p.add_argument(
-        "--window", type=int, default=_DEFAULTS.window_samples, help="SHOE window length in samples"
-    )
-    p.add_argument(
-        "--detector-mode",
-        choices=["sliding", "block"],
-        default=_DEFAULTS.detector_mode,
-        help="SHOE windows centred on each sample, or PyShoe's non-overlapping blocks",
-    )
-    p.add_argument(
-        "--timing",
-        choices=["timestamps", "nominal"],
-        default=_DEFAULTS.timing,
-        help="integrate over each pair of timestamps, or over their mean interval "
-        "(for jittery stamps of a steadily clocked IMU)",
-    )
-    p.add_argument(
-        "--min-stride-m",
-        type=float,
-        default=_DEFAULTS.min_stride_m,
-        help="shorter strides are merged into the next one",
-    )
+    group = p.add_argument_group("ZUPT parameters (app/engine/imu/params.py)")
+    p.set_defaults(param_options=cli_params.add_options(group, zupt.ZuptParams))
     p.set_defaults(func=run)
 
 
@@ -101,23 +73,12 @@ def _write(path: str, text: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.window < 1:
-        raise UsageError("--window must be at least 1 sample")
-    if not args.threshold > 0:
-        raise UsageError("--threshold must be positive")
+    params = cli_params.build(zupt.ZuptParams, args, args.param_options)
     try:
         with open(args.recording, "rb") as fh:
             data = fh.read()
     except OSError as exc:
         raise UsageError(f"cannot read {args.recording}: {exc.strerror}") from None
-    params = dataclasses.replace(
-        _DEFAULTS,
-        threshold=args.threshold,
-        window_samples=args.window,
-        detector_mode=args.detector_mode,
-        min_stride_m=args.min_stride_m,
-        timing=args.timing,
-    )
     try:
         rec = imu_io.parse_imu_csv(
             data,
@@ -127,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
             accel_units=args.accel_units,
             gyro_units=args.gyro_units,
             on_bad_time=args.on_bad_time,
-            min_samples=max(imu_io.MIN_SAMPLES, args.window),
+            min_samples=max(imu_io.MIN_SAMPLES, params.window_samples),
         )
         steps, traj = zupt.process_recording(rec, params)
     except ValueError as exc:

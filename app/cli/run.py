@@ -17,13 +17,20 @@ import tempfile
 import time
 
 from app.cli import UsageError
+from app.cli import params as cli_params
+
+#: FootSLAM parameters without an option here: this command writes no snapshots.
+EXCLUDED = frozenset({"snapshot_steps"})
+#: Old flags kept working (hidden): tests and scripts use them.
+ALIASES = {"n_particles": "--particles"}
 
 
 def add_parser(sub) -> None:
+    from app.engine.footslam import FootSlamParams
+
     p = sub.add_parser("run", help="run FootSLAM on a walk: accumulated map, best map and path, entropy")
     p.add_argument("walk", metavar="WALK.csv", help="walk file (CSV or JSON, see app.engine.walk)")
-    p.add_argument("--particles", type=int, default=None, help="number of particles (default 10000)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1): same seed, same result")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0): same seed, same result")
     p.add_argument("--map-out", required=True, metavar="MAP.json", help="accumulated posterior map")
     p.add_argument("--best-map-out", metavar="B.json", help="the best particle's map")
     p.add_argument("--path-out", metavar="PATH.csv", help="the best particle's path")
@@ -32,12 +39,14 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--prior-weight", type=float, default=None, help="weight of the prior's counts (default 1)"
     )
-    p.add_argument("--params", metavar="PARAMS.json", help="FootSLAM parameters as a JSON object")
-    p.add_argument("--entropy-stride", type=int, default=None, help="steps between entropy points")
+    p.add_argument(
+        "--params", metavar="PARAMS.json", help="FootSLAM parameters as a JSON object (options override it)"
+    )
     p.add_argument(
         "--threads", type=int, default=None, help="numba threads (default: all cores; the result is the same)"
     )
-    p.set_defaults(func=run)
+    group = p.add_argument_group("FootSLAM parameters (app/engine/footslam/params.py; the API's params)")
+    p.set_defaults(func=run, param_options=cli_params.add_options(group, FootSlamParams, EXCLUDED, ALIASES))
 
 
 def _one_line(exc) -> str:
@@ -64,14 +73,7 @@ def _load_inputs(args):
             raise UsageError(f"{args.params}: cannot read the parameters: {_one_line(exc)}") from None
         if not isinstance(params, dict):
             raise UsageError(f"{args.params}: the parameters must be a JSON object")
-    if args.particles is not None:
-        params["n_particles"] = args.particles
-    if args.entropy_stride is not None:
-        params["entropy_stride_steps"] = args.entropy_stride
-    try:
-        fs_params = FootSlamParams.from_dict(params)
-    except (ValueError, TypeError) as exc:
-        raise UsageError(f"bad FootSLAM parameters: {_one_line(exc)}") from None
+    fs_params = cli_params.build(FootSlamParams, args, args.param_options, params)
     prior = None
     if args.prior:
         try:

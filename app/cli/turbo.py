@@ -2,33 +2,37 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
 
 from app.cli import UsageError
+from app.cli import params as cli_params
+
+#: Parameters without an option here: snapshots are not written; the start spread of rounds >= 1 is
+#: set by start_position_sigma_m and start_heading_sigma_deg.
+EXCLUDED = frozenset({"snapshot_steps"})
+#: Old flags kept working (hidden): tests and scripts use them.
+ALIASES = {"n_particles": "--particles"}
 
 
 def add_parser(sub) -> None:
+    from app.engine.turbo import TurboParams
+
     p = sub.add_parser("turbo", help="merge walks of one building with Turbo FeetSLAM")
     p.add_argument("walks", nargs="+", metavar="WALK", help="walk files (CSV or JSON)")
-    p.add_argument("--particles", type=int, default=2000, help="particles per FootSLAM run (default 2000)")
-    p.add_argument("--rounds", type=int, default=3, help="Turbo rounds after round 0 (default 3)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--prior-weight", type=float, default=1.0)
-    p.add_argument("--final-runs-per-walk", type=int, default=4, help="averaged runs per walk, last round")
-    p.add_argument("--rotation-step-deg", type=float, default=2.0, help="coarse rotation step (default 2)")
-    p.add_argument("--max-shift-m", type=float, default=None)
-    p.add_argument("--processes", type=int, default=2, help="parallel FootSLAM processes (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--map-out", required=True, metavar="MERGED.json")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
-    p.set_defaults(func=run)
+    group = p.add_argument_group(
+        "Turbo FeetSLAM and per-walk FootSLAM parameters (app/engine/turbo/model.py; the API's params, "
+        "FootSLAM's under params.footslam)"
+    )
+    p.set_defaults(func=run, param_options=cli_params.add_options(group, TurboParams, EXCLUDED, ALIASES))
 
 
 def run(args) -> int:
     from app.engine import transition_map as tm
-    from app.engine.footslam import FootSlamParams
     from app.engine.turbo import TurboParams, run_turbo
     from app.engine.walk import WalkFormatError, load_walk
 
@@ -40,21 +44,7 @@ def run(args) -> int:
             raise UsageError(f"{path}: {exc}") from None
         except OSError as exc:
             raise UsageError(f"{path}: {exc.strerror}") from None
-    try:
-        fs = dataclasses.replace(FootSlamParams(), n_particles=args.particles)
-        params = TurboParams(
-            rounds=args.rounds,
-            prior_weight=args.prior_weight,
-            final_runs_per_walk=args.final_runs_per_walk,
-            rotation_step_deg=args.rotation_step_deg,
-            max_shift_m=args.max_shift_m,
-            processes=args.processes,
-            footslam=fs,
-        )
-        params.validate()
-        fs.validate()
-    except (ValueError, TypeError) as exc:
-        raise UsageError(str(exc)) from None
+    params = cli_params.build(TurboParams, args, args.param_options)
 
     def progress(frac, msg):
         if sys.stderr.isatty() and not args.json:

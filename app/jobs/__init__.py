@@ -9,7 +9,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from app.jobs import align, footslam, imu_to_walk, transform_map, turbo_feetslam, turbo_footslam_run
-from app.jobs.base import JobKind, Prepared
+from app.jobs.base import JobKind, JobLimits, Prepared
 from app.services.errors import InvalidInputError
 
 REGISTRY: dict[str, JobKind] = {
@@ -25,9 +25,10 @@ REGISTRY: dict[str, JobKind] = {
 }
 
 
-def prepare(session: Session, request) -> Prepared:
-    """Check a posted job request (a kind's ``request_model``) with its kind's ``prepare``."""
+def prepare(session: Session, request, limits: JobLimits) -> Prepared:
+    """Check a posted job request (a kind's ``request_model``) with its kind's ``prepare``: its inputs,
+    its parameters and its estimated memory and time against ``limits``."""
     kind = REGISTRY.get(request.kind)
     if kind is None or kind.prepare is None:  # the API's schema restricts kinds; this guards direct callers
         raise InvalidInputError(f"unknown job kind {request.kind!r}", field="kind")
-    return kind.prepare(session, request)
+    return kind.prepare(session, request, limits)

@@ -9,30 +9,24 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
 from app.engine import alignment
+from app.engine import alignment_params as ap
+from app.engine.alignment_params import AlignParams
 from app.engine.transition_map import MapMismatchError
 from app.jobs.base import (
     DbId,
     JobFailed,
     JobInterrupted,
     JobKind,
+    JobLimits,
     JobSnapshot,
-    PivotM,
     Prepared,
-    validate_params,
+    check_estimate,
+    params_field,
+    parse_params,
 )
 from app.services import maps as map_service
 from app.services.artifacts import add_artifact
 from app.services.errors import InvalidInputError
-
-
-class AlignParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    metric: Literal["relative_map_entropy", "relative_step_entropy_rate"] = "relative_map_entropy"
-    rotation_step_deg: float = Field(1.0, gt=0, le=90)
-    max_shift_m: float = Field(20.0, gt=0, le=200)
-    pivot_m: PivotM = (0.0, 0.0)
-    units: Literal["bits", "nats"] = "bits"
 
 
 class AlignRequest(BaseModel):
@@ -43,15 +37,15 @@ class AlignRequest(BaseModel):
     kind: Literal["align"]
     map_id: DbId
     reference_map_id: DbId
-    params: dict = Field(
-        default_factory=dict, description="metric, rotation_step_deg, max_shift_m, pivot_m, units"
+    params: params_field(AlignParams) = Field(  # type: ignore[valid-type]
+        default_factory=dict, description="the alignment's parameters (app/engine/alignment_params.py)"
     )
 
 
-def prepare(session: Session, req: AlignRequest) -> Prepared:
+def prepare(session: Session, req: AlignRequest, limits: JobLimits) -> Prepared:
     p = map_service.get_map(session, req.map_id, field="map_id")
     q = map_service.get_map(session, req.reference_map_id, field="reference_map_id")
-    params = validate_params(AlignParams, req.params)
+    params = parse_params(AlignParams, req.params)
     if p.hex_radius_m != q.hex_radius_m:
         raise InvalidInputError(
             f"map {p.id} has hexagon radius {p.hex_radius_m} m, map {q.id} {q.hex_radius_m} m; "
@@ -61,15 +55,21 @@ def prepare(session: Session, req: AlignRequest) -> Prepared:
     for row, field in ((p, "map_id"), (q, "reference_map_id")):
         if row.n_hexes == 0:
             raise InvalidInputError(f"map {row.id} has no hexagons; it cannot be aligned", field=field)
+    check_estimate(
+        ap.estimate(params, p.hex_radius_m, p.n_hexes, q.n_hexes),
+        limits,
+        f"aligning map {p.id} ({p.n_hexes:,} hexagons) onto map {q.id} ({q.n_hexes:,}) with "
+        f"{ap.rotation_count(params.rotation_step_deg):,} rotations within {params.max_shift_m:g} m",
+    )
     return Prepared(
         site_id=p.site_id,
         inputs={"map_id": req.map_id, "reference_map_id": req.reference_map_id},
-        params=params.model_dump(),
+        params=params.to_dict(),
     )
 
 
 def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
-    params = AlignParams.model_validate(job.params)
+    params = AlignParams.from_dict(job.params)
     with session_factory() as session:
         p = map_service.load_map(session, job.inputs["map_id"])
         q = map_service.load_map(session, job.inputs["reference_map_id"])

@@ -8,9 +8,7 @@ series (map entropy eq. 26 and step entropy rate eq. 32, in bits) and the ESS se
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import re
 from typing import Literal
 
 import numpy as np
@@ -18,28 +16,37 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
 from app.engine.footslam import FootSlam, FootSlamParams
-from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, Prepared
+from app.engine.footslam import params as fs_params
+from app.jobs.base import (
+    DbId,
+    JobInterrupted,
+    JobKind,
+    JobLimits,
+    JobSnapshot,
+    Prepared,
+    check_estimate,
+    params_field,
+    parse_params,
+)
 from app.services import maps as map_service
 from app.services import walks as walk_service
 from app.services.artifacts import add_artifact
 from app.services.errors import InvalidInputError
 
-#: The service's cap on particles per job (memory and time on a shared machine).
-MAX_PARTICLES = 200_000
-_FIELDS = {f.name for f in dataclasses.fields(FootSlamParams)}
-
 
 class FootSlamRequest(BaseModel):
-    """Run FootSLAM on walk ``walk_id`` with ``params`` (FootSlamParams fields; defaults for the rest)."""
+    """Run FootSLAM on walk ``walk_id`` with ``params`` (FootSlamParams; defaults for the rest)."""
 
     model_config = ConfigDict(extra="forbid")
 
     kind: Literal["footslam"]
     walk_id: DbId
-    params: dict = Field(default_factory=dict, description="FootSLAM parameters (app/engine/footslam/)")
+    params: params_field(FootSlamParams) = Field(  # type: ignore[valid-type]
+        default_factory=dict, description="the FootSLAM parameters (app/engine/footslam/params.py)"
+    )
     seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the filter's random generator")
     prior_map_id: DbId | None = Field(None, description="a map of the same site used as prior (eq. 18)")
-    prior_weight: float = Field(1.0, gt=0, le=1e6)
+    prior_weight: float = Field(1.0, gt=0, le=1e6, description="weight of the prior map's counts in eq. 18")
 
     @field_validator("prior_weight")
     @classmethod
@@ -49,27 +56,10 @@ class FootSlamRequest(BaseModel):
         return v
 
 
-def parse_params(params: dict) -> FootSlamParams:
-    """FootSlamParams from the request; a bad or unknown field becomes a 422 naming ``params.<field>``."""
-    try:
-        parsed = FootSlamParams.from_dict(params)
-    except (TypeError, ValueError) as exc:
-        words = re.findall(r"[A-Za-z_]+", str(exc))
-        named = next((w for w in words if w in _FIELDS or w in params), None)
-        field = f"params.{named}" if named else "params"
-        raise InvalidInputError(f"{field}: {exc}", field=field) from None
-    if parsed.n_particles > MAX_PARTICLES:
-        raise InvalidInputError(
-            f"params.n_particles: at most {MAX_PARTICLES} particles per job, got {parsed.n_particles}",
-            field="params.n_particles",
-        )
-    return parsed
-
-
-def prepare(session: Session, req: FootSlamRequest) -> Prepared:
+def prepare(session: Session, req: FootSlamRequest, limits: JobLimits) -> Prepared:
     walk = walk_service.get_walk(session, req.walk_id, field="walk_id")
     walk_service.require_ready(session, walk)
-    params = parse_params(req.params)
+    params = parse_params(FootSlamParams, req.params)
     if req.prior_map_id is not None:
         prior = map_service.get_map(session, req.prior_map_id, field="prior_map_id")
         if prior.site_id != walk.site_id:
@@ -88,6 +78,9 @@ def prepare(session: Session, req: FootSlamRequest) -> Prepared:
         raise InvalidInputError(
             f"params.snapshot_steps: beyond the walk's {walk.n_steps} steps", field="params.snapshot_steps"
         )
+    estimate = fs_params.estimate(params, walk.n_steps)
+    what = f"FootSLAM with {params.n_particles:,} particles on walk {walk.id} ({walk.n_steps:,} steps)"
+    check_estimate(estimate, limits, what)
     inputs = {
         "walk_id": req.walk_id,
         "seed": req.seed,

@@ -3,7 +3,8 @@
 Posted by a ``POST /v1/walks`` with ``format=imu``: the recording was parsed at upload (bad files are
 a 422 there); this job runs the ZUPT-aided INS and stride segmentation (paper Sec. 5.1.1,
 ``app/engine/imu/zupt.py``) and stores the steps, after which the walk is ``ready`` like any other.
-``job.inputs`` holds the walk id and the parser's column and unit choices.
+``job.inputs`` holds the walk id and the parser's column and unit choices, ``job.params`` the ZUPT
+parameters (:class:`app.engine.imu.params.ZuptParams`; the upload stores none: the defaults).
 """
 
 from __future__ import annotations
@@ -21,10 +22,13 @@ from app.jobs.base import JobFailed, JobKind, JobSnapshot
 PARSE_OPTIONS = ("time_col", "accel_cols", "gyro_cols", "accel_units", "gyro_units")
 
 
-def convert(imu_csv: str, options: dict) -> tuple[zupt.Steps, walk_io.Walk]:
-    """Parse the recording with the upload's options and run ZUPT: the steps and the walk they make."""
+def convert(
+    imu_csv: str, options: dict, params: zupt.ZuptParams | None = None
+) -> tuple[zupt.Steps, walk_io.Walk]:
+    """Parse the recording with the upload's options and run ZUPT with ``params`` (the defaults when
+    None): the steps and the walk they make."""
     recording = imu_io.parse_imu_csv(imu_csv, **{k: options[k] for k in PARSE_OPTIONS if k in options})
-    steps, _ = zupt.process_recording(recording)
+    steps, _ = zupt.process_recording(recording, params)
     return steps, zupt.steps_to_walk(steps)
 
 
@@ -45,7 +49,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         imu_csv = row.imu_csv or ""
     report_progress(0.0, f"ZUPT on the IMU recording of walk {walk_id}")
     try:
-        _, walk = convert(imu_csv, job.inputs)
+        _, walk = convert(imu_csv, job.inputs, zupt.ZuptParams.from_dict(job.params))
     except (imu_io.ImuFormatError, walk_io.WalkFormatError) as exc:
         _mark_failed(session_factory, walk_id)
         raise JobFailed(f"walk {walk_id}: the IMU recording gives no usable walk: {exc}") from None

@@ -2,23 +2,25 @@
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.orm import Session
 
-from app.jobs.base import DbId, JobInterrupted, JobKind, JobSnapshot, PivotM, Prepared, validate_params
+from app.engine import alignment_params as ap
+from app.engine.alignment_params import MapTransformParams
+from app.jobs.base import (
+    DbId,
+    JobInterrupted,
+    JobKind,
+    JobLimits,
+    JobSnapshot,
+    Prepared,
+    check_estimate,
+    params_field,
+    parse_params,
+)
 from app.services import maps as map_service
-
-
-class TransformParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    rotation_rad: float = Field(0.0, ge=-2 * math.pi, le=2 * math.pi)
-    tx_m: float = Field(0.0, ge=-1e6, le=1e6)
-    ty_m: float = Field(0.0, ge=-1e6, le=1e6)
-    pivot_m: PivotM = (0.0, 0.0)
 
 
 class TransformMapRequest(BaseModel):
@@ -28,17 +30,21 @@ class TransformMapRequest(BaseModel):
 
     kind: Literal["transform_map"]
     map_id: DbId
-    params: dict = Field(default_factory=dict)
+    params: params_field(MapTransformParams) = Field(  # type: ignore[valid-type]
+        default_factory=dict, description="the transform (app/engine/alignment_params.py)"
+    )
 
 
-def prepare(session: Session, req: TransformMapRequest) -> Prepared:
+def prepare(session: Session, req: TransformMapRequest, limits: JobLimits) -> Prepared:
     src = map_service.get_map(session, req.map_id, field="map_id")
-    params = validate_params(TransformParams, req.params)
-    return Prepared(site_id=src.site_id, inputs={"map_id": req.map_id}, params=params.model_dump())
+    params = parse_params(MapTransformParams, req.params)
+    what = f"moving map {src.id} ({src.n_hexes:,} hexagons)"
+    check_estimate(ap.estimate_transform(src.n_hexes), limits, what)
+    return Prepared(site_id=src.site_id, inputs={"map_id": req.map_id}, params=params.to_dict())
 
 
 def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
-    p = TransformParams.model_validate(job.params)
+    p = MapTransformParams.from_dict(job.params)
     with session_factory() as session:
         tmap = map_service.load_map(session, job.inputs["map_id"])
     report_progress(0.1, f"transforming {tmap.n_hexes} hexagons")

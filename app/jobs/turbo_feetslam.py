@@ -27,8 +27,18 @@ from app.db.models import Job, JobStatus, Walk
 from app.engine import transition_map as tm
 from app.engine import turbo
 from app.engine.turbo import rounds
-from app.jobs.base import DbId, JobFailed, JobInterrupted, JobKind, JobSnapshot, Prepared
-from app.jobs.footslam import MAX_PARTICLES
+from app.jobs.base import (
+    DbId,
+    JobFailed,
+    JobInterrupted,
+    JobKind,
+    JobLimits,
+    JobSnapshot,
+    Prepared,
+    check_estimate,
+    params_field,
+    parse_params,
+)
 from app.services import maps as map_service
 from app.services import queue, scope
 from app.services import walks as walk_service
@@ -49,26 +59,15 @@ class TurboRequest(BaseModel):
 
     kind: Literal["turbo_feetslam"]
     walk_ids: list[DbId] = Field(min_length=1, max_length=MAX_WALKS)
-    params: dict = Field(
-        default_factory=dict, description="TurboParams, with FootSLAM params under 'footslam'"
+    params: params_field(turbo.TurboParams) = Field(  # type: ignore[valid-type]
+        default_factory=dict,
+        description="the Turbo FeetSLAM parameters, with the FootSLAM parameters under 'footslam' "
+        "(app/engine/turbo/model.py)",
     )
     seed: int = Field(0, ge=0, le=2**63 - 1)
 
 
-def parse_params(params: dict) -> turbo.TurboParams:
-    try:
-        parsed = turbo.TurboParams.from_dict(params)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"params: {exc}", field="params") from None
-    if parsed.footslam.n_particles > MAX_PARTICLES:
-        raise InvalidInputError(
-            f"params.footslam.n_particles: at most {MAX_PARTICLES} particles per walk",
-            field="params.footslam.n_particles",
-        )
-    return parsed
-
-
-def prepare(session: Session, req: TurboRequest) -> Prepared:
+def prepare(session: Session, req: TurboRequest, limits: JobLimits) -> Prepared:
     if len(set(req.walk_ids)) != len(req.walk_ids):
         raise InvalidInputError("walk_ids lists a walk more than once", field="walk_ids")
     stmt = scope.restrict(select(Walk).where(Walk.id.in_(req.walk_ids)), Walk.site_id)
@@ -84,11 +83,18 @@ def prepare(session: Session, req: TurboRequest) -> Prepared:
             f"the walks belong to different sites {sorted(sites)}; Turbo FeetSLAM merges walks of one site",
             field="walk_ids",
         )
-    params = parse_params(req.params)
-    doc = dict(vars(params))
-    doc["footslam"] = params.footslam.to_dict()
+    params = parse_params(turbo.TurboParams, req.params)
+    steps = [rows[i].n_steps for i in req.walk_ids]
+    check_estimate(
+        turbo.estimate(params, steps),
+        limits,
+        f"Turbo FeetSLAM on {len(steps)} walks ({sum(steps):,} steps) with "
+        f"{params.footslam.n_particles:,} particles, {turbo.runs_per_walk(params)} runs per walk",
+    )
     return Prepared(
-        site_id=sites.pop(), inputs={"walk_ids": list(req.walk_ids), "seed": req.seed}, params=doc
+        site_id=sites.pop(),
+        inputs={"walk_ids": list(req.walk_ids), "seed": req.seed},
+        params=params.to_dict(),
     )
 
 

@@ -1,122 +1,204 @@
-"""FootSLAM parameters: every filter setting with its default, and the checks of JSON-given values."""
+"""FootSLAM parameters: every filter setting with its default, bounds and unit, and the estimate of a
+run's memory and time from the filter's structure."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from typing import Annotated, ClassVar, Literal
 
-import numpy as np
+from annotated_types import Ge, Gt, Le, MaxLen
+from pydantic import AfterValidator, Field
+from pydantic.dataclasses import dataclass
 
+from app.engine import params as pt
 from app.engine import resampling as rs
-from app.engine.transition_map import DEFAULT_ALPHA
+from app.engine.hexgrid import max_crossings
+from app.engine.params import Int, JobEstimate, Real
+from app.engine.transition_map import ALPHA_RANGE, DEFAULT_ALPHA, HEX_RADIUS_RANGE_M
+from app.engine.walk import MAX_STEP_M, MAX_STEPS
+
+#: Most particles of one filter (memory and time grow with them: :func:`estimate`).
+MAX_PARTICLES = 200_000
+#: Most snapshot steps of one run (each snapshot is a whole accumulated map).
+MAX_SNAPSHOTS = 100
+#: The hexagon radii a run accepts, inside the map file's (app/engine/transition_map.py).
+HEX_RADIUS_BOUNDS_M = (0.05, 10.0)
+Resampling = Literal["systematic", "stratified", "multinomial", "residual"]
+assert set(Resampling.__args__) == set(rs.SCHEMES)  # type: ignore[attr-defined]
+assert HEX_RADIUS_RANGE_M[0] <= HEX_RADIUS_BOUNDS_M[0] and HEX_RADIUS_BOUNDS_M[1] <= HEX_RADIUS_RANGE_M[1]
 
 
-@dataclass(frozen=True)
+def _sorted_unique(steps: tuple[int, ...]) -> tuple[int, ...]:
+    return tuple(sorted(set(steps)))
+
+
+@dataclass(frozen=True, config=pt.CONFIG)
 class FootSlamParams:
-    """Every filter parameter, with its default. Build from JSON with :meth:`from_dict`.
+    """The FootSLAM particle filter's parameters (paper section 2). Error model defaults were tuned on
+    the office simulator (``app.engine.sim``; bench/RESULTS.md, footslam_accuracy.py)."""
 
-    Error model defaults were tuned on the office simulator (``app.engine.sim``).
-    """
+    LABEL: ClassVar[str] = "FootSLAM"
 
-    #: particles of the filter (the paper uses 10 000)
-    n_particles: int = 10_000
-    #: hexagon radius R, centre to vertex (paper 5.1.1: 0.5 m)
-    hex_radius_m: float = 0.5
-    #: Dirichlet prior count per edge, alpha_ij of eq. 18 (paper: 0.8)
-    alpha: float = DEFAULT_ALPHA
-    #: standard deviation of the per-step increment of the heading-offset random walk
-    heading_rw_sigma_rad: float = math.radians(0.3)
-    #: standard deviation of the initial heading offset (0: the start heading is known)
-    initial_heading_sigma_rad: float = 0.0
-    #: standard deviation of the start position per axis (0: the start is known; Turbo FeetSLAM
-    #: rounds >= 1 start from an estimated pose and let the prior map correct it)
-    initial_position_sigma_m: float = 0.0
-    #: standard deviation of the stride scale-factor error, drawn once per particle (fraction of a step)
-    scale_sigma_frac: float = 0.02
-    #: standard deviation of the additive white noise on each step, per axis
-    step_noise_sigma_m: float = 0.02
-    #: each crossing's eq. 18 factor is divided by this reference probability; 1 gives eq. 18 exactly.
-    #: The default 1/6 (the uniform, map-free transition probability) makes the weight a likelihood
-    #: ratio against a uniform random walk, which removes the bias of eq. 18 towards particles that
-    #: cross fewer edges (shrunk scale, grid-aligned headings); see the module docstring.
-    crossing_reference_prob: float = 1.0 / 6.0
-    #: resample when the effective sample size falls below this fraction of n_particles. 0.3: fewer
-    #: resamplings keep more distinct early histories for the loop closures to choose from
-    #: (bench/RESULTS.md, footslam_accuracy.py)
-    ess_threshold_frac: float = 0.3
-    #: resampling scheme (see app.engine.resampling.SCHEMES)
-    resampling: str = "systematic"
-    #: the entropy time series is computed every this many steps (and at step 0 and the last step)
-    entropy_stride_steps: int = 40
-    #: steps at which to keep a snapshot of the accumulated map (0 = before the first step)
-    snapshot_steps: tuple[int, ...] = ()
-
-    def __post_init__(self):
-        object.__setattr__(self, "snapshot_steps", tuple(self.snapshot_steps))
-        self.validate()
-
-    def validate(self) -> None:
-        """Raise ValueError naming the first bad field."""
-        _check_int(self, "n_particles", 1, 10_000_000)
-        for name, lo, open_lo in (
-            ("hex_radius_m", 0.0, True),
-            ("alpha", 0.0, True),
-            ("heading_rw_sigma_rad", 0.0, False),
-            ("initial_heading_sigma_rad", 0.0, False),
-            ("initial_position_sigma_m", 0.0, False),
-            ("scale_sigma_frac", 0.0, False),
-            ("step_noise_sigma_m", 0.0, False),
-            ("crossing_reference_prob", 0.0, True),
-        ):
-            _check_float(self, name, lo, open_lo)
-        if self.scale_sigma_frac > 0.5:
-            raise ValueError(f"scale_sigma_frac must be at most 0.5, got {self.scale_sigma_frac!r}")
-        _check_float(self, "ess_threshold_frac", 0.0, False)
-        if self.ess_threshold_frac > 1.0:
-            raise ValueError(f"ess_threshold_frac must be between 0 and 1, got {self.ess_threshold_frac!r}")
-        if self.resampling not in rs.SCHEMES:
-            raise ValueError(f"resampling must be one of {', '.join(rs.SCHEMES)}, got {self.resampling!r}")
-        _check_int(self, "entropy_stride_steps", 1, 10**9)
-        for s in self.snapshot_steps:
-            if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
-                raise ValueError(f"snapshot_steps must be non-negative integers, got {s!r}")
-        object.__setattr__(self, "snapshot_steps", tuple(sorted({int(s) for s in self.snapshot_steps})))
+    n_particles: Annotated[
+        Int,
+        Ge(1),
+        Le(MAX_PARTICLES),
+        Field(description="particles of the filter (the paper uses 10 000); memory and time grow with them"),
+    ] = 10_000
+    hex_radius_m: Annotated[
+        Real,
+        Ge(HEX_RADIUS_BOUNDS_M[0]),
+        Le(HEX_RADIUS_BOUNDS_M[1]),
+        Field(description="hexagon radius R, centre to vertex, m (paper 5.1.1: 0.5 m)"),
+    ] = 0.5
+    alpha: Annotated[
+        Real,
+        Ge(ALPHA_RANGE[0]),
+        Le(ALPHA_RANGE[1]),
+        Field(description="Dirichlet prior count per edge, alpha_ij of eq. 18 (paper: 0.8), dimensionless"),
+    ] = DEFAULT_ALPHA
+    heading_rw_sigma_rad: Annotated[
+        Real,
+        Ge(0),
+        Le(0.2),
+        Field(
+            description="standard deviation of the per-step increment of the heading-offset random walk, rad"
+        ),
+    ] = math.radians(0.3)
+    initial_heading_sigma_rad: Annotated[
+        Real,
+        Ge(0),
+        Le(math.pi),
+        Field(
+            description="standard deviation of the initial heading offset, rad (0: the start heading is "
+            "known)"
+        ),
+    ] = 0.0
+    initial_position_sigma_m: Annotated[
+        Real,
+        Ge(0),
+        Le(20),
+        Field(
+            description="standard deviation of the start position per axis, m (0: the start is known; Turbo "
+            "FeetSLAM rounds >= 1 start from an estimated pose and let the prior map correct it)"
+        ),
+    ] = 0.0
+    scale_sigma_frac: Annotated[
+        Real,
+        Ge(0),
+        Le(0.5),
+        Field(
+            description="standard deviation of the stride scale-factor error, drawn once per particle, as "
+            "a fraction of a step"
+        ),
+    ] = 0.02
+    step_noise_sigma_m: Annotated[
+        Real,
+        Ge(0),
+        Le(MAX_STEP_M),
+        Field(description="standard deviation of the additive white noise on each step, per axis, m"),
+    ] = 0.02
+    crossing_reference_prob: Annotated[
+        Real,
+        Gt(0),
+        Le(1),
+        Field(
+            description="each crossing's eq. 18 factor is divided by this reference probability; 1 gives "
+            "eq. 18 "
+            "exactly. The default 1/6 (the uniform, map-free transition probability) makes the weight a "
+            "likelihood ratio against a uniform random walk, which removes the bias of eq. 18 towards "
+            "particles "
+            "that cross fewer edges (shrunk scale, grid-aligned headings); see app/engine/footslam/filter.py"
+        ),
+    ] = 1.0 / 6.0
+    ess_threshold_frac: Annotated[
+        Real,
+        Ge(0),
+        Le(1),
+        Field(
+            description="resample when the effective sample size falls below this fraction of n_particles. "
+            "0.3: "
+            "fewer resamplings keep more distinct early histories for the loop closures to choose from "
+            "(bench/RESULTS.md, footslam_accuracy.py)"
+        ),
+    ] = 0.3
+    resampling: Annotated[Resampling, Field(description="resampling scheme (app/engine/resampling.py)")] = (
+        "systematic"
+    )
+    entropy_stride_steps: Annotated[
+        Int,
+        Ge(1),
+        Le(MAX_STEPS),
+        Field(
+            description="the entropy time series is computed every this many steps (and at step 0 and the "
+            "last "
+            "step); each point costs a few filter steps"
+        ),
+    ] = 40
+    snapshot_steps: Annotated[
+        tuple[Annotated[Int, Ge(0), Le(MAX_STEPS)], ...],
+        MaxLen(MAX_SNAPSHOTS),
+        AfterValidator(_sorted_unique),
+        Field(
+            description="steps at which to keep a snapshot of the accumulated map (0 = before the first step)"
+        ),
+    ] = ()
 
     @classmethod
     def from_dict(cls, data: Mapping | None) -> FootSlamParams:
-        """Parameters from a JSON-like dict; unknown keys or bad values raise ValueError naming the field."""
-        data = dict(data or {})
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown FootSLAM parameter {unknown[0]!r}; known: {', '.join(sorted(names))}")
-        if "snapshot_steps" in data:
-            steps = data["snapshot_steps"]
-            if not isinstance(steps, list | tuple):
-                raise ValueError(f"snapshot_steps must be a list of step indices, got {steps!r}")
-            data["snapshot_steps"] = tuple(steps)
-        return cls(**data)
+        """Parameters from a JSON-like dict; an unknown key or a bad value raises
+        :class:`app.engine.params.ParamsError` (a ValueError) naming the field."""
+        return pt.from_dict(cls, data)
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["snapshot_steps"] = list(self.snapshot_steps)
-        return d
+        """The parameters as JSON data (what a job stores)."""
+        return pt.to_dict(self)
 
 
-def _check_int(obj, name: str, lo: int, hi: int) -> None:
-    v = getattr(obj, name)
-    if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= v <= hi:
-        raise ValueError(f"{name} must be an integer between {lo} and {hi}, got {v!r}")
-    object.__setattr__(obj, name, int(v))
+# -- cost estimate --------------------------------------------------------------------------------------
+#: Pool bytes per particle (map nodes and leaves, poses, roots and the particle state) and per particle
+#: and step as the pools grow: upper bounds of the pools measured on office walks of 300 and 1 400
+#: steps, 14.4 KB + 4.4 B per step per particle (bench/RESULTS.md, footslam_bench.py).
+_BYTES_PER_PARTICLE = 18_000
+_BYTES_PER_PARTICLE_STEP = 8.0
+#: Pools and buffers that do not grow with the particles (the smallest pools, the walk's arrays).
+_BYTES_FIXED = 4 * 2**20
+#: A conservative speed of the filter: particle-steps per second on one worker (footslam_bench.py
+#: measured 1.1 M on the loaded 2-core machine and 4 M on an idle one; bench/RESULTS.md).
+PARTICLE_STEPS_PER_S = 0.5e6
+#: One entropy series point or snapshot costs about this many filter steps (bench/RESULTS.md,
+#: footslam_bench.py: 12 ms against 3 ms a step at 10 000 particles).
+_STEPS_PER_SERIES_POINT = 4.0
+#: Fixed cost of a step whatever the particles (Python around the kernels), seconds.
+_SECONDS_PER_STEP = 2e-4
+#: A stored map's bytes per hexagon (q, r as int64 and six float64 counts) and the hexagons a step
+#: can add at most (the edges it crosses, bounded by the longest step a walk may have).
+_MAP_BYTES_PER_HEX = 64
 
 
-def _check_float(obj, name: str, lo: float, open_lo: bool) -> None:
-    v = getattr(obj, name)
-    if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
-        raise ValueError(f"{name} must be a number, got {v!r}")
-    v = float(v)
-    if not math.isfinite(v) or v < lo or (open_lo and v == lo):
-        raise ValueError(f"{name} must be a finite number {'>' if open_lo else '>='} {lo:g}, got {v!r}")
-    object.__setattr__(obj, name, v)  # ints from JSON become floats (one numba specialisation)
+def estimate(params: FootSlamParams, n_steps: int, longest_step_m: float = MAX_STEP_M) -> JobEstimate:
+    """Memory (bytes) and time (seconds) of one FootSLAM run over ``n_steps`` steps at most.
+
+    Memory: the particles' map and path pools (``n_particles x (a + b n_steps)`` bytes, the constants
+    above), the walk's arrays, the crossing buffers (two chunks of ``4 x 2 x max_crossings`` int64) and the
+    snapshots (each a map of at most one hexagon per crossing so far). Time: particle-steps, plus the
+    entropy series points and snapshots, at :data:`PARTICLE_STEPS_PER_S`.
+    """
+    n = params.n_particles
+    cap = max_crossings(longest_step_m * 1.5 + 1.0, params.hex_radius_m)
+    crossing_buffers = 2 * 4 * 2 * cap * 8
+    hexes_at_most = 1 + n_steps * max_crossings(longest_step_m, params.hex_radius_m)
+    snapshot_bytes = len(params.snapshot_steps) * hexes_at_most * _MAP_BYTES_PER_HEX
+    particles = n * (_BYTES_PER_PARTICLE + _BYTES_PER_PARTICLE_STEP * n_steps)
+    walk = n_steps * 10 * 8  # steps, headings, the mean path, ESS and series rows
+    memory = _BYTES_FIXED + particles + walk + crossing_buffers + snapshot_bytes
+    points = n_steps // params.entropy_stride_steps + 2 + len(params.snapshot_steps)
+    particle_steps = n * (n_steps + _STEPS_PER_SERIES_POINT * points)
+    seconds = particle_steps / PARTICLE_STEPS_PER_S + _SECONDS_PER_STEP * n_steps
+    return JobEstimate(
+        int(memory),
+        float(seconds),
+        memory_advice="fewer particles (n_particles), fewer snapshot_steps or a shorter walk",
+        time_advice="fewer particles (n_particles), a larger entropy_stride_steps or a shorter walk",
+    )

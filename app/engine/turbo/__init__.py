@@ -54,8 +54,10 @@ from app.engine.turbo.model import (
     TurboParams,
     TurboResult,
     WalkOutcome,
+    estimate,
     mean_pose,
     other_walks_priors,
+    runs_per_walk,
 )
 from app.engine.turbo.rounds import Run, RunResult, TurboState
 from app.engine.turbo.runner import run_turbo
@@ -70,8 +72,10 @@ __all__ = [
     "TurboResult",
     "TurboState",
     "WalkOutcome",
+    "estimate",
     "mean_pose",
     "other_walks_priors",
     "rounds",
     "run_turbo",
+    "runs_per_walk",
 ]

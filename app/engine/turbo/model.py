@@ -4,13 +4,21 @@ figures and the result; the other-walks prior every round >= 1 runs against."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, ClassVar
 
 import numpy as np
+from annotated_types import Ge, Gt, Le
+from pydantic import Field
+from pydantic.dataclasses import dataclass as pydantic_dataclass
 
+from app.engine import params as pt
 from app.engine import transition_map as tm
+from app.engine.alignment_params import MIN_ROTATION_STEP_DEG, estimate_path
 from app.engine.footslam import FootSlamParams
+from app.engine.footslam.params import estimate as fs_estimate
+from app.engine.params import Bool, Int, JobEstimate, Real
 from app.engine.transition_map import TransitionMap
 
 
@@ -52,90 +60,143 @@ class Transform:
         return {"rotation_rad": self.rotation_rad, "tx_m": self.tx_m, "ty_m": self.ty_m}
 
 
+#: Most Turbo rounds after round 0.
+MAX_ROUNDS = 20
+
+
 def wrap_rad(a):
     """Angles (rad) wrapped into [-pi, pi)."""
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
-@dataclass(frozen=True)
+@pydantic_dataclass(frozen=True, config=pt.CONFIG)
 class TurboParams:
-    """Turbo FeetSLAM settings; ``footslam`` holds the per-walk filter parameters."""
+    """Turbo FeetSLAM's parameters (paper 5.2.2); ``footslam`` holds the per-walk filter parameters."""
 
-    rounds: int = 3
-    #: stop early when the merged map's entropy changes by less than this (bits) between rounds
-    tolerance_bits: float = 1e-3
-    #: weight of the prior (the mean of the other walks' maps) in each walk's FootSLAM run
-    prior_weight: float = 1.0
-    #: coarse rotation step of the round-0 alignment (refined to 0.5 deg around the best candidates)
-    rotation_step_deg: float = 2.0
-    #: largest translation searched when aligning; None: large enough for both maps' extents
-    max_shift_m: float | None = None
-    #: rounds >= 1 start each walk at its estimated transform with this spread (per axis, metres, and
-    #: heading, degrees); the prior map picks the start pose, which re-aligns the walk. Wide enough
-    #: for round 0's errors: a narrow spread leaves the start poses where round 0 put them
-    #: (bench/RESULTS.md, turbo_accuracy.py)
-    start_position_sigma_m: float = 1.0
-    start_heading_sigma_deg: float = 8.0
-    #: rounds >= 1: each run's best path is re-aligned to its prior within +/- this rotation (degrees,
-    #: at 1 deg, refined to 0.5) and +/- this shift (metres) around where the run put it; 0 turns it off
-    realign_rotation_deg: float = 10.0
-    realign_shift_m: float = 5.0
-    #: the last round runs every walk this many times (own seeds) and averages the runs: one run's
-    #: start pose is a single posterior draw; averaging in every round >= 1 cost more time and did no
-    #: better (bench/RESULTS.md, turbo_accuracy.py)
-    final_runs_per_walk: int = 4
-    #: after each round >= 1, scale every walk's path and map about its start by the inverse of the
-    #: walks' mean stride-scale correction: round 0's map has the reference walk's own scale error
-    #: (one walker's, 2 % sd in the simulator), which no walk can see; every walk's correction has
-    #: prior mean 0, so their mean is the frame's scale and what is left is the walkers' mean error
-    normalise_scale: bool = True
-    #: round-0 alignment minima within this fraction of the best score are tried in round 1 too ...
-    alternative_margin_frac: float = 0.05
-    #: ... at most this many per walk; round 1 keeps the run of highest marginal likelihood
-    max_alternatives: int = 2
-    #: parallel FootSLAM processes per round (1: run in this process)
-    processes: int = 2
-    footslam: FootSlamParams = field(default_factory=FootSlamParams)
+    LABEL: ClassVar[str] = "Turbo FeetSLAM"
+
+    rounds: Annotated[
+        Int, Ge(0), Le(MAX_ROUNDS), Field(description="Turbo rounds after round 0 (each re-runs every walk)")
+    ] = 3
+    tolerance_bits: Annotated[
+        Real,
+        Ge(0),
+        Le(10),
+        Field(
+            description="stop early when the merged map's entropy changes by less than this between "
+            "rounds, bits"
+        ),
+    ] = 1e-3
+    prior_weight: Annotated[
+        Real,
+        Gt(0),
+        Le(1e6),
+        Field(
+            description="weight of the prior (the mean of the other walks' maps) in each walk's FootSLAM "
+            "run, dimensionless"
+        ),
+    ] = 1.0
+    rotation_step_deg: Annotated[
+        Real,
+        Ge(MIN_ROTATION_STEP_DEG),
+        Le(90),
+        Field(
+            description="coarse rotation step of the round-0 alignment, deg (refined to 0.5 deg around the "
+            "best candidates)"
+        ),
+    ] = 2.0
+    max_shift_m: Annotated[
+        Annotated[Real, Gt(0), Le(500)] | None,
+        Field(
+            description="largest translation searched when aligning, m; null: large enough for both maps' "
+            "extents",
+        ),
+    ] = None
+    start_position_sigma_m: Annotated[
+        Real,
+        Ge(0),
+        Le(20),
+        Field(
+            description="rounds >= 1 start each walk at its estimated transform with this spread per axis, "
+            "m; the "
+            "prior map picks the start pose, which re-aligns the walk. Wide enough for round 0's errors "
+            "(bench/RESULTS.md, turbo_accuracy.py)"
+        ),
+    ] = 1.0
+    start_heading_sigma_deg: Annotated[
+        Real, Ge(0), Le(45), Field(description="rounds >= 1: the spread of each walk's start heading, deg")
+    ] = 8.0
+    realign_rotation_deg: Annotated[
+        Real,
+        Ge(0),
+        Le(45),
+        Field(
+            description="rounds >= 1: each run's best path is re-aligned to its prior within +/- this "
+            "rotation, "
+            "deg (at 1 deg, refined to 0.5); 0 with realign_shift_m 0 turns it off"
+        ),
+    ] = 10.0
+    realign_shift_m: Annotated[
+        Real, Ge(0), Le(20), Field(description="rounds >= 1: ... and within +/- this shift, m")
+    ] = 5.0
+    final_runs_per_walk: Annotated[
+        Int,
+        Ge(1),
+        Le(8),
+        Field(
+            description="the last round runs every walk this many times (own seeds) and averages the runs "
+            "(bench/RESULTS.md, turbo_accuracy.py)"
+        ),
+    ] = 4
+    normalise_scale: Annotated[
+        Bool,
+        Field(
+            description="after each round >= 1, scale every walk's path and map about its start by the "
+            "inverse "
+            "of the walks' mean stride-scale correction (round 0's map has the reference walker's scale "
+            "error)"
+        ),
+    ] = True
+    alternative_margin_frac: Annotated[
+        Real,
+        Ge(0),
+        Le(1),
+        Field(
+            description="round-0 alignment minima within this fraction of the best score are tried in "
+            "round 1 too"
+        ),
+    ] = 0.05
+    max_alternatives: Annotated[
+        Int,
+        Ge(0),
+        Le(3),
+        Field(
+            description="at most this many alternatives per walk; round 1 keeps the run of highest "
+            "marginal likelihood"
+        ),
+    ] = 2
+    processes: Annotated[
+        Int,
+        Ge(1),
+        Le(64),
+        Field(
+            description="parallel FootSLAM processes per round of run_turbo (1: in this process); the "
+            "service's workers are its parallelism and do not use it"
+        ),
+    ] = 2
+    footslam: Annotated[FootSlamParams, Field(description="the FootSLAM parameters of every walk's runs")] = (
+        field(default_factory=FootSlamParams)
+    )
 
     @classmethod
-    def from_dict(cls, data: dict | None) -> TurboParams:
-        data = dict(data or {})
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown Turbo FeetSLAM parameter(s): {', '.join(sorted(unknown))}")
-        fs = data.pop("footslam", None)
-        params = cls(**data, footslam=FootSlamParams.from_dict(fs or {}))
-        params.validate()
-        return params
+    def from_dict(cls, data: Mapping | None) -> TurboParams:
+        """Parameters from a JSON-like dict (FootSLAM's under ``footslam``); an unknown key or a bad
+        value raises :class:`app.engine.params.ParamsError` (a ValueError) naming the field."""
+        return pt.from_dict(cls, data)
 
-    def validate(self) -> None:
-        if not (isinstance(self.rounds, int) and 0 <= self.rounds <= 20):
-            raise ValueError("rounds must be an integer from 0 to 20")
-        if not (self.tolerance_bits >= 0 and math.isfinite(self.tolerance_bits)):
-            raise ValueError("tolerance_bits must be a finite number >= 0")
-        if not (self.prior_weight > 0 and math.isfinite(self.prior_weight)):
-            raise ValueError("prior_weight must be a positive finite number")
-        if not (0 < self.rotation_step_deg <= 90):
-            raise ValueError("rotation_step_deg must be in (0, 90]")
-        if self.max_shift_m is not None and not (0 < self.max_shift_m <= 500):
-            raise ValueError("max_shift_m must be in (0, 500] m or null")
-        if not (0 <= self.start_position_sigma_m <= 20 and 0 <= self.start_heading_sigma_deg <= 45):
-            raise ValueError(
-                "start_position_sigma_m must be in [0, 20] m and start_heading_sigma_deg in [0, 45]"
-            )
-        if not (0 <= self.realign_rotation_deg <= 45 and 0 <= self.realign_shift_m <= 20):
-            raise ValueError("realign_rotation_deg must be in [0, 45] and realign_shift_m in [0, 20] m")
-        if not (isinstance(self.final_runs_per_walk, int) and 1 <= self.final_runs_per_walk <= 8):
-            raise ValueError("final_runs_per_walk must be an integer from 1 to 8")
-        if not isinstance(self.normalise_scale, bool):
-            raise ValueError("normalise_scale must be true or false")
-        if not (0 <= self.alternative_margin_frac <= 1):
-            raise ValueError("alternative_margin_frac must be in [0, 1]")
-        if not (isinstance(self.max_alternatives, int) and 0 <= self.max_alternatives <= 3):
-            raise ValueError("max_alternatives must be an integer from 0 to 3")
-        if not (isinstance(self.processes, int) and 1 <= self.processes <= 64):
-            raise ValueError("processes must be an integer from 1 to 64")
+    def to_dict(self) -> dict:
+        """The parameters as JSON data (what a job stores)."""
+        return pt.to_dict(self)
 
 
 @dataclass
@@ -206,3 +267,55 @@ def mean_pose(poses: np.ndarray) -> Transform:
 class Cancelled(Exception):
     """The caller asked to stop; raised between FootSLAM runs."""
 
+
+# -- cost estimate --------------------------------------------------------------------------------------
+def runs_per_walk(params: TurboParams) -> int:
+    """FootSLAM runs of one walk at most: one in each round before the last, ``final_runs_per_walk`` in
+    the last, and round 1's alternatives (``max_alternatives`` candidates, each repeated like the walk)."""
+    if params.rounds == 0:
+        return 1
+    final = params.final_runs_per_walk
+    alternatives = params.max_alternatives * (final if params.rounds == 1 else 1)
+    return params.rounds + final + alternatives
+
+
+def estimate(params: TurboParams, walk_steps: Sequence[int]) -> JobEstimate:
+    """Memory (bytes) and time (seconds on one worker) of a Turbo FeetSLAM job over walks of these
+    numbers of steps: every FootSLAM run (:func:`runs_per_walk` per walk,
+    :func:`app.engine.footslam.params.estimate`) and every path alignment (round 0's of each walk but
+    the first, a re-alignment after each run of rounds >= 1: :func:`app.engine.alignment_params.
+    estimate_path`). Memory is the largest single part: the service runs each FootSLAM run as its
+    own child job, one at a time per worker."""
+    fs = params.footslam
+    total = JobEstimate(0, 0.0, "", "")
+    per_walk = runs_per_walk(params)
+    merged_steps = sum(walk_steps)
+    for i, steps in enumerate(walk_steps):
+        run_fs = fs_estimate(fs, steps)
+        total = total + JobEstimate(
+            run_fs.memory_bytes,
+            per_walk * run_fs.seconds,
+            "fewer particles (footslam.n_particles)",
+            "fewer particles (footslam.n_particles), fewer rounds or final_runs_per_walk, or fewer walks",
+        )
+        if i > 0:
+            shift = params.max_shift_m or 500.0
+            total = total + estimate_path(
+                params.rotation_step_deg, shift, fs.hex_radius_m, steps, merged_steps
+            )
+        if params.rounds > 0 and (params.realign_rotation_deg > 0 or params.realign_shift_m > 0):
+            realign = estimate_path(
+                1.0,
+                max(params.realign_shift_m, 2 * fs.hex_radius_m),
+                fs.hex_radius_m,
+                steps,
+                merged_steps,
+                rotations=2 * math.ceil(params.realign_rotation_deg) + 1,
+            )
+            total = total + JobEstimate(
+                realign.memory_bytes,
+                (per_walk - 1) * realign.seconds,
+                "a smaller realign_rotation_deg or realign_shift_m",
+                "a smaller realign_rotation_deg or realign_shift_m, or fewer rounds",
+            )
+    return total

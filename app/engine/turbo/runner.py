@@ -30,7 +30,6 @@ def run_turbo(
     called after every run; ``cancelled()`` is checked between runs and raises :class:`Cancelled`.
     """
     params = params or TurboParams()
-    params.validate()
     if len(walks) < 1:
         raise ValueError("Turbo FeetSLAM needs at least one walk")
     n = len(walks)
