@@ -11,8 +11,13 @@ from collections.abc import Sequence
 from urllib.parse import urlencode
 
 import numpy as np
+from annotated_types import Ge, Gt, Le, Lt
 
 from app.db.models import ACTIVE_STATUSES, JobStatus
+from app.engine.alignment_params import AlignParams
+from app.engine.footslam.params import FootSlamParams
+from app.engine.params import field_infos
+from app.engine.turbo.model import TurboParams
 from app.web import colours
 from app.web.data import MapOverlay
 from app.web.html import entropy_value, esc, link, pretty_json, progress_bar, table, when
@@ -212,19 +217,39 @@ def upload_map_form(site_id: int | None, sites=()) -> str:
     )
 
 
+def param_input(cls: type, name: str, label: str, default=None) -> str:
+    """A number input named after parameter ``name`` of the engine's parameter class ``cls``, with its
+    default (or ``default``) and bounds, so the form posts what the API documents."""
+    info = field_infos(cls)[name]
+    value = info.default if default is None else default
+    attrs = [f'name="{name}"', 'type="number"', f'value="{value:g}"']
+    for m in info.metadata:
+        for kind, attr, html in ((Ge, "ge", "min"), (Gt, "gt", "min"), (Le, "le", "max"), (Lt, "lt", "max")):
+            if isinstance(m, kind):
+                attrs.append(f'{html}="{getattr(m, attr):g}"')
+    attrs.append('step="1"' if info.annotation is int else 'step="any"')
+    return f"<label>{label} <input {' '.join(attrs)}></label>"
+
+
+def _seed_input() -> str:
+    return '<label>seed <input name="seed" type="number" min="0" value="0"></label>'
+
+
 def run_footslam_form(walk) -> str:
+    """Start a FootSLAM job on the walk; the fields are FootSlamParams fields (the API's params)."""
     return (
         f'<form class="inline" data-action="run-footslam" data-walk-id="{walk.id}">'
-        '<label>particles <input name="n_particles" type="number" min="1" max="200000" value="1000"></label>'
-        '<label>seed <input name="seed" type="number" min="0" value="0"></label>'
-        '<label>snapshots at steps <input name="snapshot_steps" placeholder="e.g. 50, 100" '
+        + param_input(FootSlamParams, "n_particles", "particles")
+        + _seed_input()
+        + '<label>snapshots at steps <input name="snapshot_steps" placeholder="e.g. 50, 100" '
         'pattern="[0-9 ,]*"></label>'
         '<button type="submit">run FootSLAM</button></form>'
     )
 
 
 def run_turbo_form(walks) -> str:
-    """Start a Turbo FeetSLAM job (paper 5.2.2) on some of the site's walks."""
+    """Start a Turbo FeetSLAM job (paper 5.2.2) on some of the site's walks; ``n_particles`` is the
+    per-walk FootSLAM parameter (params.footslam.n_particles), the others TurboParams fields."""
     if not walks:
         return ""
     checks = "".join(
@@ -235,18 +260,17 @@ def run_turbo_form(walks) -> str:
     return (
         '<form class="card" data-action="run-turbo"><h3>Merge walks: Turbo FeetSLAM</h3>'
         f"<fieldset><legend>walks</legend>{checks}</fieldset>"
-        '<label>particles per walk <input name="n_particles" type="number" min="1" max="200000" value="1000">'
-        "</label>"
-        '<label>rounds <input name="rounds" type="number" min="0" max="20" value="3"></label>'
-        '<label>rotation step (deg) <input name="rotation_step_deg" type="number" min="0.1" max="90" '
-        'step="any" value="1"></label>'
-        '<label>seed <input name="seed" type="number" min="0" value="0"></label>'
-        '<button type="submit">run Turbo FeetSLAM</button></form>'
+        + param_input(FootSlamParams, "n_particles", "particles per walk", TurboParams().footslam.n_particles)
+        + param_input(TurboParams, "rounds", "rounds")
+        + param_input(TurboParams, "rotation_step_deg", "rotation step (deg)")
+        + _seed_input()
+        + '<button type="submit">run Turbo FeetSLAM</button></form>'
     )
 
 
 def align_form(maps) -> str:
-    """Start an alignment job: map P moved onto reference map Q by the KL grid search (paper 5.2.2)."""
+    """Start an alignment job: map P moved onto reference map Q by the KL grid search (paper 5.2.2);
+    the fields are AlignParams fields."""
     usable = [m for m in maps if m.n_hexes]
     if not usable:
         return ""
@@ -255,19 +279,22 @@ def align_form(maps) -> str:
         f'<option value="{m.id}"{" selected" if i == 1 else ""}>map {m.id} {esc(m.name)}</option>'
         for i, m in enumerate(usable)
     )
+    metrics = (
+        ("relative_map_entropy", "relative map entropy (eq. 35/37)"),
+        ("relative_step_entropy_rate", "relative step entropy rate (eq. 40)"),
+    )
+    default = AlignParams().metric
+    metric_opts = "".join(
+        f'<option value="{v}"{" selected" if v == default else ""}>{t}</option>' for v, t in metrics
+    )
     return (
         '<form class="card" data-action="run-align"><h3>Align two maps</h3>'
         f'<label>map P (moved) <select name="map_id">{opts}</select></label>'
         f'<label>reference map Q <select name="reference_map_id">{second}</select></label>'
-        '<label>metric <select name="metric">'
-        '<option value="relative_map_entropy">relative map entropy (eq. 35/37)</option>'
-        '<option value="relative_step_entropy_rate">relative step entropy rate (eq. 40)</option>'
-        "</select></label>"
-        '<label>rotation step (deg) <input name="rotation_step_deg" type="number" min="0.1" max="90" '
-        'step="any" value="1"></label>'
-        '<label>largest shift (m) <input name="max_shift_m" type="number" min="0.5" max="200" step="any" '
-        'value="20"></label>'
-        '<button type="submit">align</button></form>'
+        f'<label>metric <select name="metric">{metric_opts}</select></label>'
+        + param_input(AlignParams, "rotation_step_deg", "rotation step (deg)")
+        + param_input(AlignParams, "max_shift_m", "largest shift (m)")
+        + '<button type="submit">align</button></form>'
     )
 
 
