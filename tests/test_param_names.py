@@ -159,3 +159,22 @@ def test_readme_names_only_existing_options_of_the_parameter_commands():
         for line in lines:
             for flag in re.findall(r"--[a-z][a-z-]*", line):
                 assert flag in visible, (command, flag)
+
+
+def test_prior_weight_has_one_bound_in_the_api_turbo_and_the_cli(tmp_path, capsys):
+    from app.cli import main
+    from app.engine import transition_map as tm
+    from app.engine.footslam.params import MAX_PRIOR_WEIGHT
+    from app.engine.transition_map import TransitionMap
+
+    schemas = json.loads(DEFAULT_PATH.read_text())["components"]["schemas"]
+    for schema in (schemas["FootSlamRequest"], schemas["TurboParams"]):
+        prop = schema["properties"]["prior_weight"]
+        assert (prop["exclusiveMinimum"], prop["maximum"], prop["default"]) == (0.0, MAX_PRIOR_WEIGHT, 1.0)
+    walk, prior = tmp_path / "w.csv", tmp_path / "p.json"
+    walk.write_text("dx_m,dy_m\n0.7,0\n0.7,0\n")
+    tm.save(TransitionMap.from_path([[0.0, 0.0], [1.4, 0.0]]), prior)
+    for weight in ("0", "2e6"):
+        argv = ["run", str(walk), "--map-out", str(tmp_path / "m.json"), "--prior", str(prior)]
+        assert main([*argv, "--prior-weight", weight]) == 2
+        assert f"--prior-weight must be > 0 and at most {MAX_PRIOR_WEIGHT:g}" in capsys.readouterr().err

@@ -56,6 +56,7 @@ def _one_line(exc) -> str:
 def _load_inputs(args):
     from app.engine import transition_map as tm
     from app.engine.footslam import FootSlamParams
+    from app.engine.footslam.params import MAX_PRIOR_WEIGHT
     from app.engine.walk import WalkFormatError, load_walk
 
     try:
@@ -90,8 +91,8 @@ def _load_inputs(args):
     elif args.prior_weight is not None:
         raise UsageError("--prior-weight needs --prior")
     weight = 1.0 if args.prior_weight is None else args.prior_weight
-    if not (weight >= 0 and weight < float("inf")):
-        raise UsageError(f"--prior-weight must be a finite number >= 0, got {weight}")
+    if not 0 < weight <= MAX_PRIOR_WEIGHT:  # the API's bound on a job's prior_weight
+        raise UsageError(f"--prior-weight must be > 0 and at most {MAX_PRIOR_WEIGHT:g}, got {weight}")
     return walk, fs_params, prior, weight
 
 

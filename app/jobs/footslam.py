@@ -46,7 +46,9 @@ class FootSlamRequest(BaseModel):
     )
     seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of the filter's random generator")
     prior_map_id: DbId | None = Field(None, description="a map of the same site used as prior (eq. 18)")
-    prior_weight: float = Field(1.0, gt=0, le=1e6, description="weight of the prior map's counts in eq. 18")
+    prior_weight: float = Field(
+        1.0, gt=0, le=fs_params.MAX_PRIOR_WEIGHT, description="weight of the prior map's counts in eq. 18"
+    )
 
     @field_validator("prior_weight")
     @classmethod

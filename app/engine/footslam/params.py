@@ -22,6 +22,8 @@ from app.engine.walk import MAX_STEP_M, MAX_STEPS
 MAX_PARTICLES = 200_000
 #: Most snapshot steps of one run (each snapshot is a whole accumulated map).
 MAX_SNAPSHOTS = 100
+#: The largest weight of a prior map's counts in eq. 18 (a run's prior_weight is > 0 and at most this).
+MAX_PRIOR_WEIGHT = 1e6
 #: The hexagon radii a run accepts, inside the map file's (app/engine/transition_map.py).
 HEX_RADIUS_BOUNDS_M = (0.05, 10.0)
 Resampling = Literal["systematic", "stratified", "multinomial", "residual"]

@@ -17,6 +17,7 @@ from app.engine import params as pt
 from app.engine import transition_map as tm
 from app.engine.alignment_params import MIN_ROTATION_STEP_DEG, estimate_path
 from app.engine.footslam import FootSlamParams
+from app.engine.footslam.params import MAX_PRIOR_WEIGHT
 from app.engine.footslam.params import estimate as fs_estimate
 from app.engine.params import Bool, Int, JobEstimate, Real
 from app.engine.transition_map import TransitionMap
@@ -90,7 +91,7 @@ class TurboParams:
     prior_weight: Annotated[
         Real,
         Gt(0),
-        Le(1e6),
+        Le(MAX_PRIOR_WEIGHT),
         Field(
             description="weight of the prior (the mean of the other walks' maps) in each walk's FootSLAM "
             "run, dimensionless"
