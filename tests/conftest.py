@@ -1,6 +1,7 @@
 """Shared fixtures: a migrated database per test (SQLite file copied from a migrated template, or the
 PostgreSQL database of FEETSLAM_TEST_POSTGRES_URL truncated), settings with short leases, the API
-client (holding a global admin key) and an in-process worker, and small real inputs (walk CSVs, maps).
+client (holding a global admin key), an in-process worker, a seeded generator and a site. Plain functions
+the tests share (walk CSVs, uploads, keys) are in tests/helpers.py.
 
 Every test taking ``db_url`` runs on SQLite and on PostgreSQL. Without FEETSLAM_TEST_POSTGRES_URL (or
 with an unreachable server) the PostgreSQL half is skipped with the reason printed in the header and
@@ -19,6 +20,7 @@ from sqlalchemy import text
 from app.config import Settings
 from app.db.migrate import upgrade
 from app.db.session import make_engine, make_session_factory
+from tests.helpers import make_key
 
 POSTGRES_URL = os.environ.get("FEETSLAM_TEST_POSTGRES_URL")
 REQUIRE_POSTGRES = os.environ.get("FEETSLAM_REQUIRE_POSTGRES", "") not in ("", "0")
@@ -119,14 +121,6 @@ def app(settings, session_factory):
     return create_app(settings, session_factory)
 
 
-def make_key(session_factory, site_id: int | None, role: str) -> str:
-    """A new access key of ``site_id`` (None: global) and ``role``, made the way `feetslam keys` does."""
-    from app.services import keys, scope
-
-    with scope.internal(), session_factory() as session:
-        return keys.create_key(session, site_id, role, f"test {role}")[1]
-
-
 @pytest.fixture
 def admin_key(session_factory) -> str:
     """A global admin key on the test database."""
@@ -171,28 +165,6 @@ def worker(session_factory, settings):
             return job_id
 
     return FollowingWorker(session_factory, settings, worker_id="test-worker")
-
-
-def random_walk_steps(rng: np.random.Generator, n_steps: int, step_m: float = 0.7) -> np.ndarray:
-    """(n, 2) step displacements of a random walk with smoothly turning heading."""
-    heading_rad = np.cumsum(rng.normal(0.0, 0.3, n_steps))
-    return step_m * np.stack([np.cos(heading_rad), np.sin(heading_rad)], axis=1)
-
-
-def steps_csv(steps_m: np.ndarray) -> str:
-    return "dx_m,dy_m\n" + "".join(f"{dx!r},{dy!r}\n" for dx, dy in steps_m.tolist())
-
-
-def upload_walks(client, site_id: int, walks) -> list[int]:
-    """Upload walks (``app.engine.walk.Walk``) to a site as walk CSV files; their ids, in order."""
-    from app.engine.walk import walk_to_csv
-
-    ids = []
-    for i, w in enumerate(walks):
-        r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": (f"w{i}.csv", walk_to_csv(w))})
-        assert r.status_code == 201, r.text
-        ids.append(r.json()["id"])
-    return ids
 
 
 @pytest.fixture

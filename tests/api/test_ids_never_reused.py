@@ -3,11 +3,11 @@ so a finished job's ``walk_id`` keeps naming the walk it read (or nothing), neve
 
 from __future__ import annotations
 
-from conftest import random_walk_steps, steps_csv
 from sqlalchemy import text
 
 from app.db.migrate import upgrade
 from app.db.session import make_engine
+from tests.helpers import random_walk_steps, steps_csv
 
 
 def _upload(client, site_id, rng, name):

@@ -19,7 +19,7 @@ from app.engine.imu.imu_io import ImuFormatError, recording_from_arrays
 from app.engine.sim import imu_signal
 from app.engine.walk import parse_walk
 
-VICON_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
+VICON_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 TRIALS = [
     "2017-11-22-11-22-03", "2017-11-22-11-22-46", "2017-11-22-11-23-25", "2017-11-22-11-25-20",
     "2017-11-27-11-11-24", "2017-11-27-11-12-18", "2017-12-15-17-59-19", "2018-02-09-11-16-53",

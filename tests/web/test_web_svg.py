@@ -13,7 +13,6 @@ import zlib
 import numpy as np
 import pytest
 import scipy.stats
-from conftest import random_walk_steps
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,6 +21,7 @@ from app.engine.transition_map import TransitionMap
 from app.web import colours, plots, png
 from app.web.samples import disc_map
 from app.web.svg_map import HexLayer, MapPath, fmt_entropy, hex_map_svg, view_box_m
+from tests.helpers import random_walk_steps
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
 

@@ -8,7 +8,6 @@ import time
 
 import numpy as np
 import pytest
-from conftest import random_walk_steps, steps_csv
 from sqlalchemy import func, select
 
 from app.db.models import Job, JobArtifact, Map
@@ -22,6 +21,7 @@ from app.jobs.base import JobKind
 from app.services import maps as map_service
 from app.services import queue
 from app.worker import Worker
+from tests.helpers import random_walk_steps, steps_csv
 
 SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
 

@@ -19,13 +19,13 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from conftest import random_walk_steps, steps_csv
 
 from app.cli.serve import KEY_LINE_PREFIX
 from app.engine.sim import simulate_office
 from app.engine.walk import walk_to_csv
+from tests.helpers import random_walk_steps, steps_csv
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(240)
 
 

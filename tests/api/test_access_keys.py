@@ -9,12 +9,12 @@ import hashlib
 import re
 
 import pytest
-from conftest import make_key
 from sqlalchemy import inspect, select, text
 
 from app.cli import main as cli_main
 from app.db.models import ApiKey
 from app.services import keys, scope
+from tests.helpers import make_key
 
 KEY_RE = re.compile(r"^fs_([0-9a-f]{12})_([A-Za-z0-9_-]{43})$")
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_walk_steps, steps_csv
+
+from tests.helpers import random_walk_steps, steps_csv
 
 PROBLEM = "application/problem+json"
 

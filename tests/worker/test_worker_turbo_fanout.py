@@ -9,7 +9,6 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import make_key
 from sqlalchemy import func, select
 
 from app.db.models import Job, JobArtifact
@@ -23,6 +22,7 @@ from app.jobs.base import JobKind
 from app.jobs.turbo_feetslam import state_doc, state_of
 from app.services import queue
 from app.worker import Worker
+from tests.helpers import make_key
 
 PARAMS = {
     "rounds": 1,

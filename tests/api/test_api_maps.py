@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import scipy.special as sp
 import scipy.stats
-from conftest import random_walk_steps
 
 from app.engine import transition_map as tm
 from app.engine.transition_map import TransitionMap
+from tests.helpers import random_walk_steps
 
 LN2 = math.log(2.0)
 

@@ -10,8 +10,6 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import make_key, random_walk_steps, steps_csv, upload_walks
-from test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
 
 from app.engine import alignment, hexgrid
 from app.engine import transition_map as tm
@@ -23,6 +21,8 @@ from app.services import maps as map_service
 from app.services import queue, scope
 from app.web import colours, data, png
 from app.web.svg_map import fmt_entropy, view_box_m
+from tests.helpers import make_key, random_walk_steps, steps_csv, upload_walks
+from tests.web.test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
 
 SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
 
@@ -137,7 +137,7 @@ def test_render_svg_is_a_standalone_document(client, rng):
     root = ET.fromstring(r.text.split("\n", 1)[1])
     assert root.tag == f"{SVG_NS}svg" and root.attrib["class"] == "hexmap shade-step_entropy"
     assert len(hex_paths(root)) == tmap.n_hexes
-    from test_web_svg import layer_of
+    from tests.web.test_web_svg import layer_of
 
     layer = layer_of(tmap)
     w, h = png.image_size_px(layer, (), png.default_px_per_m(layer))
@@ -166,7 +166,7 @@ def test_render_png_draws_the_map_with_the_start_hexagon_red(client, rng):
     r = client.get(f"/v1/maps/{map_id}/render.png?px_per_m=30")
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     img = decode_png(r.content)
-    from test_web_svg import layer_of
+    from tests.web.test_web_svg import layer_of
 
     layer = layer_of(tmap)
     x0, y0, w, h = view_box_m(layer)

@@ -4,7 +4,6 @@ engine functions called directly with the same inputs."""
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_walk_steps, upload_walks
 
 from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
@@ -12,6 +11,7 @@ from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk, walk_to_csv
 from app.worker import Worker
+from tests.helpers import random_walk_steps, upload_walks
 
 
 def _upload_map(client, tmap, site_id) -> int:

@@ -18,7 +18,6 @@ import re
 
 import numpy as np
 import pytest
-from conftest import random_walk_steps, steps_csv
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from sqlalchemy import func, select
@@ -29,6 +28,7 @@ from app.engine import transition_map as tm
 from app.engine import walk as walk_io
 from app.engine.imu import imu_io
 from app.engine.transition_map import MapFormatError, TransitionMap
+from tests.helpers import random_walk_steps, steps_csv
 
 EXAMPLES = int(os.environ.get("FEETSLAM_FUZZ_EXAMPLES", "150"))
 DERANDOMIZE = not os.environ.get("FEETSLAM_FUZZ_RANDOM")

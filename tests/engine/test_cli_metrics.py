@@ -198,7 +198,7 @@ def test_compare_invalid_file_names_the_file(capsys, files, which):
 
 def test_entry_point_runs_as_a_module(files):
     """The real `python -m app` entry point, in a subprocess."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     done = subprocess.run(
         [sys.executable, "-m", "app", "entropy", str(files["unvisited_alpha1"]), "--json", "--units", "nats"],
         cwd=root,

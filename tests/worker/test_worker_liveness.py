@@ -7,12 +7,12 @@ import datetime as dt
 import threading
 import time
 
-from conftest import random_walk_steps, steps_csv
 from sqlalchemy import select, update
 
 from app.db.models import WorkerRow
 from app.services import workers
 from app.worker import Worker
+from tests.helpers import random_walk_steps, steps_csv
 
 
 def _rows(session_factory) -> list[WorkerRow]:

@@ -39,7 +39,7 @@ from app.engine.sim import simulate_office
 from app.engine.walk import parse_walk, walk_to_csv
 from app.services import keys, scope
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # runs long enough (seconds each) that "early in a run" is still true when the fault strikes
 N_WALKS, N_STEPS, N_PARTICLES, SEED = 6, 300, 6000, 17
 PARAMS = {

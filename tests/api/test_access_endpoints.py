@@ -12,11 +12,11 @@ import re
 from dataclasses import dataclass, field
 
 import pytest
-from conftest import make_key, random_walk_steps, steps_csv
 from fastapi.routing import iter_route_contexts
 from fastapi.testclient import TestClient
 
 from app.api.auth import is_public
+from tests.helpers import make_key, random_walk_steps, steps_csv
 
 _names = itertools.count()
 

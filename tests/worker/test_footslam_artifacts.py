@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_walk_steps, steps_csv
 from sqlalchemy import select
 
 from app.db.models import Map
@@ -12,6 +11,7 @@ from app.engine import transition_map as tm
 from app.engine.footslam import FootSlam, FootSlamParams
 from app.engine.walk import parse_walk
 from app.services.artifacts import artifact_data
+from tests.helpers import random_walk_steps, steps_csv
 
 PARAMS = {
     "n_particles": 40,

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import schemathesis
-from conftest import random_walk_steps, steps_csv
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
@@ -19,6 +18,7 @@ from app.cli import main as cli_main
 from app.cli.openapi import DEFAULT_PATH, render
 from app.engine import transition_map as tm
 from app.engine.transition_map import TransitionMap
+from tests.helpers import random_walk_steps, steps_csv
 
 #: Examples per operation and mode; FEETSLAM_FUZZ_EXAMPLES=200 FEETSLAM_FUZZ_RANDOM=1: deeper, random run.
 EXAMPLES = int(os.environ.get("FEETSLAM_FUZZ_EXAMPLES", "15"))

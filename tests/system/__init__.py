@@ -1,0 +1,1 @@
+"""End to end: real servers, processes and browsers (marked ``system``; scripts/test.sh runs them)."""
