@@ -24,14 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
+from app.cli.serve import KEY_LINE_PREFIX
+from app.engine import transition_map as tm
+from app.engine.transition_map import TransitionMap
+
+if __package__:  # imported as bench.api_bench (python -m bench.api_bench)
+    from ._http import read_response
+else:  # run as a script: bench/, the script's directory, is first on sys.path
+    from _http import read_response
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from _http import read_response  # noqa: E402  (bench/ is the script's directory)
-
-from app.cli.serve import KEY_LINE_PREFIX  # noqa: E402
-from app.engine import transition_map as tm  # noqa: E402
-from app.engine.transition_map import TransitionMap  # noqa: E402
 
 
 def block_map(n_hexes: int, rng: np.random.Generator) -> TransitionMap:

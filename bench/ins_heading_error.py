@@ -16,18 +16,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.io import loadmat
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-from app.engine.imu import zupt  # noqa: E402
-from app.engine.imu.imu_io import recording_from_arrays  # noqa: E402
-from app.engine.sim import InsErrorModel  # noqa: E402
+from app.engine.imu import zupt
+from app.engine.imu.imu_io import recording_from_arrays
+from app.engine.sim import InsErrorModel
 
 DEFAULT_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 

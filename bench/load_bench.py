@@ -29,14 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from app.cli.serve import KEY_LINE_PREFIX
+from app.engine import transition_map as tm
+from app.engine.transition_map import TransitionMap
+
+if __package__:  # imported as bench.load_bench (tests/system/test_api_load.py)
+    from ._http import read_response
+else:  # run as a script: bench/, the script's directory, is first on sys.path
+    from _http import read_response
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from _http import read_response  # noqa: E402  (bench/ is the script's directory)
-
-from app.cli.serve import KEY_LINE_PREFIX  # noqa: E402
-from app.engine import transition_map as tm  # noqa: E402
-from app.engine.transition_map import TransitionMap  # noqa: E402
 
 OPS = ("upload_walk", "upload_map", "entropy", "common_entropy")
 WEIGHTS = np.array([0.25, 0.25, 0.35, 0.15])

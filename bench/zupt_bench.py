@@ -22,11 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.engine.imu import ins, zupt  # noqa: E402
-from app.engine.imu.imu_io import parse_imu_csv, recording_from_arrays  # noqa: E402
-from app.engine.sim import imu_signal  # noqa: E402
+from app.engine.imu import ins, zupt
+from app.engine.imu.imu_io import parse_imu_csv, recording_from_arrays
+from app.engine.sim import imu_signal
 
 VICON_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 

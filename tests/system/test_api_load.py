@@ -4,14 +4,9 @@ fail and the database must hold exactly the accepted uploads. The 60 s figures c
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-from load_bench import run_backend  # noqa: E402
+from bench.load_bench import run_backend
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -1,0 +1,1 @@
+"""Benchmark scripts, run as `.venv/bin/python bench/<script>.py`; a package so tests can import them."""
