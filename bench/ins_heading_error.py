@@ -36,7 +36,7 @@ def stride_heading_errors_deg(trial) -> tuple[np.ndarray, np.ndarray]:
     )
     recording = recording_from_arrays(trial["ts"].ravel(), imu[:, :3], imu[:, 3:])
     steps, traj = zupt.process_recording(recording, params)
-    # Vicon is left-handed against the IMU axes (tests/test_zupt.py): flip y
+    # Vicon is left-handed against the IMU axes (tests/engine/test_zupt.py): flip y
     ref = trial["gt"][traj.start_index :] * [1.0, -1.0, 1.0]
     ends = np.array([b - 1 for _, b in steps.stance_intervals])
     ours, truth = np.diff(traj.pos_m[ends, :2], axis=0), np.diff(ref[ends, :2], axis=0)

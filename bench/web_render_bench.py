@@ -3,7 +3,7 @@
     .venv/bin/python bench/web_render_bench.py [--hexes 20000] [--repeat 5]
 
 Prints min/median wall time of each stage (server side; the browser's load time is measured by
-tests/test_browser.py) and the SVG / page sizes. Uses a fresh SQLite database in a temporary folder.
+tests/system/test_browser.py) and the SVG / page sizes. Uses a fresh SQLite database in a temporary folder.
 """
 
 from __future__ import annotations

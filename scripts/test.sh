@@ -29,4 +29,5 @@ fi
 .venv/bin/ruff check .
 .venv/bin/lint-imports
 .venv/bin/mypy
-exec .venv/bin/python -m pytest -q "$@"
+# -m "": every layer, with the slow and system tests that plain `pytest` leaves out (pyproject's addopts).
+exec .venv/bin/python -m pytest -q -m "" "$@"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +42,18 @@ def postgres_unavailable() -> str | None:
     finally:
         engine.dispose()
     return None
+
+
+SYSTEM_TESTS = Path(__file__).parent / "system"
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects
+def pytest_collection_modifyitems(config, items):
+    """Mark every test under tests/system ``system``: plain pytest leaves them out (pyproject's addopts),
+    scripts/test.sh runs them."""
+    for item in items:
+        if item.path.is_relative_to(SYSTEM_TESTS):
+            item.add_marker(pytest.mark.system)
 
 
 def pytest_report_header(config):

@@ -25,7 +25,7 @@ FFT products carry ~1e-12 relative rounding, so the best ``top_k`` candidates ar
 the definition (:func:`exact_score`) and the best of those is returned. ``method="brute_force"``
 evaluates the definition at every grid point (the test oracle and the benchmark's reference).
 
-Limits (tests/test_alignment.py; bench/RESULTS.md, align_bench.py and "Measured outside the bench
+Limits (tests/engine/test_alignment.py; bench/RESULTS.md, align_bench.py and "Measured outside the bench
 scripts"): a rotation that is not a multiple of 60 deg re-discretises P (each edge snaps to its
 nearest grid edge), so even the true transform leaves a residual divergence. The relative map
 entropy still finds it on office-like maps (within 1 deg and one hexagon). The relative step entropy

@@ -7,7 +7,7 @@ per-hexagon map entropy is in nats (-ln 120 nats = -6.9069 bits); the step entro
 log2 6 = 2.585 is in bits. Counts may be fractional (eq. 9, erratum 5): every formula is defined for
 real u_j > 0.
 
-Edge cases (decided here, tested in tests/test_entropy.py):
+Edge cases (decided here, tested in tests/engine/test_entropy.py):
 
 - an empty map has no defined map entropy (mean over zero hexagons, eq. 26) nor step entropy rate
   (no stationary distribution over zero states, eq. 32): both raise :class:`EmptyMapError`, a

@@ -66,7 +66,7 @@ def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings,
     ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])
     params = {
         "rounds": 1,
-        "final_runs_per_walk": 1,  # one child per walk and round (repeats: tests/test_worker_turbo_fanout.py)
+        "final_runs_per_walk": 1,  # one child per walk and round (repeats: test_worker_turbo_fanout.py)
         "processes": 1,
         "rotation_step_deg": 15.0,
         "max_shift_m": 20.0,
