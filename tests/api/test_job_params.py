@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 from annotated_types import Ge, Gt, Le, Lt
-from conftest import random_walk_steps, steps_csv
+from tests.helpers import random_walk_steps, steps_csv
 
 from app.cli.openapi import DEFAULT_PATH
 from app.engine import transition_map as tm

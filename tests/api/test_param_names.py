@@ -23,7 +23,7 @@ from app.engine.params import field_infos
 from app.engine.turbo import TurboParams
 from app.web import views
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 #: command -> (parameter class, fields without an option (with the reason in the command's module))
 COMMANDS = {
     "run": (FootSlamParams, {"snapshot_steps"}),
