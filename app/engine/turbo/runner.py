@@ -39,7 +39,6 @@ def run_turbo(
     stopped at their next step); it raises :class:`app.engine.cancel.Cancelled`.
     """
     params = params or TurboParams()
-    params.validate()
     if len(walks) < 1:
         raise ValueError("Turbo FeetSLAM needs at least one walk")
     n = len(walks)
