@@ -46,6 +46,12 @@ class Settings(BaseSettings):
     #: Processes that parse uploads and load stored maps for the API, off its event loop (0: in the
     #: request's thread, as the workers and the CLI do).
     cpu_processes: int = Field(2, ge=0, le=64)
+    #: Niceness added to those processes (Linux 0-19): on a host shared with the API, the requests
+    #: being answered get the CPU before an upload being parsed.
+    cpu_nice: int = Field(5, ge=0, le=19)
+    #: Niceness a worker process adds to itself: jobs are batch work, so on a host shared with the API
+    #: they take only the CPU that the requests leave (a dedicated worker host loses nothing).
+    worker_nice: int = Field(10, ge=0, le=19)
     #: Slow clients: the request head must arrive within this (from connecting or the last response) ...
     header_timeout_s: float = Field(10.0, gt=0)
     #: ... a request body may pause at most this long between chunks ...
@@ -58,6 +64,9 @@ class Settings(BaseSettings):
     #: Serve https directly with this certificate and key (PEM files), instead of behind a proxy.
     ssl_certfile: str | None = None
     ssl_keyfile: str | None = None
+    #: /healthz answers from a probe of the database and the queue at most this old: anyone may call
+    #: it, so a flood of health checks costs the database one probe per this interval (0: every call).
+    health_cache_s: float = Field(1.0, ge=0, le=60)
     #: Responses of immutable maps' figures kept in memory per API process.
     figures_cache_size: int = Field(4096, ge=0)
     #: How long an API process trusts a key it has verified (a revocation elsewhere takes this long).

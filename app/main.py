@@ -44,7 +44,7 @@ def create_app(
     if session_factory is None:
         session_factory = make_session_factory(engine_for(settings))
     app.state.settings = settings
-    cpu.configure(settings.cpu_processes)
+    cpu.configure(settings.cpu_processes, settings.cpu_nice)
     app.state.session_factory = session_factory
     app.state.map_cache = MapCache(settings.figures_cache_size)
     app.state.key_cache = auth.KeyCache(settings.key_cache_s)

@@ -112,6 +112,7 @@ def settings(db_url) -> Settings:
         max_attempts=3,
         max_upload_bytes=2_000_000,
         key_cache_s=0.0,  # every request checks its key in the database (test_access_keys tests the cache)
+        health_cache_s=0.0,  # every /healthz probes the queue (test_worker_liveness tests the cache)
     )
 
 

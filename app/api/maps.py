@@ -187,7 +187,12 @@ async def get_map_entropy(request: Request, map_id: IdPath, units: UnitsQuery = 
     return Response(body, media_type="application/json")
 
 
-@router.get("/{map_id}/hex-entropies", operation_id="getMapHexEntropies", responses=problems(404, 422))
+@router.get(
+    "/{map_id}/hex-entropies",
+    operation_id="getMapHexEntropies",
+    response_model=HexEntropies,
+    responses=problems(404, 422),
+)
 def get_hex_entropies(
     session: SessionDep,
     cache: MapCacheDep,
@@ -195,9 +200,10 @@ def get_hex_entropies(
     units: UnitsQuery = "bits",
     limit: Annotated[int, Query(ge=1, le=HEX_PAGE_MAX, description="hexagons per page")] = HEX_PAGE_DEFAULT,
     offset: Offset = 0,
-) -> HexEntropies:
+) -> Response:
     """Each hexagon's map entropy (eq. 28) and step entropy (eq. 31), a page at a time in (q, r) order."""
-    return HexEntropies.model_validate(service.hex_entropies(session, map_id, units, cache, limit, offset))
+    body = service.hex_entropies(session, map_id, units, cache, limit, offset)
+    return Response(body, media_type="application/json")
 
 
 @router.get("/{map_id}/compare/{other_id}", operation_id="compareMaps", responses=problems(404, 422))

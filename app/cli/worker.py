@@ -32,6 +32,8 @@ def run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
     settings = settings_from(args)
+    if settings.worker_nice:
+        os.nice(settings.worker_nice)
     engine = engine_for(settings)
     worker = Worker(make_session_factory(engine), settings)
     if args.once:

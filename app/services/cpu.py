@@ -3,7 +3,9 @@
 ``json.loads`` of a 50 MB map or walk holds the GIL for seconds, so a thread would still stall every
 other request (``/healthz`` took 2.8 s). The API configures a pool (:func:`configure`); anywhere else (a
 worker, the CLI, a test of a service) :func:`run` calls the function in place. At most ``2 x processes``
-calls are submitted at once (the rest wait), so queued uploads cannot pile up in the pool.
+calls are submitted at once (the rest wait), so queued uploads cannot pile up in the pool. Calls on
+small inputs (under ``INLINE_BYTES``) run in place: they take a millisecond, and in the pool they
+would wait behind the large ones.
 """
 
 from __future__ import annotations
@@ -24,16 +26,18 @@ _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
 _processes = 0
 _slots: threading.BoundedSemaphore | None = None
+_nice = 0
 
 
-def configure(processes: int) -> None:
-    """Run :func:`run`'s calls in ``processes`` worker processes (0: in the calling thread). The
-    processes start now, in the background: started by the first upload, their imports took the CPU
-    from the requests being served."""
-    global _processes, _slots, _pool
+def configure(processes: int, nice: int = 0) -> None:
+    """Run :func:`run`'s calls in ``processes`` worker processes (0: in the calling thread), each at
+    niceness ``nice`` above the API's. The processes start now, in the background: started by the
+    first upload, their imports took the CPU from the requests being served."""
+    global _processes, _slots, _pool, _nice
     with _lock:
-        if processes == _processes:
+        if processes == _processes and nice == _nice:
             return
+        _nice = nice
         if _pool is not None:
             _pool.shutdown(wait=False, cancel_futures=True)
             _pool = None
@@ -45,8 +49,11 @@ def configure(processes: int) -> None:
             pool.submit(_warm)
 
 
-def _watch_parent(pid: int) -> None:
-    """In each pool process: exit when the API process is gone (killed: nothing would shut us down)."""
+def _start_process(pid: int, nice: int) -> None:
+    """In each pool process: lower its priority by ``nice``; exit when the API process ``pid`` is gone
+    (killed: nothing would shut us down)."""
+    if nice:
+        os.nice(nice)
 
     def watch() -> None:
         while os.getppid() == pid:
@@ -72,8 +79,8 @@ def _get_pool() -> ProcessPoolExecutor:
             _pool = ProcessPoolExecutor(
                 _processes,
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=_watch_parent,
-                initargs=(os.getpid(),),
+                initializer=_start_process,
+                initargs=(os.getpid(), _nice),
             )
         return _pool
 
@@ -83,11 +90,21 @@ def _get_pool() -> ProcessPoolExecutor:
 _FILE_ARG_BYTES = 1 << 20
 
 
+#: calls whose bytes, text and array arguments add up to less than this run in the calling thread
+INLINE_BYTES = 256 * 1024
+
+
+def _size_bytes(value: Any) -> int:
+    if isinstance(value, bytes | bytearray | str):
+        return len(value)
+    return int(getattr(value, "nbytes", 0))
+
+
 def run(fn: Callable[..., T], *args: Any) -> T:
-    """``fn(*args)`` in the pool if one is configured, else here; exceptions propagate as raised.
-    ``fn`` and its arguments must pickle (a module-level function)."""
+    """``fn(*args)`` in the pool if one is configured and the input is large, else here; exceptions
+    propagate as raised. ``fn`` and its arguments must pickle (a module-level function)."""
     slots = _slots
-    if slots is None:
+    if slots is None or sum(_size_bytes(a) for a in args) < INLINE_BYTES:
         return fn(*args)
     with slots, tempfile.TemporaryDirectory(prefix="feetslam-cpu-") as folder:
         sent = tuple(_FileArg.of(a, folder, i) for i, a in enumerate(args))

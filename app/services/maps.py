@@ -7,6 +7,7 @@ each with its site, so that a cached map is shown only to callers who may see it
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 from collections import OrderedDict
@@ -208,25 +209,29 @@ def hex_entropies(
     cache: MapCache | None = None,
     limit: int | None = None,
     offset: int = 0,
-) -> dict:
-    """Per hexagon, in (q, r) order, one page of ``limit`` from ``offset``: its map entropy (eq. 28) and
-    its step entropy (eq. 31 with the sum, erratum 4). Only the page is computed."""
+) -> bytes:
+    """One page of ``limit`` hexagons from ``offset``, in (q, r) order, as encoded JSON: each one's map
+    entropy (eq. 28) and step entropy (eq. 31 with the sum, erratum 4). Only the page is computed, and
+    it is computed and encoded in the CPU pool (a 50,000-hexagon page held the API's GIL for 0.3 s)."""
     tmap = load_map(session, map_id, cache)
     stop = tmap.n_hexes if limit is None else min(tmap.n_hexes, offset + limit)
-    page = TransitionMap(tmap.qr[offset:stop], tmap.counts[offset:stop], tmap.hex_radius_m, tmap.alpha)
+    head = {"map_id": map_id, "units": units, "total": tmap.n_hexes, "limit": limit, "offset": offset}
+    page = (tmap.qr[offset:stop], tmap.counts[offset:stop], tmap.hex_radius_m, tmap.alpha)
+    return cpu.run(_hex_page_json, head, *page)
+
+
+def _hex_page_json(head: dict, qr: np.ndarray, counts: np.ndarray, radius_m: float, alpha: float) -> bytes:
+    page = TransitionMap(qr, counts, radius_m, alpha)
+    units = head["units"]
     h_map = entropy.hex_entropies(page, units) if page.n_hexes else np.zeros(0)
     h_step = scipy.stats.entropy(page.u(), axis=1, base=2.0 if units == "bits" else None)
-    return {
-        "map_id": map_id,
-        "units": units,
-        "total": tmap.n_hexes,
-        "limit": limit,
-        "offset": offset,
-        "hexes": [
-            {"q": int(q), "r": int(r), "map_entropy": float(hm), "step_entropy": float(hs)}
-            for (q, r), hm, hs in zip(page.qr.tolist(), h_map, np.atleast_1d(h_step), strict=True)
-        ],
-    }
+    hexes = [
+        {"q": q, "r": r, "map_entropy": hm, "step_entropy": hs}
+        for (q, r), hm, hs in zip(
+            page.qr.tolist(), h_map.tolist(), np.atleast_1d(h_step).tolist(), strict=True
+        )
+    ]
+    return json.dumps({**head, "hexes": hexes}, separators=(",", ":"), allow_nan=False).encode()
 
 
 def common_entropies(

@@ -12,7 +12,6 @@ import math
 import numpy as np
 import pytest
 from annotated_types import Ge, Gt, Le, Lt
-from tests.helpers import random_walk_steps, steps_csv
 
 from app.cli.openapi import DEFAULT_PATH
 from app.engine import transition_map as tm
@@ -25,6 +24,7 @@ from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.turbo import TurboParams
 from app.jobs import REGISTRY
+from tests.helpers import random_walk_steps, steps_csv
 
 #: Each job kind's parameter class (imu_to_walk is internal: the upload sets no ZUPT parameters).
 KIND_PARAMS = {

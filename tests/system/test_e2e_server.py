@@ -278,7 +278,7 @@ def test_healthz_is_503_when_jobs_wait_and_no_worker_lives(procs):
         csv = steps_csv(random_walk_steps(np.random.default_rng(3), 50))
         walk = client.post("/v1/walks", data={"site_id": site}, files={"file": ("w.csv", csv)}).json()["id"]
         client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 50}})
-        time.sleep(0.3)
+        time.sleep(1.3)  # past the 1 s for which /healthz answers from its last probe
     r = httpx.get(f"{procs.base_url}/healthz")
     assert r.status_code == 503, r.text
     body = r.json()

@@ -59,3 +59,22 @@ def test_healthz_reports_the_queue_and_503_without_live_workers(
         session.commit()
     r = client.get("/healthz")
     assert r.status_code == 503 and r.json()["queue"]["live_workers"] == 0
+
+
+def test_healthz_probes_the_database_once_per_interval(app, client, settings, site_id, rng):
+    """A flood of keyless health checks costs one probe per health_cache_s: within it, the answer is the
+    last probe's (the job posted after it is not seen), after it a new probe sees the queue."""
+    app.state.settings = settings.model_copy(update={"health_cache_s": 2.0})
+    app.state.health_probe = None
+    csv = steps_csv(random_walk_steps(rng, 20))
+    walk = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.csv", csv)}).json()["id"]
+    t0 = time.monotonic()
+    assert client.get("/healthz").json()["queue"]["queued"] == 0
+    client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 20}})
+    cached = [client.get("/healthz") for _ in range(20)]
+    if time.monotonic() - t0 < 2.0:  # all within the interval (a stalled machine may take longer)
+        assert {r.status_code for r in cached} == {200}
+        assert {r.json()["queue"]["queued"] for r in cached} == {0}
+    time.sleep(max(0.0, 2.05 - (time.monotonic() - t0)))
+    r = client.get("/healthz")
+    assert r.status_code == 503 and r.json()["queue"]["queued"] == 1
