@@ -320,8 +320,13 @@ def test_the_right_key_gets_through(app, anonymous, client, world):
     # what a site key made landed in its site
     mine = anonymous.get("/v1/maps", headers={"Authorization": f"Bearer {a.keys['reader']}"}).json()
     assert {m["site_id"] for m in mine["items"]} == {a.id} and mine["total"] == 3
-    # last: the site's admin deletes the site, and with it every key of the site
+    # last: the site's admin deletes the site, and with it every key of the site; not while jobs of
+    # it are queued (409), so the admin cancels them first
     (delete_site,) = (e for e in ENDPOINTS if (e.method, e.path) == SITE_DELETE)
+    assert _call(anonymous, delete_site, a, a.keys["admin"]).status_code == 409
+    admin = {"Authorization": f"Bearer {a.keys['admin']}"}
+    for job in anonymous.get("/v1/jobs", params={"status": "queued"}, headers=admin).json()["items"]:
+        assert anonymous.post(f"/v1/jobs/{job['id']}/cancel", headers=admin).status_code == 200
     assert _call(anonymous, delete_site, a, a.keys["admin"]).status_code == 204
     gone = anonymous.get("/v1/sites", headers={"Authorization": f"Bearer {a.keys['reader']}"})
     assert gone.status_code == 401

@@ -55,7 +55,7 @@ def test_operation_ids_are_explicit_and_errors_are_problems():
 
 @pytest.fixture
 def seeded_app(app, client, rng):
-    """The app with a site, a walk, two maps and a job, so that fuzzed ids sometimes exist."""
+    """The app with a site, a walk, two maps and a (cancelled) job, so that fuzzed ids sometimes exist."""
     site = client.post("/v1/sites", json={"name": "fuzz"}).json()["id"]
     client.post(
         "/v1/walks", data={"site_id": site}, files={"file": ("w.csv", steps_csv(random_walk_steps(rng, 20)))}
@@ -67,7 +67,9 @@ def seeded_app(app, client, rng):
             content=tm.dumps(TransitionMap.from_path(xy)),
             headers={"content-type": "application/json"},
         )
-    client.post("/v1/jobs", json={"kind": "transform_map", "map_id": 1})
+    job = client.post("/v1/jobs", json={"kind": "transform_map", "map_id": 1}).json()["id"]
+    # ended: a job queued with no worker alive makes /healthz answer 503 "no-worker", as it should
+    assert client.post(f"/v1/jobs/{job}/cancel").json()["status"] == "cancelled"
     return app
 
 
