@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Walk
 from app.engine import walk as walk_io
-from app.engine.cancel import Cancelled, check
+from app.engine.cancel import Cancelled
 from app.engine.imu import imu_io, zupt
 from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
 
@@ -27,13 +27,12 @@ def convert(
     imu_csv: str, options: dict, params: zupt.ZuptParams | None = None, cancelled=None
 ) -> tuple[zupt.Steps, walk_io.Walk]:
     """Parse the recording with the upload's options and run ZUPT with ``params`` (the defaults when
-    None): the steps and the walk they make. ``cancelled`` is asked between the phases (parse, ZUPT,
-    strides), each well under a second for the largest upload; it raises
+    None): the steps and the walk they make. ``cancelled`` is asked every chunk of the parse and
+    between ZUPT's phases, a fraction of a second each for the largest upload; it raises
     :class:`app.engine.cancel.Cancelled`."""
-    recording = imu_io.parse_imu_csv(imu_csv, **{k: options[k] for k in PARSE_OPTIONS if k in options})
-    check(cancelled)
-    steps, _ = zupt.process_recording(recording, params)
-    check(cancelled)
+    parse = {k: options[k] for k in PARSE_OPTIONS if k in options}
+    recording = imu_io.parse_imu_csv(imu_csv, **parse, cancelled=cancelled)
+    steps, _ = zupt.process_recording(recording, params, cancelled)
     return steps, zupt.steps_to_walk(steps)
 
 

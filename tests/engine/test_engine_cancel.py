@@ -150,3 +150,51 @@ def test_run_turbo_stops_inside_a_run(compiled, processes):
     cancel = CancelAfter(2.0) if processes == 1 else CancelAfter(5.0, time.perf_counter)
     raised = _run_until_cancelled(lambda: run_turbo(walks, params, seed=0, cancelled=cancel), cancel)
     cancel.check_stopped(raised)
+
+
+@pytest.fixture(scope="module")
+def long_imu_csv() -> str:
+    """About 10 MB of IMU recording (eight copies of a 40-stride walk, 78,400 samples): seconds to parse and
+    convert, looked at every chunk."""
+    import io
+
+    from app.engine.sim import imu_signal
+
+    sim = imu_signal.simulate_walk_imu(np.random.default_rng(2), 40)
+    period_s = sim.t_s[1] - sim.t_s[0]
+    blocks = [
+        np.column_stack((sim.t_s + k * (sim.t_s[-1] + period_s), sim.accel_mps2, sim.gyro_radps))
+        for k in range(8)
+    ]
+    buf = io.StringIO()
+    np.savetxt(
+        buf, np.vstack(blocks), delimiter=",", fmt="%.17g", header="time,a1,a2,a3,w1,w2,w3", comments=""
+    )
+    return buf.getvalue()
+
+
+IMU_COLUMNS = {"time_col": "time", "accel_cols": "a1,a2,a3", "gyro_cols": "w1,w2,w3"}
+
+
+@pytest.mark.parametrize("parser", ["fast", "row by row"])
+def test_imu_conversion_looks_every_chunk_and_stops(long_imu_csv, parser):
+    """Parsing (numpy's parser, or the csv module's for CRLF files) and ZUPT look at ``cancelled()``
+    every chunk (well under a second of work) and stop at the first True."""
+    from app.engine.imu import imu_io, zupt
+
+    csv = long_imu_csv if parser == "fast" else long_imu_csv.replace("\n", "\r\n")
+    never = CancelAfter(float("inf"))
+    rec = imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=never)
+    steps, _ = zupt.process_recording(rec, None, never)
+    assert rec.n_samples == len(csv.splitlines()) - 1 == 8 * 9800 and len(steps.t_s) > 100
+    gaps = np.diff(never.calls)
+    assert len(never.calls) >= 8 and gaps.max() < MAX_GAP_S, gaps.max()
+    # the same with no cancel check: the same recording
+    plain = imu_io.parse_imu_csv(csv, **IMU_COLUMNS)
+    np.testing.assert_array_equal(plain.accel_mps2, rec.accel_mps2)
+    np.testing.assert_array_equal(plain.t_s, rec.t_s)
+
+    cancel = CancelAfter(0.2)
+    raised = _run_until_cancelled(lambda: imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=cancel), cancel)
+    assert cancel.true_at is not None and cancel.calls[-1] == cancel.true_at  # not asked again
+    assert raised - cancel.true_at < MAX_AFTER_S and len(cancel.calls) < len(never.calls)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.db.models import Walk
+from app.db.models import Job, Walk
 from app.engine import walk as walk_io
 from app.engine.imu import imu_io, zupt
 from app.engine.sim import imu_signal
@@ -111,3 +111,21 @@ def test_malformed_recordings_are_422_and_store_nothing(
     with session_factory() as s:
         assert s.query(Walk).count() == 0
     assert client.get("/v1/jobs").json()["total"] == 0
+
+
+def test_a_cancelled_conversion_stops_in_the_parse_and_stores_no_steps(client, session_factory, site_id, rng):
+    """The imu_to_walk handler asks ``is_cancelled`` while it parses: asked to stop, it stops there
+    (JobInterrupted) without ZUPT and without a writer; the walk stays without steps."""
+    from app.jobs import imu_to_walk
+    from app.jobs.base import JobInterrupted, JobSnapshot
+
+    walk = _upload(client, site_id, _imu_csv(rng, n_strides=12)).json()
+    with session_factory() as s:
+        job = s.get(Job, walk["job_id"])
+        snap = JobSnapshot(job.id, job.kind, job.site_id, job.inputs, job.params, 1)
+    looks = []
+    with pytest.raises(JobInterrupted):
+        imu_to_walk.handler(session_factory, snap, lambda *_: None, lambda: looks.append(1) or True)
+    assert len(looks) == 1  # the first look, in the parse, stopped it
+    assert client.get(f"/v1/walks/{walk['id']}").json()["n_steps"] == 0
+    assert client.get(f"/v1/walks/{walk['id']}/steps").status_code == 409

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.engine.cancel import CancelCheck, check
+
 STANDARD_GRAVITY_MPS2 = 9.80665  # 1 g, used to convert accelerometers reporting in g
 ACCEL_UNITS = {"m/s^2": 1.0, "m/s2": 1.0, "g": STANDARD_GRAVITY_MPS2}
 GYRO_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
@@ -86,26 +88,34 @@ def _unit_scale(unit: str, table: dict[str, float], what: str) -> float:
         raise ImuFormatError(f"unknown {what} unit {unit!r} (choose from {choices})") from None
 
 
-def _to_float_rows(rows: list[list[str]], line_nos: list[int], names: list[str]) -> np.ndarray:
+#: rows converted (slow parser) between two looks at ``cancelled``, and bytes parsed (fast parser):
+#: each a small fraction of a second
+CHUNK_ROWS = 20_000
+CHUNK_BYTES = 2 * 1024 * 1024
+
+
+def _to_float_rows(
+    rows: list[list[str]], line_nos: list[int], names: list[str], cancelled: CancelCheck = None
+) -> np.ndarray:
     """Convert the selected string fields to floats; on failure find and name the first bad line."""
     try:
-        values = np.array(rows, dtype=np.float64)
+        parts = []
+        for start in range(0, len(rows), CHUNK_ROWS):
+            check(cancelled)
+            parts.append(np.array(rows[start : start + CHUNK_ROWS], dtype=np.float64))
+        values = np.concatenate(parts) if len(parts) != 1 else parts[0]
     except ValueError:
         for row, line in zip(rows, line_nos, strict=True):
             for name, text in zip(names, row, strict=True):
                 try:
                     float(text)
                 except ValueError:
-                    raise ImuFormatError(
-                        f"line {line}: column {name!r} is not a number: {text!r}"
-                    ) from None
+                    raise ImuFormatError(f"line {line}: column {name!r} is not a number: {text!r}") from None
         raise  # pragma: no cover - np.array failed for a reason float() accepts
     return values
 
 
-def _clean_times(
-    t_s: np.ndarray, lines: np.ndarray, on_bad_time: str
-) -> tuple[np.ndarray, list[int]]:
+def _clean_times(t_s: np.ndarray, lines: np.ndarray, on_bad_time: str) -> tuple[np.ndarray, list[int]]:
     """Indices of the samples to keep so that time strictly increases, and the dropped lines.
 
     A sample is dropped when its time is not later than the last kept one (repeats and steps
@@ -145,6 +155,7 @@ def parse_imu_csv(
     on_bad_time: str = "drop",
     min_samples: int = MIN_SAMPLES,
     gap_factor: float = GAP_FACTOR,
+    cancelled: CancelCheck = None,
 ) -> ImuRecording:
     """Parse an IMU CSV (text or bytes) into an `ImuRecording` in SI units.
 
@@ -152,6 +163,8 @@ def parse_imu_csv(
     Rows whose time does not increase are dropped (`on_bad_time="drop"`, listed in
     `dropped_lines`) or rejected (`"reject"`). Raises `ImuFormatError` (a `ValueError`) for missing
     columns, non-numeric, NaN or infinite values, short rows and too few samples, naming the line.
+    ``cancelled`` is asked every :data:`CHUNK_BYTES` or :data:`CHUNK_ROWS` of the body (raises
+    :class:`app.engine.cancel.Cancelled`).
     """
     if isinstance(data, bytes):
         try:
@@ -180,28 +193,23 @@ def parse_imu_csv(
     missing = [name for name in wanted if name not in header]
     if missing:
         raise ImuFormatError(
-            f"line {header_line}: missing column(s) {', '.join(missing)} "
-            f"(header has {', '.join(header)})"
+            f"line {header_line}: missing column(s) {', '.join(missing)} (header has {', '.join(header)})"
         )
     idx = [header.index(name) for name in wanted]
-    fast = _fast_body(data, header_line, idx)
+    fast = _fast_body(data, header_line, idx, cancelled)
     if fast is not None:
         values, lines = fast
     else:
         try:
-            values, lines = _slow_body(reader, idx, wanted)
+            values, lines = _slow_body(reader, idx, wanted, cancelled)
         except csv.Error as exc:  # e.g. a bare carriage return inside a row
             raise ImuFormatError(f"line {reader.line_num}: not a valid CSV row ({exc})") from None
     if values.shape[0] < min_samples:
-        raise ImuFormatError(
-            f"too few samples: {values.shape[0]} data row(s), need at least {min_samples}"
-        )
+        raise ImuFormatError(f"too few samples: {values.shape[0]} data row(s), need at least {min_samples}")
     finite = np.isfinite(values)
     if not finite.all():
         i, j = np.argwhere(~finite)[0]
-        raise ImuFormatError(
-            f"line {lines[i]}: column {wanted[j]!r} is not finite ({values[i, j]!r})"
-        )
+        raise ImuFormatError(f"line {lines[i]}: column {wanted[j]!r} is not finite ({values[i, j]!r})")
     keep, dropped = _clean_times(values[:, 0], lines, on_bad_time)
     values, lines = values[keep], lines[keep]
     if values.shape[0] < min_samples:
@@ -219,7 +227,9 @@ def parse_imu_csv(
     )
 
 
-def _fast_body(data: str, header_line: int, idx: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
+def _fast_body(
+    data: str, header_line: int, idx: list[int], cancelled: CancelCheck = None
+) -> tuple[np.ndarray, np.ndarray] | None:
     """numpy's C parser for the plain case (no quotes, CR or blank lines, every field a number);
     None sends the caller to the row-by-row parser, which names the first bad line."""
     pos = 0
@@ -231,38 +241,53 @@ def _fast_body(data: str, header_line: int, idx: list[int]) -> tuple[np.ndarray,
     if not body or "\r" in body or '"' in body or "\n\n" in body or body[0] == "\n":
         return None
     n_rows = body.count("\n") + (0 if body.endswith("\n") else 1)
-    try:
-        values = np.loadtxt(io.StringIO(body), delimiter=",", usecols=idx, ndmin=2,
-                            comments=None, dtype=np.float64)
-    except ValueError:
-        return None
+    parts = []
+    start = 0
+    while start < len(body):  # whole lines of about CHUNK_BYTES each
+        check(cancelled)
+        end = body.find("\n", start + CHUNK_BYTES) + 1 or len(body)
+        try:
+            parts.append(
+                np.loadtxt(
+                    io.StringIO(body[start:end]),
+                    delimiter=",",
+                    usecols=idx,
+                    ndmin=2,
+                    comments=None,
+                    dtype=np.float64,
+                )
+            )
+        except ValueError:
+            return None
+        start = end
+    values = np.concatenate(parts) if len(parts) != 1 else parts[0]
     if values.shape != (n_rows, len(idx)):
         return None
     return values, np.arange(header_line + 1, header_line + 1 + n_rows, dtype=np.int64)
 
 
-def _slow_body(reader, idx: list[int], wanted: list[str]) -> tuple[np.ndarray, np.ndarray]:
+def _slow_body(
+    reader, idx: list[int], wanted: list[str], cancelled: CancelCheck = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Row-by-row parsing with the csv module: blank lines skipped, errors name the line."""
     need = max(idx) + 1
     rows: list[list[str]] = []
     line_nos: list[int] = []
     for row in reader:
+        if reader.line_num % CHUNK_ROWS == 0:
+            check(cancelled)
         if not row or not any(f.strip() for f in row):
             continue  # blank line
         if len(row) < need:
-            raise ImuFormatError(
-                f"line {reader.line_num}: {len(row)} field(s), expected at least {need}"
-            )
+            raise ImuFormatError(f"line {reader.line_num}: {len(row)} field(s), expected at least {need}")
         rows.append([row[i] for i in idx])
         line_nos.append(reader.line_num)
     if not rows:
         return np.zeros((0, len(idx))), np.zeros(0, dtype=np.int64)
-    return _to_float_rows(rows, line_nos, wanted), np.asarray(line_nos, dtype=np.int64)
+    return _to_float_rows(rows, line_nos, wanted, cancelled), np.asarray(line_nos, dtype=np.int64)
 
 
-def recording_from_arrays(
-    t_s: np.ndarray, accel_mps2: np.ndarray, gyro_radps: np.ndarray
-) -> ImuRecording:
+def recording_from_arrays(t_s: np.ndarray, accel_mps2: np.ndarray, gyro_radps: np.ndarray) -> ImuRecording:
     """Wrap in-memory SI arrays (already clean, e.g. a dataset) as an `ImuRecording`."""
     t_s = np.ascontiguousarray(np.asarray(t_s, dtype=np.float64).ravel())
     acc = np.ascontiguousarray(np.asarray(accel_mps2, dtype=np.float64))
