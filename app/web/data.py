@@ -37,6 +37,7 @@ from app.services import jobs as job_service
 from app.services import maps as map_service
 from app.services import scope
 from app.services.maps import MapCache
+from app.services.usage import MAP_INPUT_KEYS
 from app.web import colours
 from app.web.svg_map import HexLayer, MapPath
 
@@ -153,6 +154,17 @@ def turbo_paths(job: Job, paths: dict) -> list[MapPath]:
         for i, wid in enumerate(turbo_walk_ids(job, paths))
         if wid in paths
     ]
+
+
+def deleted_inputs(session: Session, job: Job) -> frozenset[tuple[str, int]]:
+    """The maps and walks a job's inputs name that have been deleted since, as ("map", id) and
+    ("walk", id): the job page names them without a link."""
+    inputs = job.inputs or {}
+    map_ids = {v for k, v in inputs.items() if k in (*MAP_INPUT_KEYS, "other_id") and isinstance(v, int)}
+    walk_ids = {v for v in [inputs.get("walk_id"), *(inputs.get("walk_ids") or [])] if isinstance(v, int)}
+    have_maps = set(session.scalars(select(Map.id).where(Map.id.in_(map_ids)))) if map_ids else set()
+    have_walks = set(session.scalars(select(Walk.id).where(Walk.id.in_(walk_ids)))) if walk_ids else set()
+    return frozenset([("map", m) for m in map_ids - have_maps] + [("walk", w) for w in walk_ids - have_walks])
 
 
 def child_jobs(session: Session, job_id: int, limit: int = 500) -> list[Job]:

@@ -349,7 +349,7 @@ def results_html(request: Request, session: Session, job, units: str, shade: str
 def job_html(request: Request, session: Session, job_id: int, units: str, shade: str) -> str:
     job = data.get_job(session, job_id)
     body = (
-        views.job_head(job)
+        views.job_head(job, data.deleted_inputs(session, job))
         + f'<section id="job-results" data-units="{units}">'
         + results_html(request, session, job, units, shade)
         + "</section>"

@@ -374,15 +374,24 @@ def more(shown: int, total: int, what: str) -> str:
 
 
 # -- job pages ----------------------------------------------------------------------------------------
-def _input_links(job) -> str:
+def _input_links(job, deleted: frozenset = frozenset()) -> str:
+    """The job's inputs, each map and walk linked; those in ``deleted`` ((what, id) pairs) named
+    "(deleted)" without a link."""
+
+    def walk(v) -> str:
+        if ("walk", v) in deleted:
+            return f"{esc(v)} (deleted)"
+        return link(f"/sites/{job.site_id}#walk-{v}", v)
+
     parts = []
     for key, value in sorted(job.inputs.items()):
         if key in ("map_id", "prior_map_id", "reference_map_id", "other_id") and isinstance(value, int):
-            parts.append(f"{esc(key)} {link(f'/maps/{value}', value)}")
+            shown = f"{value} (deleted)" if ("map", value) in deleted else link(f"/maps/{value}", value)
+            parts.append(f"{esc(key)} {shown}")
         elif key == "walk_id" and isinstance(value, int) and job.site_id:
-            parts.append(f"{esc(key)} {link(f'/sites/{job.site_id}#walk-{value}', value)}")
+            parts.append(f"{esc(key)} {walk(value)}")
         elif key == "walk_ids" and isinstance(value, list) and job.site_id:
-            walks = ", ".join(link(f"/sites/{job.site_id}#walk-{v}", v) for v in value)
+            walks = ", ".join(walk(v) for v in value)
             parts.append(f"{esc(key)} {walks}")
         elif key in ("map_ids", "walk_ids") and isinstance(value, list):
             parts.append(f"{esc(key)} {esc(', '.join(str(v) for v in value))}")
@@ -391,8 +400,9 @@ def _input_links(job) -> str:
     return "; ".join(parts)
 
 
-def job_head(job) -> str:
-    """Status, live progress bar (the page script polls GET /v1/jobs/{id}), inputs and parameters."""
+def job_head(job, deleted: frozenset = frozenset()) -> str:
+    """Status, live progress bar (the page script polls GET /v1/jobs/{id}), inputs (``deleted``: those
+    deleted since, see :func:`_input_links`) and parameters."""
     cancel = ""
     if job.status in ACTIVE:
         cancel = f'<button type="button" data-action="cancel-job" data-job-id="{job.id}">cancel</button>'
@@ -402,7 +412,7 @@ def job_head(job) -> str:
         f'<div class="job-progress">{progress_bar(job.progress, job.status)}'
         f'<span class="status status-{esc(job.status)}" data-role="status">{esc(job.status)}</span>'
         f'<span class="message" data-role="message">{esc(job.message)}</span>{cancel}</div>'
-        f'<p class="meta">{esc(job.kind)} job on {site}; inputs: {_input_links(job)}; '
+        f'<p class="meta">{esc(job.kind)} job on {site}; inputs: {_input_links(job, deleted)}; '
         + (f"attempt {job.attempts} of {job.max_attempts}; " if job.attempts else "")
         + f"created {when(job.created_at)}"
         + (f", started {when(job.started_at)}" if job.started_at else "")
@@ -701,9 +711,8 @@ def child_jobs_section(children) -> str:
             )
         )
     done = sum(c.status == JobStatus.SUCCEEDED for c in children)
-    return (
-        f"<h3>Child jobs ({done} of {len(children)} succeeded)</h3>"
-        + table(["round", "walk", "run", "job", "status"], rows, "child-jobs")
+    return f"<h3>Child jobs ({done} of {len(children)} succeeded)</h3>" + table(
+        ["round", "walk", "run", "job", "status"], rows, "child-jobs"
     )
 
 

@@ -122,7 +122,9 @@ def test_a_map_a_queued_job_reads_is_409_and_finished_jobs_keep_naming_it(
     assert after["inputs"]["reference_map_id"] == q and after["result"]["maps"]["aligned"] == aligned
     assert client.get(f"/v1/maps/{q}").status_code == 404
     page = client.get(f"/jobs/{align}")
-    assert page.status_code == 200 and f'href="/maps/{q}"' in page.text  # the input as it was posted
+    # the inputs as they were posted: the deleted map named, not linked; the other one linked
+    assert page.status_code == 200 and f"reference_map_id {q} (deleted)" in page.text
+    assert f'href="/maps/{q}"' not in page.text and f'href="/maps/{p}"' in page.text
 
 
 # -- jobs -------------------------------------------------------------------------------------------------
