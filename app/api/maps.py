@@ -157,9 +157,10 @@ def get_map(session: SessionDep, map_id: IdPath) -> MapOut:
     responses=problems(404, 409, 422),
     dependencies=[Admin],
     description="Delete a map (an admin key of its site, or a global admin). 409 while a queued, "
-    "running or waiting job reads it (as map_id, reference_map_id or prior_map_id): cancel the job or "
-    "let it finish. Finished jobs that read or made the map keep their inputs and result as they were, "
-    "so a job still names the map it used; that id then answers 404.",
+    "running or waiting job reads it (as map_id, reference_map_id or prior_map_id), or made it and has "
+    "not finished (a Turbo FeetSLAM job's round map): cancel the job or let it finish. Finished jobs "
+    "that read or made the map keep their inputs and result as they were, so a job still names the map "
+    "it used; that id then answers 404 (ids are never reused) and the job's page marks it deleted.",
 )
 def delete_map(request: Request, session: SessionDep, map_id: IdPath) -> Response:
     service.delete_map(session, map_id)

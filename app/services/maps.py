@@ -19,7 +19,7 @@ import scipy.stats
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import Map
+from app.db.models import ACTIVE_STATUSES, Job, Map
 from app.engine import entropy, transition_map
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
 from app.services import cpu, scope
@@ -173,9 +173,16 @@ def get_map(session: Session, map_id: int, field: str | None = None) -> Map:
 
 
 def delete_map(session: Session, map_id: int) -> None:
-    """Delete a map unless a queued, running or waiting job reads it (409); commits. Finished jobs that
-    read or made it keep their inputs and result as they were, naming its id (which then answers 404)."""
+    """Delete a map unless a queued, running or waiting job reads it, or made it and has not finished
+    (a Turbo FeetSLAM job's round map: its result names it) (409); commits. Finished jobs that read or
+    made it keep their inputs and result as they were, naming its id (which then answers 404)."""
     row = get_map(session, map_id)
+    maker = session.get(Job, row.job_id) if row.job_id is not None else None
+    if maker is not None and maker.status in ACTIVE_STATUSES:
+        raise ConflictError(
+            f"map {map_id} was made by job {maker.id}, which is {maker.status}; "
+            "cancel the job or wait for it to finish"
+        )
     users = active_jobs_reading_maps(session, [map_id])
     if users:
         raise ConflictError(

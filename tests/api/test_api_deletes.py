@@ -263,3 +263,35 @@ def test_delete_site_removes_everything_of_it_and_its_keys(
     assert anonymous.get("/v1/sites", headers=_auth(other_admin)).status_code == 401
     empty = {"sites": 0, "walks": 0, "maps": 0, "jobs": 0, "job_artifacts": 0, "api_keys": 1}
     assert _counts(session_factory) == empty  # the global admin key remains
+
+
+def test_a_round_map_of_a_waiting_turbo_job_is_409_until_the_job_has_ended(
+    client, session_factory, settings, keys
+):
+    """A Turbo FeetSLAM job waiting for round 1 has stored round 0's merged map (its result names it):
+    deleting that map is refused while the job is active, allowed once it is cancelled; the cancelled
+    job's result still names it."""
+    from app.engine.sim import simulate_office
+    from app.engine.walk import walk_to_csv
+    from app.worker import Worker
+
+    a, *_ = keys
+    walk_ids = []
+    for w in simulate_office(60, seed=4, n_walkers=2).walkers:
+        r = client.post("/v1/walks", data={"site_id": a}, files={"file": ("w.csv", walk_to_csv(w.walk))})
+        walk_ids.append(r.json()["id"])
+    params = {"rounds": 1, "rotation_step_deg": 30.0, "footslam": {"n_particles": 20}}
+    parent = _job(client, {"kind": "turbo_feetslam", "walk_ids": walk_ids, "params": params})
+    one = Worker(session_factory, settings, "one")
+    assert [one.run_once() for _ in range(4)] == [parent, parent + 1, parent + 2, parent]
+    job = client.get(f"/v1/jobs/{parent}").json()
+    assert job["status"] == "waiting"
+    round0 = job["result"]["rounds"][0]["map_id"]
+    before = _counts(session_factory)
+    r = client.delete(f"/v1/maps/{round0}")
+    assert r.status_code == 409 and f"made by job {parent}, which is waiting" in r.json()["detail"]
+    assert _counts(session_factory) == before
+    assert client.post(f"/v1/jobs/{parent}/cancel").json()["status"] == "cancelled"
+    assert client.delete(f"/v1/maps/{round0}").status_code == 204
+    assert client.get(f"/v1/jobs/{parent}").json()["result"]["rounds"][0]["map_id"] == round0
+    assert client.get(f"/v1/maps/{round0}").status_code == 404
