@@ -221,13 +221,17 @@ class JobOut(_Out):
     site_id: int | None
     inputs: dict[str, Any]
     params: dict[str, Any]
-    result: dict[str, Any] | None = Field(description="ids of the maps made, transforms, figures")
+    result: dict[str, Any] | None = Field(
+        description="ids of the maps made, transforms, figures; null until the job succeeds, except a "
+        "Turbo FeetSLAM job's, which holds the rounds finished so far while it waits and keeps them if "
+        "it is cancelled or fails later"
+    )
     error: str | None
     attempts: int
     max_attempts: int
     cancel_requested: bool
     created_at: dt.datetime
-    started_at: dt.datetime | None
+    started_at: dt.datetime | None = Field(description="its first claim by a worker, kept across re-claims")
     finished_at: dt.datetime | None
 
 
