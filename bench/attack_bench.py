@@ -172,6 +172,9 @@ def _vmhwm_mib(pid: int) -> float:
     return float("nan")
 
 
+NORMAL_OPS = ("GET map entropy", "GET walks", "POST maps/entropy", "POST walk")
+
+
 async def normal_client(srv: Server, stats: Stats, who: str, stop_at: float, site: int, map_ids, seed: int):
     rng = np.random.default_rng(seed)
     reader, writer = await asyncio.open_connection("127.0.0.1", srv.port)
@@ -196,7 +199,9 @@ async def normal_client(srv: Server, stats: Stats, who: str, stop_at: float, sit
             t0 = time.perf_counter()
             writer.write(raw)
             status, body = await read_response(reader)
-            stats.record(who, int(status.split()[1]), time.perf_counter() - t0, body)
+            seconds = time.perf_counter() - t0
+            stats.record(who, int(status.split()[1]), seconds, body)
+            stats.latency_s.setdefault(f"{who}:{NORMAL_OPS[op]}", []).append(seconds)
             await asyncio.sleep(0.05)
     finally:
         writer.close()
@@ -431,9 +436,12 @@ def main() -> int:
             f"under attack p50 {_pct(a, 50):.1f} ms p99 {_pct(a, 99):.1f} ms ({len(a)} requests); "
             f"p99 ratio {_pct(a, 99) / _pct(b, 99):.2f}"
         )
+    for op in NORMAL_OPS:
+        b, a = base.latency_s.get(f"normal:{op}", []), under.latency_s.get(f"normal:{op}", [])
+        print(f"  {op}: p99 {_pct(b, 99):.1f} ms without attack, {_pct(a, 99):.1f} ms under attack")
     print("peak RSS (MiB): " + ", ".join(f"{k} {v:.0f}" for k, v in rss.items()))
     for who, counts in sorted(under.statuses.items()):
-        if who not in ("healthz", "normal"):
+        if who not in ("healthz", "normal") and not who.startswith("normal:"):
             print(f"  {who}: " + ", ".join(f"{s}x{n}" for s, n in sorted(counts.items())))
     cut = under.latency_s.get("slow-head-cut", [])
     if cut:

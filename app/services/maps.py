@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.stats
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from app.db.models import Map
 from app.engine import entropy, transition_map
@@ -164,7 +164,8 @@ def get_map(session: Session, map_id: int, field: str | None = None) -> Map:
 def list_maps(
     session: Session, limit: int, offset: int, site_id: int | None = None, job_id: int | None = None
 ) -> tuple[list[Map], int]:
-    stmt = scope.restrict(select(Map).order_by(Map.id), Map.site_id)
+    # the map file (up to the upload limit) is not listed: not loaded
+    stmt = scope.restrict(select(Map).options(defer(Map.map_file)).order_by(Map.id), Map.site_id)
     if site_id is not None:
         stmt = stmt.where(Map.site_id == site_id)
     if job_id is not None:

@@ -6,7 +6,7 @@ import json
 import re
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from app.db.models import ACTIVE_STATUSES, Job, JobStatus, Walk
 from app.engine import walk as walk_io
@@ -147,7 +147,9 @@ def load_walk(session: Session, walk_id: int, field: str | None = None) -> walk_
 def list_walks(
     session: Session, limit: int, offset: int, site_id: int | None = None
 ) -> tuple[list[Walk], int]:
-    stmt = scope.restrict(select(Walk).order_by(Walk.id), Walk.site_id)
+    # the steps and the raw IMU text (up to the upload limit each) are not listed: not loaded
+    listed = select(Walk).options(defer(Walk.walk_json), defer(Walk.imu_csv)).order_by(Walk.id)
+    stmt = scope.restrict(listed, Walk.site_id)
     if site_id is not None:
         stmt = stmt.where(Walk.site_id == site_id)
     return paginate(session, stmt, limit, offset)
