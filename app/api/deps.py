@@ -2,27 +2,36 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.services.errors import InvalidInputError
 from app.services.maps import MapCache
 
+# These are async so that FastAPI calls them on the event loop: a plain def dependency costs a trip
+# through the thread pool each (two for a generator), which under load waits for the GIL each time.
 
-def get_db(request: Request) -> Iterator[Session]:
-    with request.app.state.session_factory() as session:
+
+async def get_db(request: Request) -> AsyncIterator[Session]:
+    """A session for the request; it is made here (no I/O until first used) and closed in a thread
+    (closing returns its connection, a round trip to the database)."""
+    session = request.app.state.session_factory()
+    try:
         yield session
+    finally:
+        await run_in_threadpool(session.close)
 
 
-def get_settings_dep(request: Request) -> Settings:
+async def get_settings_dep(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_map_cache(request: Request) -> MapCache:
+async def get_map_cache(request: Request) -> MapCache:
     return request.app.state.map_cache
 
 

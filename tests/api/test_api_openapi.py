@@ -67,7 +67,10 @@ def seeded_app(app, client, rng):
             content=tm.dumps(TransitionMap.from_path(xy)),
             headers={"content-type": "application/json"},
         )
-    client.post("/v1/jobs", json={"kind": "transform_map", "map_id": 1})
+    job = client.post("/v1/jobs", json={"kind": "transform_map", "map_id": 1})
+    assert job.status_code == 202, job.text
+    # cancelled: a queued job with no worker running makes /healthz answer 503 (test_worker_liveness)
+    assert client.post(f"/v1/jobs/{job.json()['id']}/cancel").status_code == 200
     return app
 
 
