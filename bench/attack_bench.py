@@ -143,13 +143,25 @@ class Server:
         """VmHWM (peak resident memory) of the API process and of each of its children (the worker,
         the parsing pool)."""
         out = {"api": _vmhwm_mib(self.proc.pid)}
+        for pid, name in self._children():
+            out[f"{name} {pid}"] = _vmhwm_mib(pid)
+        return out
+
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds (user + system) used so far by the API process and each of its children."""
+        out = {"api": _cpu_s(self.proc.pid)}
+        for pid, name in self._children():
+            out[f"{name} {pid}"] = _cpu_s(pid)
+        return out
+
+    def _children(self) -> list[tuple[int, str]]:
         kids = subprocess.run(
             ["pgrep", "-P", str(self.proc.pid)], capture_output=True, text=True
         ).stdout.split()
+        out = []
         for pid in kids:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            name = "worker" if " worker " in cmd + " " else "pool"
-            out[f"{name} {pid}"] = _vmhwm_mib(int(pid))
+            out.append((int(pid), "worker" if " worker " in cmd + " " else "pool"))
         return out
 
     def stop(self) -> None:
@@ -160,6 +172,14 @@ class Server:
                 self.proc.wait(30)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except FileNotFoundError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
 def _vmhwm_mib(pid: int) -> float:
@@ -410,7 +430,9 @@ def main() -> int:
             site, map_ids, big_id, walk_id = _setup(srv, rng)
             time.sleep(3)
             base = Stats()
+            cpu0 = srv.cpu_s()
             asyncio.run(_phase(srv, base, args.baseline_s, args.clients, site, map_ids))
+            cpu1 = srv.cpu_s()
             start_wall = time.time() + 10.0  # the attackers' process starts and builds its bodies first
             target = Target(srv.port, srv.key)
             attack = attackers.submit(
@@ -418,7 +440,9 @@ def main() -> int:
             )
             time.sleep(max(0.0, start_wall - time.time()))
             under = Stats()
+            cpu2 = srv.cpu_s()
             asyncio.run(_phase(srv, under, args.attack_s, args.clients, site, map_ids))
+            cpu3 = srv.cpu_s()
             attacked = attack.result()
             under.server_errors += attacked.server_errors
             under.statuses.update(attacked.statuses)
@@ -439,6 +463,14 @@ def main() -> int:
     for op in NORMAL_OPS:
         b, a = base.latency_s.get(f"normal:{op}", []), under.latency_s.get(f"normal:{op}", [])
         print(f"  {op}: p99 {_pct(b, 99):.1f} ms without attack, {_pct(a, 99):.1f} ms under attack")
+    print(
+        "CPU share of one core, without attack / under attack: "
+        + ", ".join(
+            f"{k} {(cpu1[k] - cpu0.get(k, 0.0)) / args.baseline_s:.0%} / "
+            f"{(cpu3.get(k, float('nan')) - cpu2.get(k, 0.0)) / args.attack_s:.0%}"
+            for k in cpu1
+        )
+    )
     print("peak RSS (MiB): " + ", ".join(f"{k} {v:.0f}" for k, v in rss.items()))
     for who, counts in sorted(under.statuses.items()):
         if who not in ("healthz", "normal") and not who.startswith("normal:"):
