@@ -442,5 +442,6 @@ def test_the_api_docs_render_offline_from_packaged_assets(server, page):
     _shot(page, "docs-swagger")
     page.goto(f"{server}/redoc")
     page.locator("h1", has_text="feetslam").first.wait_for(state="visible", timeout=20_000)
-    foreign = [u for u in requested if not u.startswith(server) and not u.startswith("data:")]
+    local = (server, "data:", f"blob:{server}")  # ReDoc runs its search in a worker made from a blob
+    foreign = [u for u in requested if not u.startswith(local)]
     assert foreign == [], foreign

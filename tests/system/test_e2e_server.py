@@ -216,21 +216,37 @@ def _children_of(pid: int) -> list[int]:
     return [int(x) for x in out.stdout.split()]
 
 
-def test_embedded_worker_stops_with_the_server_even_when_it_is_killed(procs):
+def _workers_of(pid: int) -> list[int]:
+    """The embedded `feetslam worker` processes of server ``pid`` (its other children are the CPU
+    pool's processes)."""
+    return [c for c in _children_of(pid) if " worker " in _cmdline(c) + " "]
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except FileNotFoundError:
+        return ""
+
+
+def test_embedded_workers_and_pool_stop_with_the_server_even_when_it_is_killed(procs):
     server = procs.serve(workers=2)
-    workers = _children_of(server.pid)
-    assert len(workers) == 2
+    deadline = time.monotonic() + 30
+    while len(children := _children_of(server.pid)) < 5:  # 2 workers, 2 pool processes, their tracker
+        assert time.monotonic() < deadline, children
+        time.sleep(0.1)
+    assert len(_workers_of(server.pid)) == 2
     server.send_signal(signal.SIGKILL)
     server.wait(10)
     deadline = time.monotonic() + 15
-    alive = workers
+    alive = children
     try:
         while alive and time.monotonic() < deadline:  # orphans notice their parent is gone (--parent-pid)
             time.sleep(0.2)
-            alive = [w for w in workers if _state(w) != "gone" and "zombie" not in _state(w)]
+            alive = [w for w in children if _state(w) != "gone" and "zombie" not in _state(w)]
         assert alive == []
     finally:
-        for w in alive:  # only if the test failed: do not leave our own workers behind
+        for w in alive:  # only if the test failed: do not leave our own processes behind
             os.kill(w, signal.SIGKILL)
 
 
@@ -247,11 +263,11 @@ def test_serve_restarts_a_killed_worker_and_healthz_reports_the_queue(procs):
     while httpx.get(f"{procs.base_url}/healthz").json()["queue"]["live_workers"] != 1:
         assert time.monotonic() < deadline, "the embedded worker never sent a heartbeat"
         time.sleep(0.1)
-    (first,) = _children_of(server.pid)
+    (first,) = _workers_of(server.pid)
     os.kill(first, signal.SIGKILL)
     deadline = time.monotonic() + 30
     while True:  # serve notices (within ~1 s) and starts a new worker
-        children = [c for c in _children_of(server.pid) if "zombie" not in _state(c)]
+        children = [c for c in _workers_of(server.pid) if "zombie" not in _state(c)]
         if children and children != [first]:
             break
         assert time.monotonic() < deadline, (procs.tmp_path / "serve.log").read_text()

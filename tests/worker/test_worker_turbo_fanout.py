@@ -38,11 +38,11 @@ def _walks(n: int, n_steps: int = 100, seed: int = 4):
 
 
 @pytest.mark.parametrize(
-    ("n_rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 50.0, 2), (1, 1e-3, 1)]
+    ("n_rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 10.0, 2), (1, 1e-3, 1)]
 )
 def test_run_turbo_runs_every_round_unless_the_entropy_settles(n_rounds, tolerance_bits, n_walks):
     """Every round runs, except after a round whose merged map's entropy changed by less than the
-    tolerance (50 bits: it stops after round 1); one walk: no alignment, no prior."""
+    tolerance (10 bits, the bound: it stops after round 1); one walk: no alignment, no prior."""
     walks = _walks(n_walks)
     params = turbo.TurboParams.from_dict(
         {**PARAMS, "rounds": n_rounds, "tolerance_bits": tolerance_bits, "processes": 1}
