@@ -161,8 +161,56 @@ def log_in(page, server: str, key: str, path: str) -> None:
     assert page.locator("header button[data-action=logout]").is_visible()
 
 
-def _shot(page, name: str) -> None:
-    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+def _shot(page, name: str, element: str | None = None) -> None:
+    """A screenshot of the whole page, or of the first element matching the selector ``element``."""
+    if element is None:
+        page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+    else:
+        page.locator(element).first.screenshot(path=str(ARTIFACTS / f"{name}.png"))
+
+
+#: two neighbouring hexagons (q, r), (q + 1, r) of an SVG map: their centres on the screen, px
+NEIGHBOUR_CENTRES_JS = """(sel) => {
+    const paths = Array.from(document.querySelectorAll(`${sel} path[data-q]`));
+    const at = new Map(paths.map(p => [`${p.dataset.q},${p.dataset.r}`, p]));
+    for (const p of paths) {
+        const next = at.get(`${Number(p.dataset.q) + 1},${p.dataset.r}`);
+        if (!next) continue;
+        const c = (e) => {
+            const b = e.getBoundingClientRect();
+            return [b.x + b.width / 2, b.y + b.height / 2];
+        };
+        return [c(p), c(next)];
+    }
+    return null;
+}"""
+
+
+def _screen_px_per_m(page, selector: str, hex_radius_m: float = 0.5) -> float:
+    """Pixels per metre of a drawn map on the screen: neighbouring hexagons are sqrt(3) R apart."""
+    (ax, ay), (bx, by) = page.evaluate(NEIGHBOUR_CENTRES_JS, selector)
+    return math.hypot(bx - ax, by - ay) / (math.sqrt(3) * hex_radius_m)
+
+
+def _is_round_m(length_m: float) -> bool:
+    mantissa = length_m / 10 ** math.floor(math.log10(length_m))
+    return min(abs(mantissa - m) for m in (1, 2, 5)) < 1e-9
+
+
+def check_viewer_scale_bar(page) -> float:
+    """The map viewer's scale bar is a round number of metres drawn as that many metres of the map on
+    the screen (at most 120 px: the longest round length that fits); returns its length."""
+    bar = page.locator(".map-canvas .scale-bar")
+    length_m = float(bar.get_attribute("data-length-m"))
+    width_px = page.evaluate(
+        "() => document.querySelector('.map-canvas .scale-bar-line').getBoundingClientRect().width"
+    )
+    px_per_m = _screen_px_per_m(page, "svg.hexmap .hexes")
+    assert _is_round_m(length_m), length_m
+    assert width_px == pytest.approx(length_m * px_per_m, abs=1.0)
+    assert width_px <= 121 and width_px * 2.5 > 119  # the next round length would be over 120 px
+    assert bar.inner_text().strip() == f"{length_m:g} m"
+    return length_m
 
 
 def _rgb(css: str) -> tuple[int, int, int]:
@@ -272,6 +320,8 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
         and page.locator("svg.hexmap path.start").count() == 1
     )
     _shot(page, "4-map")
+    first_bar_m = check_viewer_scale_bar(page)
+    _shot(page, "4a-map-scale-bar", ".map-canvas")
 
     # hovering the start hexagon shows its six counts
     counts = {(h["q"], h["r"]): h["counts"] for h in api.get(f"/v1/maps/{acc_id}/file").json()["hexes"]}
@@ -295,6 +345,9 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
     )
     vb1 = [float(v) for v in page.get_attribute("svg.hexmap", "viewBox").split()]
     assert vb1[2] == pytest.approx(vb0[2] * math.exp(-600 * 0.0015), rel=1e-3)  # zoomed in
+    zoomed_bar_m = check_viewer_scale_bar(page)  # still that many metres at the new scale
+    assert zoomed_bar_m < first_bar_m  # 2.46x closer: a shorter round length fits
+    _shot(page, "4b-map-zoomed-scale-bar", ".map-canvas")
     page.mouse.move(cx, cy)
     page.mouse.down()
     page.mouse.move(cx + 120, cy + 40, steps=6)
@@ -332,7 +385,7 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
     assert page.inner_text(f"#map-entropy-{acc_id}") == f"{nats['map_entropy']:.4f} nats"
 
     # the PNG (without the path), decoded by Chromium's own decoder: the right size, the start hexagon red
-    svg_doc = api.get(f"/v1/maps/{acc_id}/render.svg?paths=false").text  # the PNG's view box
+    svg_doc = api.get(f"/v1/maps/{acc_id}/render.svg?paths=false&px_per_m=30").text  # the PNG's layout
     box_m = re.search(r'viewBox="([-\d.]+) ([-\d.]+) ([\d.]+) ([\d.]+)"', svg_doc).groups()
     x0, y0, w_m, h_m = (float(v) for v in box_m)
     x, y = 0.0, 0.0  # the start hexagon's centre
@@ -348,8 +401,21 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
         }""",
         [acc_id, int((-y - y0) * 30), int((x - x0) * 30)],
     )
-    assert (decoded["w"], decoded["h"]) == (math.ceil(w_m * 30), math.ceil(h_m * 30))
+    assert (decoded["w"], decoded["h"]) == (round(w_m * 30), round(h_m * 30))  # with the bar's strip
     assert tuple(decoded["rgba"][:3]) == colours._rgb(colours.START_RED)
+
+    # the SVG and the PNG opened on their own, with metre axes: the SVG's bar is its length on the screen
+    page.goto(f"{server}/v1/maps/{acc_id}/render.svg?axes=true&paths=false&px_per_m=30")
+    bar_m = float(page.get_attribute("g.scale-bar", "data-length-m"))
+    bar_px = page.evaluate("() => document.querySelector('g.scale-bar rect').getBoundingClientRect().width")
+    assert _is_round_m(bar_m) and bar_px == pytest.approx(bar_m * 30, abs=0.5)
+    assert bar_px == pytest.approx(bar_m * _screen_px_per_m(page, "g.hexes"), abs=1.0)
+    assert page.locator("line.tick-x").count() > 2 and page.locator("line.tick-y").count() > 2
+    _shot(page, "4c-render-svg-axes")
+    page.goto(f"{server}/v1/maps/{acc_id}/render.png?axes=true&paths=false&px_per_m=30")
+    _shot(page, "4d-render-png-axes")
+    page.wait_for_timeout(300)  # the browser's own /favicon.ico request is answered too: no 404 logged
+    assert page.errors == []
 
     # align the best particle's map onto the accumulated map from the site page's form (Figs. 12-14)
     best_id = job["result"]["maps"]["best"]
@@ -372,6 +438,24 @@ def test_upload_a_walk_run_footslam_and_inspect_its_map(server, admin_key, api, 
     assert page.locator(f"#job-results .entropy[data-value='{align['result']['score']!r}']").count() == 1
     page.wait_for_function("() => document.querySelectorAll('img[data-loaded]').length === 3")
     _shot(page, "8-alignment-job")
+    # the result: the aligned map the job stored over Q, in two colours with a legend
+    aligned_id = align["result"]["maps"]["aligned"]
+    for role, map_id in (("aligned", aligned_id), ("reference", acc_id)):
+        drawn = page.locator(f"#align-overlay g[data-role={role}] path")
+        assert drawn.count() == job_hexes(api, map_id)
+    fills = page.evaluate(
+        "() => Array.from(document.querySelectorAll('#align-overlay g.overlay-map'),"
+        " g => getComputedStyle(g).fill)"
+    )
+    assert len(set(fills)) == 2
+    assert page.locator("#align-overlay .overlay-keys li").count() == 3
+    assert page.locator("#align-overlay").is_visible()
+    overlay_bar_m = float(page.get_attribute("#align-overlay g.scale-bar", "data-length-m"))
+    overlay_bar_px = page.evaluate(
+        "() => document.querySelector('#align-overlay g.scale-bar rect').getBoundingClientRect().width"
+    )
+    assert overlay_bar_px == pytest.approx(overlay_bar_m * _screen_px_per_m(page, "#align-overlay"), abs=1.0)
+    _shot(page, "9-alignment-overlay", "#align-overlay")
 
 
 def job_hexes(api, map_id: int) -> int:
@@ -429,6 +513,53 @@ def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, admin_key, 
     page.locator(".map-viewer .hex-tip").wait_for(state="visible")
     assert page.inner_text(".map-viewer .hex-tip").startswith("hexagon (q, r) = (")
     _shot(page, "7-map-20000-hexagons")
+
+
+def test_a_200_character_name_keeps_every_page_at_the_viewport_width(server, admin_key, api, page):
+    """Names of 200 characters without a space (site, walk, map) are cut with an ellipsis or wrapped:
+    no page gets wider than the browser's viewport, and a cut name shows whole on hover (title)."""
+    long = {k: k[0].upper() + "x" * 199 for k in ("site", "walk", "map")}
+    assert {len(v) for v in long.values()} == {200}  # the longest name the API takes
+    site = api.post("/v1/sites", json={"name": long["site"], "description": "d" * 400}).json()
+    steps = simulate_office(60, 9).walk
+    walk = api.post(
+        "/v1/walks",
+        data={"site_id": site["id"], "name": long["walk"]},
+        files={"file": ("w.csv", walk_to_csv(steps))},
+    )
+    assert walk.status_code == 201, walk.text
+    body = tm.dumps(disc_map(300, np.random.default_rng(3)))
+    made = [
+        api.post(f"/v1/maps?site_id={site['id']}&name={long['map']}", content=body,
+                 headers={"content-type": "application/json"}).json()["id"]
+        for _ in range(2)
+    ]  # fmt: skip
+    job = api.post("/v1/jobs", json={"kind": "transform_map", "map_id": made[0]})
+    assert job.status_code == 202, job.text
+    if not page.context.cookies():
+        log_in(page, server, admin_key, "/")
+    viewport = page.viewport_size["width"]
+    for path in ("/", f"/sites/{site['id']}", f"/maps/{made[0]}", f"/jobs/{job.json()['id']}"):
+        page.goto(f"{server}{path}")
+        widths = page.evaluate(
+            "() => [document.documentElement.scrollWidth, document.documentElement.clientWidth,"
+            " document.body.scrollWidth]"
+        )
+        assert max(widths[0], widths[2]) <= widths[1] <= viewport, (path, widths)
+        for what in ("site", "walk", "map"):
+            cut = page.locator(f".name[title='{long[what]}']")
+            for i in range(cut.count()):  # each one cut, the whole name in its title
+                el = cut.nth(i)
+                assert el.evaluate("e => e.scrollWidth > e.clientWidth"), (path, what)
+                assert el.text_content() == long[what]
+        if path == f"/sites/{site['id']}":
+            assert page.locator(f"table.walks .name[title='{long['walk']}']").count() == 1
+            assert page.locator(f"table.maps .name[title='{long['map']}']").count() == 2
+            _shot(page, "10-long-names-site")
+        if path == "/":
+            assert page.locator(f"table.sites .name[title='{long['site']}']").count() == 1
+        if path.startswith("/maps/"):  # the title holds the whole name, wrapped
+            assert long["map"] in page.inner_text("h1") and page.locator("h1").bounding_box()["height"] > 40
 
 
 def test_the_api_docs_render_offline_from_packaged_assets(server, page):

@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 from conftest import make_key, random_walk_steps, steps_csv, upload_walks
-from test_web_svg import SVG_NS, _plot_points, decode_png, hex_paths
+from test_web_svg import SVG_NS, _hex_user_units_per_m, _plot_points, decode_png, hex_paths, layer_of
 
 from app.engine import alignment, hexgrid
 from app.engine import transition_map as tm
@@ -21,7 +21,7 @@ from app.engine.walk import parse_walk
 from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import queue, scope
-from app.web import colours, data, png
+from app.web import colours, data, png, scale
 from app.web.svg_map import fmt_entropy, view_box_m
 
 SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
@@ -113,7 +113,8 @@ def test_map_page_of_an_empty_map_says_the_entropy_is_undefined(client):
     (svg,) = svg_elements(page, "hexmap")
     assert hex_paths(svg) == []
     img = decode_png(client.get(f"/v1/maps/{map_id}/render.png").content)
-    assert img.shape == (80, 80, 3) and np.all(img == png.BACKGROUND)  # the 2 m x 2 m default view, blank
+    assert img.shape[0] > 80 and np.all(img[:80, :80] == png.BACKGROUND)  # the 2 m x 2 m default view, blank
+    assert np.any(np.all(img[80:] == png.INK, axis=2))  # and its scale bar below it
 
 
 def test_map_page_shade_parameter_selects_the_mode(client, rng):
@@ -137,11 +138,10 @@ def test_render_svg_is_a_standalone_document(client, rng):
     root = ET.fromstring(r.text.split("\n", 1)[1])
     assert root.tag == f"{SVG_NS}svg" and root.attrib["class"] == "hexmap shade-step_entropy"
     assert len(hex_paths(root)) == tmap.n_hexes
-    from test_web_svg import layer_of
-
     layer = layer_of(tmap)
-    w, h = png.image_size_px(layer, (), png.default_px_per_m(layer))
-    assert (int(root.attrib["width"]), int(root.attrib["height"])) == (w, h)
+    frame = scale.make_frame(view_box_m(layer), png.default_px_per_m(layer))
+    assert (int(root.attrib["width"]), int(root.attrib["height"])) == (frame.width_px, frame.height_px)
+    assert frame.map_px == png.image_size_px(layer, (), png.default_px_per_m(layer))
     lean = ET.fromstring(client.get(f"/v1/maps/{map_id}/render.svg?detail=false").text.split("\n", 1)[1])
     assert len(hex_paths(lean)) == tmap.n_hexes and all("data-c" not in p.attrib for p in hex_paths(lean))
 
@@ -166,11 +166,11 @@ def test_render_png_draws_the_map_with_the_start_hexagon_red(client, rng):
     r = client.get(f"/v1/maps/{map_id}/render.png?px_per_m=30")
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     img = decode_png(r.content)
-    from test_web_svg import layer_of
-
     layer = layer_of(tmap)
     x0, y0, w, h = view_box_m(layer)
-    assert img.shape == (math.ceil(h * 30), math.ceil(w * 30), 3)
+    frame = scale.make_frame((x0, y0, w, h), 30.0)
+    assert img.shape == (frame.height_px, frame.width_px, 3)
+    assert frame.map_px == (math.ceil(w * 30), math.ceil(h * 30))
     col, row = int((0.0 - x0) * 30), int((0.0 - y0) * 30)  # pixel of the start hexagon's centre
     assert tuple(img[row, col]) == colours._rgb(colours.START_RED)
     # a hexagon centre far from the start: its visits colour
@@ -178,6 +178,76 @@ def test_render_png_draws_the_map_with_the_start_hexagon_red(client, rng):
     cx, cy = hexgrid.hex_to_point(*tmap.qr[i])
     b = layer.shading()["visits"].bins[i]
     assert tuple(img[int((-cy - y0) * 30), int((cx - x0) * 30)]) == tuple(colours.PALETTES["visits"][b])
+
+
+def _ink_runs(row: np.ndarray) -> list[int]:
+    """Lengths of the runs of the frame's ink in one image row."""
+    ink = np.concatenate([[False], np.all(row == png.INK, axis=1), [False]])
+    edges = np.flatnonzero(np.diff(ink.astype(np.int8)))
+    return (edges[1::2] - edges[::2]).tolist()
+
+
+def test_render_endpoints_draw_a_scale_bar_of_round_metres_and_axes_on_request(client, rng):
+    """The SVG's bar is ``data-length-m`` metres long in its user units (metres, checked against the
+    hexagons), the PNG's a run of round(length x px_per_m) pixels; axes=true adds metre ticks."""
+    tmap, _ = walked_map(rng, 200)
+    map_id = upload_map(client, tmap)
+    ppm = 30.0
+    for axes in (False, True):
+        q = f"px_per_m={ppm:g}&axes={str(axes).lower()}"
+        root = ET.fromstring(client.get(f"/v1/maps/{map_id}/render.svg?{q}").text.split("\n", 1)[1])
+        img = decode_png(client.get(f"/v1/maps/{map_id}/render.png?{q}").content)
+        assert img.shape[:2] == (int(root.attrib["height"]), int(root.attrib["width"]))  # one layout
+        vb = [float(v) for v in root.attrib["viewBox"].split()]
+        assert int(root.attrib["width"]) / vb[2] == pytest.approx(ppm, rel=1e-6)  # px per user unit
+        bar = root.find(f".//{SVG_NS}g[@class='scale-bar']")
+        length_m = float(bar.attrib["data-length-m"])
+        assert length_m in (1.0, 2.0, 5.0, 10.0, 20.0)
+        width_u = float(bar.find(f"{SVG_NS}rect").attrib["width"])
+        # length_m metres of the map, measured by its neighbouring hexagons' centres
+        assert width_u / _hex_user_units_per_m(root, tmap.hex_radius_m) == pytest.approx(length_m, rel=1e-6)
+        # PNG: the longest ink run below the map (and its x axis) is the bar, length x px_per_m pixels
+        x0, y0, w_m, h_m = view_box_m(layer_of(tmap))
+        bottom = int(round((y0 - vb[1]) * ppm)) + math.ceil(h_m * ppm)
+        assert max(max(_ink_runs(r), default=0) for r in img[bottom + 1 :]) == round(length_m * ppm)
+        ticks = [e for e in root.iter(f"{SVG_NS}line") if e.attrib.get("class") == "tick-x"]
+        assert bool(ticks) == axes
+        # the start hexagon's centre pixel, wherever the axes put the map area
+        col, row = int((0.0 - vb[0]) * ppm), int((0.0 - vb[1]) * ppm)
+        assert tuple(img[row, col]) == colours._rgb(colours.START_RED)
+        if axes:
+            zero = next(e for e in ticks if float(e.attrib["data-x-m"]) == 0.0)
+            assert int((float(zero.attrib["x1"]) - vb[0]) * ppm) == col
+    root = ET.fromstring(client.get(f"/v1/maps/{map_id}/render.svg?scale_bar=false").text.split("\n", 1)[1])
+    assert root.find(f".//{SVG_NS}g[@class='scale-bar']") is None
+    img = decode_png(client.get(f"/v1/maps/{map_id}/render.png?scale_bar=false&px_per_m=30").content)
+    _, _, w_m, h_m = view_box_m(layer_of(tmap))
+    assert img.shape == (math.ceil(h_m * 30), math.ceil(w_m * 30), 3)
+
+
+def test_render_endpoints_are_in_the_openapi_document(client):
+    """Both render operations with their query parameters, image media types and problem responses,
+    in the live document and in the committed openapi/openapi.json."""
+    import json
+
+    from app.cli.openapi import DEFAULT_PATH
+
+    for doc in (client.app.openapi(), json.loads(DEFAULT_PATH.read_text())):
+        for path, op_id, media, params in (
+            ("/v1/maps/{map_id}/render.svg", "renderMapSvg", "image/svg+xml",
+             {"map_id", "units", "shade", "paths", "detail", "px_per_m", "scale_bar", "axes"}),
+            ("/v1/maps/{map_id}/render.png", "renderMapPng", "image/png",
+             {"map_id", "shade", "paths", "px_per_m", "scale_bar", "axes"}),
+        ):  # fmt: skip
+            op = doc["paths"][path]["get"]
+            assert op["operationId"] == op_id and op["security"] == [{"accessKey": []}]
+            assert {p["name"] for p in op["parameters"]} == params
+            by_name = {p["name"]: p["schema"] for p in op["parameters"]}
+            assert by_name["axes"]["default"] is False and by_name["scale_bar"]["default"] is True
+            assert by_name["shade"]["enum"] == ["visits", "map_entropy", "step_entropy"]
+            assert list(op["responses"]["200"]["content"]) == [media]
+            for code in ("401", "404", "422"):
+                assert list(op["responses"][code]["content"]) == ["application/problem+json"]
 
 
 # -- FootSLAM job pages ---------------------------------------------------------------------------------
@@ -238,6 +308,39 @@ def test_footslam_job_page_before_and_after_the_run(client, worker, site_id, rng
         entropy_span(nats, f"map-entropy-{acc_id}")[0]
         == client.get(f"/v1/maps/{acc_id}/entropy?units=nats").json()["map_entropy"]
     )
+
+
+def test_hexagon_plot_counts_the_accumulated_maps_hexagons_and_says_so(client, worker, site_id, rng):
+    """The FootSLAM page's hexagon series is the number of hexagons of the accumulated map (eq. 9) at
+    each step: at a snapshot step it is that snapshot map's count, at the end the accumulated map's."""
+    walk_id, _ = post_walk(client, site_id, rng, 60)
+    params = {**SMALL, "snapshot_steps": [20, 40]}
+    job = client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk_id, "params": params, "seed": 4})
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+    worker.run_once()
+    done = client.get(f"/v1/jobs/{job_id}").json()
+    maps = {m["role"]: m for m in client.get(f"/v1/maps?job_id={job_id}").json()["items"]}
+    page = client.get(f"/jobs/{job_id}").text
+    plot = next(p for p in svg_elements(page, "plot") if p.attrib["id"] == "plot-hexes")
+    title = plot.find(f"{SVG_NS}text[@class='plot-title']").text
+    assert title == "Distinct hexagons in the accumulated map (eq. 9)"
+    assert plot.find(f"{SVG_NS}text[@class='axis-label y']").text == "hexagons in accumulated map"
+    ((pts,),) = _plot_points(ET.tostring(plot, encoding="unicode")).values()
+    span = float(plot.attrib["data-y1"]) - float(plot.attrib["data-y0"])
+    plotted = dict(zip(np.round(pts[:, 0]).astype(int).tolist(), pts[:, 1].tolist(), strict=True))
+    for step in (20, 40):
+        assert plotted[step] == pytest.approx(maps[f"snapshot-{step}"]["hexes"], abs=span * 1e-4)
+    last = max(plotted)
+    assert last == done["result"]["steps_done"]
+    assert plotted[last] == pytest.approx(maps["accumulated"]["hexes"], abs=span * 1e-4)
+    note = re.search(r'<p class="note" id="hexes-note">(.*?)</p>', page).group(1)
+    assert "accumulated posterior map (eq. 9)" in note and "not a count of visits" in note
+    assert f"The best particle's own map has {maps['best']['hexes']:,} hexagons." in note
+    with client.app.state.session_factory() as s:
+        resamples = data.job_artifacts(s, job_id)["ess"]["resample_steps"]
+    marks = [float(v.attrib["data-x"]) for v in plot.iter(f"{SVG_NS}line[@class='vline']")]
+    assert marks == ([float(k) for k in resamples] if len(resamples) <= 60 else [])
 
 
 def test_snapshot_maps_show_the_best_path_up_to_their_step(client, worker, site_id, rng, session_factory):
@@ -344,6 +447,32 @@ def test_alignment_job_page_plots_the_three_profiles(client, worker, site_id, rn
     for map_id in (qid, pid, aligned_id):
         assert f'<img data-src="/v1/maps/{map_id}/render.svg' in page
 
+    # the result: the aligned map the job stored drawn over Q, two colours, a legend
+    (overlay,) = svg_elements(page, "overlay-svg")
+    groups = {g.attrib["data-role"]: g for g in overlay.iter(f"{SVG_NS}g") if "data-role" in g.attrib}
+    assert list(groups) == ["reference", "aligned"]
+    assert groups["reference"].attrib["fill"] != groups["aligned"].attrib["fill"]
+
+    def drawn(g):
+        return {(int(e.attrib["data-q"]), int(e.attrib["data-r"])) for e in g.iter(f"{SVG_NS}path")}
+
+    def stored(map_id):
+        return {(h["q"], h["r"]) for h in client.get(f"/v1/maps/{map_id}/file").json()["hexes"]}
+
+    assert drawn(groups["aligned"]) == stored(aligned_id) != stored(pid)  # P as moved, not as uploaded
+    assert drawn(groups["reference"]) == stored(qid)
+    # the aligned map is P moved by the transform found
+    moved = alignment.apply_alignment(p, res)
+    assert drawn(groups["aligned"]) == set(map(tuple, moved.qr.tolist()))
+    both = len(stored(aligned_id) & stored(qid))
+    legend = re.search(r'<ul class="overlay-keys">(.*?)</ul>', page).group(1)
+    assert f'reference map Q: <a href="/maps/{qid}">map {qid}</a>' in legend
+    assert f'map P moved by the best transform: <a href="/maps/{aligned_id}">map {aligned_id}</a>' in legend
+    assert f"{len(stored(qid)):,} hexagons" in legend and f"in both: {both:,} hexagons" in legend
+    for colour in (groups["reference"].attrib["fill"], groups["aligned"].attrib["fill"]):
+        assert f"background:{colour}" in legend
+    assert overlay.find(f".//{SVG_NS}g[@class='scale-bar']") is not None
+
 
 def test_turbo_feetslam_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, worker, site_id):
     if "turbo_feetslam" not in REGISTRY:
@@ -445,6 +574,47 @@ def test_index_and_site_pages_list_sites_walks_maps_and_jobs(client, rng):
     fig = client.get(f"/v1/maps/{map_id}/entropy?units=nats").json()
     assert f'data-value="{fig["map_entropy"]!r}" data-units="nats">{fig["map_entropy"]:.4f} nats' in page
     assert f'<a href="/maps/{loose_id}' not in page
+
+
+def test_long_names_are_cut_on_the_pages_with_the_full_name_in_title(client, rng):
+    """Every place a user-given name shows (sites, walks, maps, breadcrumbs, form choices) cuts it with
+    an ellipsis and carries the whole name in ``title`` (the browser test checks the page width)."""
+    long = {k: (k[0].upper() + "x" * 199) for k in ("site", "walk", "map")}
+    site = client.post("/v1/sites", json={"name": long["site"], "description": "d" * 300}).json()
+    csv = steps_csv(random_walk_steps(rng, 30))
+    r = client.post(
+        "/v1/walks", data={"site_id": site["id"], "name": long["walk"]}, files={"file": ("w.csv", csv)}
+    )
+    assert r.status_code == 201, r.text
+    body = tm.dumps(walked_map(rng)[0])
+    r = client.post(
+        f"/v1/maps?site_id={site['id']}&name={long['map']}",
+        content=body,
+        headers={"content-type": "application/json"},
+    )
+    map_id = r.json()["id"]
+    upload_map(client, walked_map(rng)[0], site["id"])  # a second map: the align form is offered
+    index = client.get("/").text
+    assert f'<a class="name" href="/sites/{site["id"]}" title="{long["site"]}">{long["site"]}</a>' in index
+    assert f'<option value="{site["id"]}" title="{long["site"]}">{long["site"][:47]}\u2026</option>' in index
+    assert f'<span class="name text" title="{"d" * 300}">' in index  # the description in the list
+    page = client.get(f"/sites/{site['id']}").text
+    cut = '<span class="name" title="{0}">{0}</span>'
+    assert cut.format(long["walk"]) in page  # the walks table and the Turbo FeetSLAM form
+    assert page.count(cut.format(long["walk"])) == (2 if "turbo_feetslam" in REGISTRY else 1)
+    assert cut.format(long["map"]) in page  # the maps table
+    assert f'<p class="lead">{"d" * 300}</p>' in page  # the description, wrapped (CSS below)
+    assert f'<a class="name" href="/sites/{site["id"]}" title="{long["site"]}">' in page  # breadcrumbs
+    if "align" in REGISTRY:
+        cut_map = long["map"][:47] + "\u2026"
+        assert f'<option value="{map_id}" title="{long["map"]}">map {map_id} {cut_map}</option>' in page
+    css = client.get("/static/web.css").text
+    rule = re.search(r"\.name \{([^}]*)\}", css).group(1)
+    for decl in ("max-width: 24em", "overflow: hidden", "text-overflow: ellipsis", "white-space: nowrap"):
+        assert decl in rule
+    map_page = client.get(f"/maps/{map_id}").text
+    assert f"<h1>Map {map_id}: {long['map']}</h1>" in map_page
+    assert re.search(r"h1, [^{]*\{ overflow-wrap: anywhere; \}", css)
 
 
 def test_unknown_ids_give_html_error_pages_and_static_files_are_served(client):

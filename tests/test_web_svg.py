@@ -19,9 +19,9 @@ from hypothesis import strategies as st
 
 from app.engine import entropy, hexgrid
 from app.engine.transition_map import TransitionMap
-from app.web import colours, plots, png
+from app.web import colours, plots, png, scale
 from app.web.samples import disc_map
-from app.web.svg_map import HexLayer, MapPath, fmt_entropy, hex_map_svg, view_box_m
+from app.web.svg_map import HexLayer, MapPath, OverlayMap, fmt_entropy, hex_map_svg, overlay_svg, view_box_m
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
 
@@ -401,3 +401,193 @@ def test_layer_entropies_are_eq_28_and_31():
     tmap = disc_map(200, np.random.default_rng(5))
     ref = layer_of(tmap)
     np.testing.assert_allclose(entropy.hex_entropies(tmap, "bits"), ref.map_entropy, rtol=1e-10)
+
+
+# -- scale bar and metre axes ----------------------------------------------------------------------------
+INK = png.INK
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(1e-4, 1e7, allow_nan=False))
+def test_scale_bar_length_is_the_longest_1_2_5_length_not_over_the_limit(max_m):
+    got = scale.round_length_m(max_m)
+    candidates = [m * 10.0**k for k in range(-6, 9) for m in (1, 2, 5)]
+    expect = max(c for c in candidates if c <= max_m * (1 + 1e-12))
+    assert got == pytest.approx(expect, rel=1e-12)
+    mantissa = got / 10 ** math.floor(math.log10(got) + 1e-12)
+    assert min(abs(mantissa - m) for m in (1, 2, 5)) < 1e-9
+
+
+def test_scale_bar_lengths_of_familiar_limits():
+    assert [scale.round_length_m(v) for v in (0.7, 1.0, 1.9, 4.99, 5.0, 6.67, 19.9, 20.0, 99.0, 250.0)] == [
+        0.5, 1.0, 1.0, 2.0, 5.0, 5.0, 10.0, 20.0, 50.0, 200.0
+    ]  # fmt: skip
+    with pytest.raises(ValueError):
+        scale.round_length_m(0.0)
+
+
+def _centre_user_units(path: ET.Element, sx: float, sy: float) -> np.ndarray:
+    """A hexagon path's centre in SVG user units (y down): the mean of its vertices."""
+    v = vertices_m(path.attrib["d"], sx, sy)
+    return np.array([v[:, 0].mean(), -v[:, 1].mean()])
+
+
+def _hex_user_units_per_m(root: ET.Element, radius: float) -> float:
+    """User units per metre measured from the hexagons: neighbours (q, r), (q + 1, r) are sqrt(3) R m
+    apart."""
+    sx, sy = _scale(root)
+    by_qr = {(int(p.attrib["data-q"]), int(p.attrib["data-r"])): p for p in hex_paths(root)}
+    (q, r) = next(k for k in by_qr if (k[0] + 1, k[1]) in by_qr)
+    a, b = _centre_user_units(by_qr[(q, r)], sx, sy), _centre_user_units(by_qr[(q + 1, r)], sx, sy)
+    return float(np.hypot(*(b - a))) / (math.sqrt(3) * radius)
+
+
+@pytest.mark.parametrize("ppm", [30.0, 23.7])
+def test_svg_scale_bar_is_its_length_in_the_drawings_metres(walked, ppm):
+    tmap, _ = walked
+    layer = layer_of(tmap)
+    frame = scale.make_frame(view_box_m(layer), ppm)
+    root = parse(hex_map_svg(layer, frame=frame))
+    (bar,) = [g for g in root.iter(f"{SVG_NS}g") if g.attrib.get("class") == "scale-bar"]
+    length_m = float(bar.attrib["data-length-m"])
+    mantissa = length_m / 10 ** math.floor(math.log10(length_m))
+    assert min(abs(mantissa - m) for m in (1, 2, 5)) < 1e-9  # a round number of metres
+    rect = bar.find(f"{SVG_NS}rect")
+    width_u = float(rect.attrib["width"])
+    # against the hexagons: the bar spans length_m metres of the map
+    assert width_u / _hex_user_units_per_m(root, tmap.hex_radius_m) == pytest.approx(length_m, rel=1e-6)
+    # against the viewBox: width_u user units are length_m x ppm pixels of the drawn image
+    vb = [float(v) for v in root.attrib["viewBox"].split()]
+    px_per_user = int(root.attrib["width"]) / vb[2]
+    assert px_per_user == pytest.approx(int(root.attrib["height"]) / vb[3], rel=1e-3)  # square pixels
+    assert width_u * px_per_user == pytest.approx(length_m * ppm, rel=2e-3)
+    assert bar.find(f"{SVG_NS}text").text == f"{length_m:g} m"
+    # the bar lies in the strip below the map: under every hexagon, inside the image
+    sx, sy = _scale(root)
+    lowest = max(-vertices_m(p.attrib["d"], sx, sy)[:, 1].max() for p in hex_paths(root))
+    top = float(rect.attrib["y"])
+    assert lowest < top and top + float(rect.attrib["height"]) < vb[1] + vb[3]
+    assert vb[0] < float(rect.attrib["x"]) and float(rect.attrib["x"]) + width_u < vb[0] + vb[2]
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, length) of the runs of True in a 1-d boolean array."""
+    padded = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return [(int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+@pytest.mark.parametrize("ppm", [30.0, 23.7])
+def test_png_scale_bar_is_a_run_of_its_length_in_pixels(walked, ppm):
+    tmap, _ = walked
+    layer = layer_of(tmap)
+    frame = scale.make_frame(view_box_m(layer), ppm)
+    img = decode_png(png.encode_png(png.framed(layer, (), frame)))
+    x0, y0, w_m, h_m = view_box_m(layer)
+    map_h = math.ceil(h_m * ppm)
+    assert img.shape == (frame.height_px, frame.width_px, 3) and frame.height_px > map_h
+    # the map area is the plain rasterised map, the strip below it holds the bar
+    np.testing.assert_array_equal(img[:map_h, : math.ceil(w_m * ppm)], png.rasterise(layer, px_per_m=ppm))
+    strip = np.all(img[map_h:] == INK, axis=2)
+    rows = np.flatnonzero(strip.any(axis=1))
+    assert len(rows)
+    # the bar's rows are the rows whose longest ink run is the longest of the strip
+    longest = {r: max(n for _, n in _runs(strip[r])) for r in rows}
+    bar_px = max(longest.values())
+    bar_rows = [r for r, n in longest.items() if n == bar_px]
+    assert len(bar_rows) == scale.BAR_THICK_PX and np.ptp(bar_rows) == scale.BAR_THICK_PX - 1
+    assert bar_px == round(frame.bar_m * ppm) and abs(bar_px - frame.bar_m * ppm) <= 0.5
+    # the scale in pixels per metre measured from the red start hexagon: sqrt(3) R m wide at its centre
+    row = int((0.0 - y0) * ppm)
+    red = np.all(img[row] == colours._rgb(colours.START_RED), axis=1)
+    (start, run), *_ = [rn for rn in _runs(red) if rn[0] <= (0.0 - x0) * ppm <= rn[0] + rn[1]]
+    measured_ppm = (run + 2 * 0.6) / (math.sqrt(3) * tmap.hex_radius_m)  # plus the two outlines
+    assert bar_px / measured_ppm == pytest.approx(frame.bar_m, rel=0.06)
+
+
+def test_svg_axes_ticks_sit_at_their_metres(walked):
+    tmap, _ = walked
+    layer = layer_of(tmap)
+    ppm = 30.0
+    frame = scale.make_frame(view_box_m(layer), ppm, axes=True)
+    root = parse(hex_map_svg(layer, frame=frame))
+    ticks_x = [e for e in root.iter(f"{SVG_NS}line") if e.attrib.get("class") == "tick-x"]
+    ticks_y = [e for e in root.iter(f"{SVG_NS}line") if e.attrib.get("class") == "tick-y"]
+    xs = np.array([float(e.attrib["data-x-m"]) for e in ticks_x])
+    ys = np.array([float(e.attrib["data-y-m"]) for e in ticks_y])
+    step = xs[1] - xs[0]
+    mantissa = step / 10 ** math.floor(math.log10(step))
+    assert min(abs(mantissa - m) for m in (1, 2, 5)) < 1e-9
+    np.testing.assert_allclose(np.diff(xs), step)
+    np.testing.assert_allclose(np.diff(ys), step)
+    assert np.all(np.round(xs / step, 9) % 1 == 0) and np.all(np.round(ys / step, 9) % 1 == 0)
+    x0, y0, w_m, h_m = view_box_m(layer)
+    assert x0 <= xs[0] < x0 + step and x0 + w_m - step < xs[-1] <= x0 + w_m  # every tick in the map
+    assert -(y0 + h_m) <= ys[0] < -(y0 + h_m) + step and -y0 - step < ys[-1] <= -y0
+    # user x = x_m, user y = -y_m; the ticks at 0 go through the start hexagon's centre
+    np.testing.assert_allclose([float(e.attrib["x1"]) for e in ticks_x], xs, atol=1e-4)
+    np.testing.assert_allclose([-float(e.attrib["y1"]) for e in ticks_y], ys, atol=1e-4)
+    sx, sy = _scale(root)
+    centre = _centre_user_units(root.find(f".//{SVG_NS}path[@class='start']"), sx, sy)
+    zero_x = next(e for e, v in zip(ticks_x, xs, strict=True) if v == 0.0)
+    zero_y = next(e for e, v in zip(ticks_y, ys, strict=True) if v == 0.0)
+    assert float(zero_x.attrib["x1"]) == pytest.approx(centre[0], abs=1e-4)
+    assert float(zero_y.attrib["y1"]) == pytest.approx(centre[1], abs=1e-4)
+    labels = [e.text for e in root.iter(f"{SVG_NS}text") if e.attrib.get("class") == "tick-label-x"]
+    assert labels == [plots.fmt_tick(v, step) for v in xs]
+    titles = [e.text for e in root.iter(f"{SVG_NS}text") if e.attrib.get("class") == "axis-title"]
+    assert titles == ["x (m)", "y (m)"]
+    # the axes' strips are left of and below the map: no hexagon moved, none covered
+    vb = [float(v) for v in root.attrib["viewBox"].split()]
+    assert vb[0] < x0 and vb[1] <= y0 and vb[0] + vb[2] >= x0 + w_m and vb[1] + vb[3] > y0 + h_m
+    assert int(root.attrib["width"]) == frame.width_px and frame.left_px > 0
+
+
+def test_png_axes_ticks_are_at_their_metres_columns_and_rows(walked):
+    tmap, _ = walked
+    layer = layer_of(tmap)
+    ppm = 30.0
+    frame = scale.make_frame(view_box_m(layer), ppm, axes=True)
+    img = png.framed(layer, (), frame)
+    x0, y0, w_m, h_m = view_box_m(layer)
+    left, top = frame.left_px, frame.top_px
+    map_w, map_h = math.ceil(w_m * ppm), math.ceil(h_m * ppm)
+    area = img[top : top + map_h, left : left + map_w]
+    np.testing.assert_array_equal(area, png.rasterise(layer, px_per_m=ppm))
+    ink = np.all(img == INK, axis=2)
+    # one row into the x ticks (below the axis line): ink exactly at the tick columns
+    cols = np.flatnonzero(ink[top + map_h + 2, left:]) + left
+    expect = np.floor(left + (np.array(frame.x_ticks_m) - x0) * ppm).astype(int)
+    np.testing.assert_array_equal(cols, expect)
+    # one column into the y ticks (left of the axis line): ink exactly at the tick rows
+    rows = np.flatnonzero(ink[top : top + map_h, left - 3]) + top
+    expect = np.floor(top + (-np.array(frame.y_ticks_m) - y0) * ppm).astype(int)
+    np.testing.assert_array_equal(np.sort(rows), np.sort(expect))
+    # the ticks at x = 0 and y = 0 point at the red start hexagon (centred on the origin)
+    c0, r0 = int(np.floor(left + (0.0 - x0) * ppm)), int(np.floor(top + (0.0 - y0) * ppm))
+    assert c0 in cols and r0 in rows and tuple(img[r0, c0]) == colours._rgb(colours.START_RED)
+
+
+def test_overlay_draws_each_maps_hexagons_in_its_colour():
+    a = TransitionMap.from_crossings([0, 1], [0, 0], [0, 1])
+    b = a.transformed(0.0, 3 * math.sqrt(3) * 0.5, 0.0)
+    maps = [OverlayMap(a.qr, "#1f78b4", "Q", "reference"), OverlayMap(b.qr, "#e66101", "P", "aligned")]
+    view = view_box_m(layer_of(TransitionMap.from_arrays(np.vstack([a.qr, b.qr]), np.zeros((6, 6)))))
+    root = parse(overlay_svg(maps, 0.5, scale.make_frame(view, 40.0, axes=True)))
+    groups = [g for g in root.iter(f"{SVG_NS}g") if g.attrib.get("class") == "overlay-map"]
+    assert [g.attrib["data-role"] for g in groups] == ["reference", "aligned"]
+    assert [g.attrib["fill"] for g in groups] == ["#1f78b4", "#e66101"]
+    sx, sy = _scale_of(groups[0])
+    for g, m in zip(groups, (a, b), strict=True):
+        got = {(int(p.attrib["data-q"]), int(p.attrib["data-r"])) for p in g.iter(f"{SVG_NS}path")}
+        assert got == set(map(tuple, m.qr.tolist()))
+        for p in g.iter(f"{SVG_NS}path"):
+            q, r = int(p.attrib["data-q"]), int(p.attrib["data-r"])
+            centre = vertices_m(p.attrib["d"], sx, sy).mean(axis=0)
+            np.testing.assert_allclose(centre, hexgrid.hex_to_point(q, r, 0.5), atol=1e-6)
+    assert root.find(f".//{SVG_NS}g[@class='scale-bar']") is not None
+
+
+def _scale_of(group: ET.Element) -> tuple[float, float]:
+    sx, sy = map(float, re.fullmatch(r"scale\(([-\d.]+) ([-\d.]+)\)", group.attrib["transform"]).groups())
+    return sx, sy

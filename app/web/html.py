@@ -27,6 +27,35 @@ def link(href: str, text) -> str:
     return f'<a href="{esc(href)}">{esc(text)}</a>'
 
 
+def name(value, cls: str = "name") -> str:
+    """A user-given name (site, walk, map): cut with an ellipsis at the width its place allows (CSS
+    ``.name``), the full name in the ``title`` shown on hover."""
+    text = esc(value)
+    return f'<span class="{cls}" title="{text}">{text}</span>' if text else ""
+
+
+def name_link(href: str, value) -> str:
+    """A link whose text is a user-given name, cut like :func:`name`."""
+    text = esc(value)
+    return f'<a class="name" href="{esc(href)}" title="{text}">{text}</a>'
+
+
+#: longest name shown whole in a ``<select>``'s option (CSS cannot cut those)
+OPTION_CHARS = 48
+
+
+def option(value, text: str, label, selected: bool = False) -> str:
+    """An ``<option>`` showing ``text`` and a user-given name; a name over :data:`OPTION_CHARS` is cut
+    with an ellipsis, the full name then in ``title``."""
+    full = "" if label is None else str(label)
+    title = ""
+    if len(full) > OPTION_CHARS:
+        title = f' title="{esc(full)}"'
+        full = full[: OPTION_CHARS - 1] + "\u2026"
+    sel = " selected" if selected else ""
+    return f'<option value="{esc(value)}"{title}{sel}>{esc(text)}{esc(full)}</option>'
+
+
 def table(headers: Sequence[str], rows: Iterable[Sequence[str]], cls: str = "") -> str:
     """A table of already-escaped cells (headers are plain text)."""
     head = "".join(f"<th>{esc(h)}</th>" for h in headers)
@@ -65,7 +94,7 @@ def page(title: str, body: str, crumbs: Sequence[tuple[str, str]] = (), logout: 
     """A whole page: header with breadcrumbs (and a "log out" button unless ``logout`` is False: the
     login page), the body, the shared style sheet and script."""
     out = '<button type="button" class="logout" data-action="logout">log out</button>' if logout else ""
-    trail = " / ".join([link("/", "feetslam")] + [link(href, text) for href, text in crumbs])
+    trail = " / ".join([link("/", "feetslam")] + [name_link(href, text) for href, text in crumbs])
     return (
         "<!doctype html>"
         '<html lang="en"><head><meta charset="utf-8">'

@@ -233,7 +233,12 @@ def footslam_results(request: Request, session: Session, job, units: str, shade:
     if isinstance(arts.get("entropy_series"), dict):
         out += [
             "<h3>Entropy over time (Figs. 9-10)</h3>",
-            views.entropy_series_plots(arts["entropy_series"], units),
+            views.entropy_series_plots(
+                arts["entropy_series"],
+                units,
+                (arts.get("ess") or {}).get("resample_steps") or [],
+                best.n_hexes if best is not None else None,
+            ),
         ]
     out += [
         "<h3>Effective sample size</h3>",
@@ -264,11 +269,31 @@ def alignment_results(request: Request, session: Session, job, units: str, shade
     return (
         "<h2>Results</h2>"
         + views.alignment_summary(al)
+        + alignment_overlay(request, session, job, maps)
         + "<h3>Relative entropy through the optimum (Figs. 12-14)</h3>"
         + views.alignment_plots(al)
         + f'<div class="thumbs">{thumbs}</div>'
         + (views.maps_made(maps, units) if maps else "")
     )
+
+
+def alignment_overlay(request: Request, session: Session, job, maps) -> str:
+    """The aligned map the job stored over its reference map (cached per app: finished jobs never
+    change); nothing if either is gone."""
+    aligned = next((m for m in maps if m.role == "aligned"), None)
+    reference = _map_row(session, (job.inputs or {}).get("reference_map_id"))
+    if aligned is None or reference is None:
+        return ""
+    cache = data.web_cache(request.app.state)
+    key = ("overlay", job.id, aligned.id, reference.id)
+    hit = cache.get(key)
+    if hit is None:
+        ref_qr = data.stored_map(session, reference.id).qr
+        hit = "<h3>Map P moved onto reference map Q</h3>" + views.alignment_overlay(
+            reference, ref_qr, aligned, data.stored_map(session, aligned.id).qr
+        )
+        cache.put(key, hit)
+    return hit
 
 
 def turbo_results(request: Request, session: Session, job, units: str, shade: str) -> str:
@@ -381,6 +406,15 @@ def static(name: str) -> Response:
         body,
         media_type=_STATIC_TYPES[Path(name).suffix],
         headers={"Cache-Control": "public, max-age=86400"},
+    )
+
+
+@router.get("/favicon.ico")
+def favicon() -> Response:
+    """The icon for documents without a ``<link rel="icon">``: a render.svg or .png opened on its own
+    makes the browser ask for /favicon.ico."""
+    return Response(
+        STATIC["favicon.svg"], media_type="image/svg+xml", headers={"Cache-Control": "public, max-age=86400"}
     )
 
 

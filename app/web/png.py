@@ -3,7 +3,9 @@
 Each pixel centre is mapped back to metres and to the hexagon containing it (the engine's cube
 rounding, ``hexgrid.point_to_hex``), so the image agrees with the map's own geometry; pixels within
 ``outline_px`` of a hexagon's side are drawn as the white outline, the start hexagon red, paths by
-stamping discs along each segment. Encoded as 8-bit RGB with zlib (PNG, RFC 2083).
+stamping discs along each segment. :func:`framed` puts the map area in its frame (app/web/scale.py):
+the scale bar, a run of exactly round(length x px_per_m) pixels, and the metre axes. Encoded as 8-bit
+RGB with zlib (PNG, RFC 2083).
 """
 
 from __future__ import annotations
@@ -16,11 +18,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.engine import hexgrid, transition_map
-from app.web import colours
+from app.web import colours, font
+from app.web.scale import TEXT_PX, TICK_PX, Frame, length_label, text_width_px
 from app.web.svg_map import HexLayer, MapPath, view_box_m
 
 BACKGROUND = (255, 255, 255)
 OUTLINE = (255, 255, 255)
+#: the frame's ink: axes, ticks, labels and the scale bar
+INK = (34, 34, 34)
 #: largest image side accepted, pixels
 MAX_SIDE_PX = 4096
 DEFAULT_MAX_SIDE_PX = 2048
@@ -109,6 +114,52 @@ def _stamp_path(img: np.ndarray, path: MapPath, x0: float, y0: float, px_per_m: 
     pr = np.rint(sr)[:, None].astype(np.int64) + oy
     ok = (pc >= 0) & (pc < img.shape[1]) & (pr >= 0) & (pr < img.shape[0])
     img[pr[ok], pc[ok]] = colours._rgb(path.colour)
+
+
+def framed(
+    layer: HexLayer,
+    paths: Sequence[MapPath],
+    frame: Frame,
+    *,
+    shade: str = "visits",
+    start_qr: tuple[int, int] | None = (0, 0),
+) -> np.ndarray:
+    """(frame.height_px, frame.width_px, 3) uint8: the map rasterised into the frame's map area, then
+    the axes (left and bottom edges, ticks, labels, titles) and the scale bar below it."""
+    img = np.empty((frame.height_px, frame.width_px, 3), np.uint8)
+    img[...] = BACKGROUND
+    area = rasterise(layer, paths, shade=shade, px_per_m=frame.px_per_m, start_qr=start_qr)
+    top, left = frame.top_px, frame.left_px
+    img[top : top + area.shape[0], left : left + area.shape[1]] = area
+    bottom, right = frame.map_bottom_px, left + frame.map_px[0]
+    if frame.axes:
+        img[top:bottom, left - 1] = INK  # the y axis along the map area's left edge
+        img[bottom, left - 1 : right] = INK  # the x axis along its bottom edge
+        for t in frame.x_ticks_m:
+            col = int(math.floor(frame.col_px(t)))
+            img[bottom : bottom + TICK_PX, col] = INK
+            label = frame.tick_label(t)
+            font.draw_text(img, label, frame.x_label_top_px(), col - text_width_px(label) // 2, INK)
+        for t in frame.y_ticks_m:
+            row = int(math.floor(frame.row_px(t)))
+            img[row, left - TICK_PX : left] = INK
+            label = frame.tick_label(t)
+            font.draw_text(img, label, row - TEXT_PX // 2, left - TICK_PX - 4 - text_width_px(label), INK)
+        title = "x (m)"
+        font.draw_text(
+            img, title, frame.x_title_top_px(), left + (frame.map_px[0] - text_width_px(title)) // 2, INK
+        )
+        font.draw_text(
+            img, "y (m)", top + (frame.map_px[1] - text_width_px("y (m)")) // 2, 2, INK, rotate=True
+        )
+    if frame.bar_m is not None:
+        c0, r0, n, thick = frame.bar_box_px()
+        img[r0 : r0 + thick, c0 : c0 + n] = INK
+        cap = frame.bar_text_top_px()  # end marks as high as the label
+        img[cap + 2 : cap + TEXT_PX - 2, c0] = INK
+        img[cap + 2 : cap + TEXT_PX - 2, c0 + n - 1] = INK
+        font.draw_text(img, length_label(frame.bar_m), cap, c0 + n + 6, INK)
+    return img
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:

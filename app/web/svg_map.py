@@ -10,6 +10,10 @@ which keeps a 20,000-hexagon map small. Each hexagon carries ``data-q``/``data-r
 ``data-c`` (edge k = 0..5 at 60k degrees) and its entropies ``data-h`` (eq. 28) and ``data-s``
 (eq. 31) for the hover box; its classes name its colour bin in each shading mode, so switching the
 mode is one class on the root (no per-hexagon work in the browser).
+
+For use outside the pages (``render.svg``, the alignment overlay) the map sits in a frame
+(app/web/scale.py): a white background, the scale bar (a ``<rect>`` exactly ``data-length-m`` metres
+long, since the user unit is the metre) and optional metre axes, in strips beside the map.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 
 from app.web import colours
 from app.web.colours import N_BINS, SHADE_PREFIX, SHADES
+from app.web.scale import TEXT_PX, TICK_PX, Frame, length_label
 
 SQRT3 = math.sqrt(3.0)
 
@@ -73,9 +78,14 @@ class HexLayer:
 
     def centres_m(self) -> np.ndarray:
         """(n, 2) hexagon centres in metres."""
-        q = self.qr[:, 0].astype(np.float64)
-        r = self.qr[:, 1].astype(np.float64)
-        return np.stack([SQRT3 * self.hex_radius_m * (q + r / 2.0), 1.5 * self.hex_radius_m * r], axis=1)
+        return centres_of(self.qr, self.hex_radius_m)
+
+
+def centres_of(qr: np.ndarray, hex_radius_m: float) -> np.ndarray:
+    """(n, 2) centres in metres of hexagons (n, 2) (q, r): x = sqrt(3) R (q + r/2), y = 1.5 R r."""
+    q = np.asarray(qr)[:, 0].astype(np.float64)
+    r = np.asarray(qr)[:, 1].astype(np.float64)
+    return np.stack([SQRT3 * hex_radius_m * (q + r / 2.0), 1.5 * hex_radius_m * r], axis=1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,10 +111,16 @@ def hex_path_d(x_unit: int, y_unit: int) -> str:
 
 def view_box_m(layer: HexLayer, paths: Sequence[MapPath] = (), pad_frac: float = 0.03) -> tuple[float, ...]:
     """(x, y, width, height) in SVG metres covering every hexagon (vertex to vertex) and path."""
-    radius = layer.hex_radius_m
+    return view_box_of(layer.centres_m(), layer.hex_radius_m, paths, pad_frac)
+
+
+def view_box_of(
+    centres_m: np.ndarray, radius: float, paths: Sequence[MapPath] = (), pad_frac: float = 0.03
+) -> tuple[float, ...]:
+    """:func:`view_box_m` of hexagons of radius ``radius`` centred at ``centres_m`` (n, 2)."""
     xs, ys = [], []
-    if layer.n_hexes:
-        c = layer.centres_m()
+    if len(centres_m):
+        c = centres_m
         xs += [c[:, 0].min() - SQRT3 / 2 * radius, c[:, 0].max() + SQRT3 / 2 * radius]
         ys += [-c[:, 1].max() - radius, -c[:, 1].min() + radius]
     for p in paths:
@@ -156,28 +172,30 @@ def hex_map_svg(
     here_m: tuple[float, float] | None = None,
     shade: str = "visits",
     detail: bool = True,
-    size_px: tuple[int, int] | None = None,
+    frame: Frame | None = None,
     label: str = "hexagon transition map",
 ) -> str:
     """The map as one ``<svg>`` element (also a standalone SVG document: namespace and style inline).
 
     ``start_qr`` is drawn red where the map holds it; ``here_m`` (a current position, Fig. 11) as a red
-    dot; ``detail`` adds the counts and entropies to every hexagon (hover box); ``size_px`` sets
-    width/height for use outside the page (the pages size it by CSS).
+    dot; ``detail`` adds the counts and entropies to every hexagon (hover box); ``frame`` (for use
+    outside the page; the pages size the map by CSS and draw their own scale bar) sets width and height
+    and adds the scale bar and axes.
     """
     if shade not in SHADES:
         raise ValueError(f"shade must be one of {', '.join(SHADES)}, got {shade!r}")
     shading = layer.shading()
-    vb = view_box_m(layer, paths)
+    vb = view_box_m(layer, paths) if frame is None else frame.svg_view_box()
     sx, sy = SQRT3 / 2 * layer.hex_radius_m, layer.hex_radius_m / 2
-    size = f' width="{size_px[0]}" height="{size_px[1]}"' if size_px else ""
+    size = f' width="{frame.width_px}" height="{frame.height_px}"' if frame else ""
     out = [
         f'<svg xmlns="http://www.w3.org/2000/svg" class="hexmap shade-{shade}" '
-        f'viewBox="{vb[0]:.3f} {vb[1]:.3f} {vb[2]:.3f} {vb[3]:.3f}"{size} '
+        f'viewBox="{_view_box(vb, frame is not None)}"{size} '
         f'preserveAspectRatio="xMidYMid meet" role="img" aria-label="{label}" '
         f'data-hexes="{layer.n_hexes}" data-units="{layer.units}" '
         f'data-hex-radius-m="{layer.hex_radius_m!r}">',
         f"<style>{map_css()}</style>",
+        frame_background(frame) if frame else "",
         f'<g class="hexes" transform="scale({sx:.7f} {sy:.7f})">',
     ]
     xu, yu = hex_units(layer.qr)
@@ -226,7 +244,130 @@ def hex_map_svg(
                 f'r="{0.45 * layer.hex_radius_m:.3f}"/>'
             )
         out.append("</g>")
+    if frame is not None:
+        out.append(frame_svg(frame))
     out.append("</svg>")
+    return "".join(out)
+
+
+@dataclass(frozen=True, eq=False)
+class OverlayMap:
+    """One map of an overlay: its hexagons (n, 2) as axial (q, r), fill colour, legend label and role."""
+
+    qr: np.ndarray
+    colour: str
+    label: str
+    role: str
+
+
+#: fill opacity of each overlaid map: where two maps share a hexagon both colours show
+OVERLAY_OPACITY = 0.55
+
+
+def overlay_svg(
+    maps: Sequence[OverlayMap], hex_radius_m: float, frame: Frame, label: str = "maps overlaid"
+) -> str:
+    """Maps drawn over each other in their colours at :data:`OVERLAY_OPACITY`, the first at the bottom,
+    in a frame (scale bar, axes). Each map is a ``<g class="overlay-map" data-role>`` of hexagon paths
+    with data-q/data-r, in the same scaled group as :func:`hex_map_svg`."""
+    vb = frame.svg_view_box()
+    sx, sy = SQRT3 / 2 * hex_radius_m, hex_radius_m / 2
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="overlay-svg" '
+        f'viewBox="{_view_box(vb, True)}" width="{frame.width_px}" '
+        f'height="{frame.height_px}" role="img" aria-label="{_attr(label)}" '
+        f'data-hex-radius-m="{hex_radius_m!r}">',
+        frame_background(frame),
+    ]
+    for m in maps:
+        xu, yu = hex_units(m.qr)
+        out.append(
+            f'<g class="overlay-map" data-role="{_attr(m.role)}" data-label="{_attr(m.label)}" '
+            f'data-hexes="{len(m.qr)}" fill="{m.colour}" fill-opacity="{OVERLAY_OPACITY}" '
+            f'transform="scale({sx:.7f} {sy:.7f})">'
+        )
+        out += [
+            f'<path d="M{x} {y - 2}l1 1v2l-1 1-1-1v-2z" data-q="{q}" data-r="{r}"/>'
+            for x, y, q, r in zip(
+                xu.tolist(), yu.tolist(), m.qr[:, 0].tolist(), m.qr[:, 1].tolist(), strict=True
+            )
+        ]
+        out.append("</g>")
+    out += [frame_svg(frame), "</svg>"]
+    return "".join(out)
+
+
+def _view_box(vb, exact: bool) -> str:
+    """The viewBox attribute: millimetres for the pages' map, micrometres in a frame (whose pixels are
+    1 / px_per_m exactly)."""
+    return " ".join(f"{v:.6f}" if exact else f"{v:.3f}" for v in vb)
+
+
+def _n(value: float) -> str:
+    """A coordinate in metres, to 0.1 mm, without trailing zeros."""
+    text = f"{value:.4f}".rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
+
+
+def frame_background(frame: Frame) -> str:
+    x, y, w, h = frame.svg_view_box()
+    return f'<rect class="frame-bg" x="{_n(x)}" y="{_n(y)}" width="{_n(w)}" height="{_n(h)}" fill="#fff"/>'
+
+
+def frame_svg(frame: Frame) -> str:
+    """The frame's axes and scale bar (app/web/scale.py) in SVG metres: one pixel is 1 / px_per_m."""
+    ppm = frame.px_per_m
+    px = 1.0 / ppm
+    sx, sy = frame.svg_x, frame.svg_y
+    ink = "#222"
+    out = [f'<g class="frame" fill="{ink}" font-family="sans-serif" font-size="{_n(13 * px)}">']
+    bottom, left = frame.map_bottom_px, frame.left_px
+    if frame.axes:
+        right = left + frame.map_px[0]
+        out.append(
+            f'<path class="axes" fill="none" stroke="{ink}" stroke-width="{_n(px)}" '
+            f'd="M{_n(sx(left - 0.5))} {_n(sy(frame.top_px))}V{_n(sy(bottom + 0.5))}H{_n(sx(right))}"/>'
+        )
+        baseline = sy(frame.x_label_top_px() + TEXT_PX - 2)
+        for t in frame.x_ticks_m:
+            out.append(
+                f'<line class="tick-x" data-x-m="{t!r}" x1="{_n(t)}" x2="{_n(t)}" y1="{_n(sy(bottom))}" '
+                f'y2="{_n(sy(bottom + TICK_PX))}" stroke="{ink}" stroke-width="{_n(px)}"/>'
+                f'<text class="tick-label-x" x="{_n(t)}" y="{_n(baseline)}" text-anchor="middle">'
+                f"{frame.tick_label(t)}</text>"
+            )
+        for t in frame.y_ticks_m:
+            out.append(
+                f'<line class="tick-y" data-y-m="{t!r}" x1="{_n(sx(left - TICK_PX))}" x2="{_n(sx(left))}" '
+                f'y1="{_n(-t)}" y2="{_n(-t)}" stroke="{ink}" stroke-width="{_n(px)}"/>'
+                f'<text class="tick-label-y" x="{_n(sx(left - TICK_PX - 4))}" y="{_n(-t + 5 * px)}" '
+                f'text-anchor="end">{frame.tick_label(t)}</text>'
+            )
+        mid_x = sx(left + frame.map_px[0] / 2)
+        mid_y = sy(frame.top_px + frame.map_px[1] / 2)
+        out.append(
+            f'<text class="axis-title" x="{_n(mid_x)}" y="{_n(sy(frame.x_title_top_px() + TEXT_PX - 2))}" '
+            'text-anchor="middle">x (m)</text>'
+            f'<text class="axis-title" transform="translate({_n(sx(2 + TEXT_PX - 2))} {_n(mid_y)}) '
+            'rotate(-90)" text-anchor="middle">y (m)</text>'
+        )
+    if frame.bar_m is not None:
+        c0, r0, _, thick = frame.bar_box_px()
+        x0, length = sx(c0), frame.bar_m
+        cap = frame.bar_text_top_px()
+        caps = "".join(
+            f'<line x1="{_n(x)}" x2="{_n(x)}" y1="{_n(sy(cap + 2))}" y2="{_n(sy(cap + TEXT_PX - 2))}" '
+            f'stroke="{ink}" stroke-width="{_n(px)}"/>'
+            for x in (x0 + 0.5 * px, x0 + length - 0.5 * px)
+        )
+        out.append(
+            f'<g class="scale-bar" data-length-m="{length!r}">'
+            f'<rect class="scale-bar-line" x="{_n(x0)}" y="{_n(sy(r0))}" width="{length!r}" '
+            f'height="{_n(thick * px)}"/>{caps}'
+            f'<text class="scale-bar-label" x="{_n(x0 + length + 6 * px)}" y="{_n(sy(cap + TEXT_PX - 2))}">'
+            f"{length_label(length)}</text></g>"
+        )
+    out.append("</g>")
     return "".join(out)
 
 
@@ -256,4 +397,14 @@ def legend_html(layer: HexLayer) -> str:
     return "".join(out)
 
 
-__all__ = ["N_BINS", "HexLayer", "MapPath", "Shading", "fmt_entropy", "hex_map_svg", "legend_html"]
+__all__ = [
+    "N_BINS",
+    "HexLayer",
+    "MapPath",
+    "OverlayMap",
+    "Shading",
+    "fmt_entropy",
+    "hex_map_svg",
+    "legend_html",
+    "overlay_svg",
+]

@@ -15,9 +15,30 @@ import numpy as np
 from app.db.models import ACTIVE_STATUSES, JobStatus
 from app.web import colours
 from app.web.data import MapOverlay
-from app.web.html import entropy_value, esc, link, pretty_json, progress_bar, table, when
+from app.web.html import (
+    entropy_value,
+    esc,
+    link,
+    name,
+    name_link,
+    option,
+    pretty_json,
+    progress_bar,
+    table,
+    when,
+)
 from app.web.plots import Series, VLine, line_plot
-from app.web.svg_map import HexLayer, hex_map_svg, legend_html
+from app.web.scale import make_frame
+from app.web.svg_map import (
+    OVERLAY_OPACITY,
+    HexLayer,
+    OverlayMap,
+    centres_of,
+    hex_map_svg,
+    legend_html,
+    overlay_svg,
+    view_box_of,
+)
 
 #: not finished: the job page polls and offers "cancel" (a "waiting" Turbo parent runs its child jobs)
 ACTIVE = ACTIVE_STATUSES
@@ -70,7 +91,9 @@ def map_viewer(layer: HexLayer, svg: str, overlay: MapOverlay, shade: str, capti
         '<button type="button" data-zoom="out" title="zoom out">&minus;</button>'
         '<button type="button" data-zoom="reset" title="whole map">reset</button></span>'
         '<span class="hint">wheel to zoom, drag to pan, hover a hexagon for its counts</span></div>'
-        f'<div class="map-canvas">{svg}<div class="hex-tip" hidden></div></div>'
+        f'<div class="map-canvas">{svg}<div class="hex-tip" hidden></div>'
+        '<div class="scale-bar" data-role="scale-bar">'
+        '<span class="scale-bar-line"></span><span class="scale-bar-label"></span></div></div>'
         f'<div class="map-keys">{legend_html(layer)}<ul class="path-keys">{keys}</ul></div>'
         + (f'<p class="caption">{caption}</p>' if caption else "")
         + "</div>"
@@ -152,8 +175,8 @@ def thumbnail(map_id: int, caption: str, units: str, paths: bool = False) -> str
 def sites_table(sites, counts) -> str:
     rows = [
         (
-            link(f"/sites/{s.id}", s.name),
-            esc(s.description),
+            name_link(f"/sites/{s.id}", s.name),
+            name(s.description, "name text"),
             str(counts[s.id]["walks"]),
             str(counts[s.id]["maps"]),
             str(counts[s.id]["jobs"]),
@@ -199,7 +222,7 @@ def upload_map_form(site_id: int | None, sites=()) -> str:
     if site_id is not None:
         site_field = f'<input type="hidden" name="site_id" value="{site_id}">'
     else:
-        opts = "".join(f'<option value="{s.id}">{esc(s.name)}</option>' for s in sites)
+        opts = "".join(option(s.id, "", s.name) for s in sites)
         site_field = (
             f'<label>site <select name="site_id"><option value="">(none)</option>{opts}</select></label>'
         )
@@ -229,7 +252,7 @@ def run_turbo_form(walks) -> str:
         return ""
     checks = "".join(
         f'<label class="check"><input type="checkbox" name="walk_ids" value="{w.id}" checked> '
-        f"walk {w.id} {esc(w.name)}</label>"
+        f"walk {w.id} {name(w.name)}</label>"
         for w in walks
     )
     return (
@@ -250,11 +273,8 @@ def align_form(maps) -> str:
     usable = [m for m in maps if m.n_hexes]
     if not usable:
         return ""
-    opts = "".join(f'<option value="{m.id}">map {m.id} {esc(m.name)}</option>' for m in usable)
-    second = "".join(
-        f'<option value="{m.id}"{" selected" if i == 1 else ""}>map {m.id} {esc(m.name)}</option>'
-        for i, m in enumerate(usable)
-    )
+    opts = "".join(option(m.id, f"map {m.id} ", m.name) for m in usable)
+    second = "".join(option(m.id, f"map {m.id} ", m.name, i == 1) for i, m in enumerate(usable))
     return (
         '<form class="card" data-action="run-align"><h3>Align two maps</h3>'
         f'<label>map P (moved) <select name="map_id">{opts}</select></label>'
@@ -275,7 +295,7 @@ def walks_table(walks) -> str:
     rows = [
         (
             f'<span id="walk-{w.id}">{w.id}</span>',
-            esc(w.name),
+            name(w.name),
             f"{w.n_steps:,}",
             f"{w.length_m:.1f}",
             when(w.created_at),
@@ -294,7 +314,7 @@ def maps_table(maps, units: str) -> str:
         rows.append(
             (
                 link(f"/maps/{m.id}?units={units}", f"map {m.id}"),
-                esc(m.name),
+                name(m.name),
                 origin,
                 esc(m.role),
                 f"{m.n_hexes:,}",
@@ -317,7 +337,7 @@ def jobs_table(jobs) -> str:
             esc(j.kind),
             f'<span class="status status-{esc(j.status)}">{esc(j.status)}</span>',
             progress_bar(j.progress, j.status),
-            esc(j.message),
+            name(j.message, "name text"),
             when(j.created_at),
         )
         for j in jobs
@@ -383,8 +403,21 @@ def _scale(values, units: str, series_units: str) -> np.ndarray:
     return v * NATS_PER_BIT if units == "nats" else v / NATS_PER_BIT
 
 
-def entropy_series_plots(series: dict, units: str) -> str:
-    """Figures 9 and 10: map entropy and step entropy rate of the accumulated map against the step."""
+#: what the entropy series' ``hexes`` counts (app/engine/footslam/filter.py: the accumulated map's n_hexes)
+HEXES_TITLE = "Distinct hexagons in the accumulated map (eq. 9)"
+HEXES_AXIS = "hexagons in accumulated map"
+#: resampling steps marked on the hexagon plot at most (more would grey it out)
+MAX_RESAMPLE_MARKS = 60
+
+
+def entropy_series_plots(
+    series: dict, units: str, resample_steps: Sequence[int] = (), best_map_hexes: int | None = None
+) -> str:
+    """Figures 9 and 10: map entropy and step entropy rate of the accumulated map against the step;
+    then the number of distinct hexagons of the accumulated map, with the resampling steps marked when
+    there are few enough to tell apart."""
+    marks = [VLine(float(k), f"resampled after step {k}", "#bbbbbb") for k in resample_steps]
+    marks = marks if len(marks) <= MAX_RESAMPLE_MARKS else []
     step = np.asarray(series["step"], np.float64)
     su = series.get("units", "bits")
     h = _scale(series["map_entropy"], units, su)
@@ -406,13 +439,29 @@ def entropy_series_plots(series: dict, units: str) -> str:
             plot_id="plot-step-entropy-rate",
         )
         + line_plot(
-            [Series("hexagons", step, np.asarray(series["hexes"], np.float64), "#6a3d9a")],
-            title="Hexagons visited",
+            [Series(HEXES_AXIS, step, np.asarray(series["hexes"], np.float64), "#6a3d9a")],
+            title=HEXES_TITLE,
             x_label="step k",
-            y_label="hexagons",
+            y_label=HEXES_AXIS,
+            vlines=marks,
             plot_id="plot-hexes",
         )
         + "</div>"
+        + hexes_note(best_map_hexes, bool(marks))
+    )
+
+
+def hexes_note(best_map_hexes: int | None, marked: bool) -> str:
+    """What the hexagon count is, and why it falls."""
+    best = (
+        f" The best particle's own map has {best_map_hexes:,} hexagons." if best_map_hexes is not None else ""
+    )
+    marks = " (grey lines)" if marked else ""
+    return (
+        '<p class="note" id="hexes-note">Distinct hexagons in the accumulated posterior map (eq. 9) at step '
+        "<i>k</i>: the hexagons crossed in the map of at least one particle of non-zero weight, with the "
+        "start hexagon; not a count of visits. It grows while the particles' paths spread out and falls "
+        f"when resampling{marks} drops the particles that explored hexagons the others did not.{best}</p>"
     )
 
 
@@ -523,6 +572,45 @@ def alignment_plots(al: dict, ident: str = "align") -> str:
 
 
 _AXES = {"profile_x": "tx_m", "profile_y": "ty_m", "profile_rotation": "rotation_rad"}
+#: colours of the alignment overlay: reference map Q, then map P after alignment
+OVERLAY_Q = "#1f78b4"
+OVERLAY_P = "#e66101"
+#: the overlay's map area fits this many pixels
+OVERLAY_PX = (860, 680)
+
+
+def _fill_swatch(*colours_: str) -> str:
+    layers = "".join(f'<span style="background:{c};opacity:{OVERLAY_OPACITY}"></span>' for c in colours_)
+    return f'<span class="swatch-fill">{layers}</span>'
+
+
+def alignment_overlay(reference, reference_qr: np.ndarray, aligned, aligned_qr: np.ndarray) -> str:
+    """Map P after alignment (the job's ``aligned`` map) over the reference map Q, each in its colour,
+    where both have a hexagon both colours show; metre axes and a scale bar; a legend."""
+    radius = float(reference.hex_radius_m)
+    centres = centres_of(np.vstack([reference_qr, aligned_qr]).reshape(-1, 2), radius)
+    view = view_box_of(centres, radius)
+    ppm = min(40.0, OVERLAY_PX[0] / view[2], OVERLAY_PX[1] / view[3])
+    maps = [
+        OverlayMap(reference_qr, OVERLAY_Q, f"reference map Q (map {reference.id})", "reference"),
+        OverlayMap(aligned_qr, OVERLAY_P, f"map P after alignment (map {aligned.id})", "aligned"),
+    ]
+    svg = overlay_svg(maps, radius, make_frame(view, ppm, axes=True), "map P aligned onto reference map Q")
+    both = len({*map(tuple, reference_qr.tolist())} & {*map(tuple, aligned_qr.tolist())})
+    def named(row) -> str:
+        return link(f"/maps/{row.id}", f"map {row.id}") + (f" ({name(row.name)})" if row.name else "")
+
+    keys = (
+        f"<li>{_fill_swatch(OVERLAY_Q)}reference map Q: {named(reference)}, "
+        f"{len(reference_qr):,} hexagons</li>"
+        f"<li>{_fill_swatch(OVERLAY_P)}map P moved by the best transform: {named(aligned)}, "
+        f"{len(aligned_qr):,} hexagons</li>"
+        f"<li>{_fill_swatch(OVERLAY_Q, OVERLAY_P)}in both: {both:,} hexagons</li>"
+    )
+    return (
+        f'<figure class="overlay" id="align-overlay">{svg}<figcaption>'
+        f'<ul class="overlay-keys">{keys}</ul></figcaption></figure>'
+    )
 
 
 def alignment_summary(al: dict) -> str:

@@ -251,6 +251,28 @@ function hexTipText(path, units) {
   return lines.join("\n");
 }
 
+// The scale bar: the longest 1, 2 or 5 x 10^k metres up to SCALE_BAR_MAX_PX at the view's scale (the
+// SVG's user unit is the metre, so the view's pixels per user unit are its pixels per metre).
+const SCALE_BAR_MAX_PX = 120;
+
+function roundLengthM(maxM) {
+  const k = Math.floor(Math.log10(maxM));
+  for (const mantissa of [5, 2, 1]) {
+    const length = Number(`${mantissa}e${k}`);
+    if (length <= maxM * (1 + 1e-12)) return length;
+  }
+  return Number(`5e${k - 1}`);
+}
+
+function showScaleBar(bar, pxPerM) {
+  if (!bar || !(pxPerM > 0) || !Number.isFinite(pxPerM)) return;
+  const length = roundLengthM(SCALE_BAR_MAX_PX / pxPerM);
+  bar.dataset.lengthM = String(length);
+  bar.dataset.pxPerM = String(pxPerM);
+  bar.querySelector(".scale-bar-line").style.width = `${length * pxPerM}px`;
+  bar.querySelector(".scale-bar-label").textContent = `${+length.toPrecision(12)} m`;
+}
+
 // During a gesture the drawn SVG is moved by a CSS transform (cheap, even for 20,000 hexagons); the
 // viewBox itself is set once the gesture pauses, which redraws the hexagons sharp at the new scale.
 const COMMIT_MS = 150;
@@ -261,6 +283,7 @@ function initHexmap(viewer) {
   svg.dataset.ready = "1";
   const canvas = viewer.querySelector(".map-canvas");
   const tip = viewer.querySelector(".hex-tip");
+  const bar = viewer.querySelector("[data-role=scale-bar]");
   const home = svg.getAttribute("viewBox").split(/[\s,]+/).map(Number);
   let committed = home.slice();
   let view = home.slice();
@@ -283,9 +306,12 @@ function initHexmap(viewer) {
     const t = mapping(view);
     const s = t.k / c.k;
     svg.style.transform = `translate(${t.ox - c.ox * s}px, ${t.oy - c.oy * s}px) scale(${s})`;
+    showScaleBar(bar, t.k);
     if (timer) clearTimeout(timer);
     timer = setTimeout(commit, COMMIT_MS);
   };
+  showScaleBar(bar, mapping(view).k);
+  window.addEventListener("resize", () => showScaleBar(bar, mapping(view).k));
   const toMap = (clientX, clientY) => {
     const box = canvas.getBoundingClientRect();
     const t = mapping(view);
