@@ -37,7 +37,7 @@ def name(value, cls: str = "name") -> str:
 def name_link(href: str, value) -> str:
     """A link whose text is a user-given name, cut like :func:`name`."""
     text = esc(value)
-    return f'<a class="name" href="{esc(href)}" title="{text}">{text}</a>'
+    return f'<a href="{esc(href)}" class="name" title="{text}">{text}</a>'
 
 
 #: longest name shown whole in a ``<select>``'s option (CSS cannot cut those)

@@ -10,8 +10,6 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import make_key, random_walk_steps, steps_csv, upload_walks
-from test_web_svg import SVG_NS, _hex_user_units_per_m, _plot_points, decode_png, hex_paths, layer_of
 
 from app.engine import alignment, hexgrid
 from app.engine import transition_map as tm
@@ -23,6 +21,15 @@ from app.services import maps as map_service
 from app.services import queue, scope
 from app.web import colours, data, png, scale
 from app.web.svg_map import fmt_entropy, view_box_m
+from tests.helpers import make_key, random_walk_steps, steps_csv, upload_walks
+from tests.web.test_web_svg import (
+    SVG_NS,
+    _hex_user_units_per_m,
+    _plot_points,
+    decode_png,
+    hex_paths,
+    layer_of,
+)
 
 SMALL = {"n_particles": 40, "entropy_stride_steps": 5}
 
@@ -556,12 +563,12 @@ def test_index_and_site_pages_list_sites_walks_maps_and_jobs(client, rng):
     index = client.get("/").text
     assert "&lt;b&gt;&quot;Lab&quot; &amp; co&lt;/b&gt;" in index and '<b>"Lab"' not in index
     assert (
-        f'<a href="/sites/{site["id"]}">' in index
+        f'<a href="/sites/{site["id"]}"' in index
         and f'<a href="/jobs/{job["id"]}">job {job["id"]}</a>' in index
     )
     assert f'<a href="/maps/{loose_id}?units=bits">map {loose_id}</a>' in index  # maps without a site
     assert 'data-action="create-site"' in index and 'data-action="upload-map"' in index
-    row = re.search(rf'<a href="/sites/{site["id"]}">.*?</tr>', index).group(0)
+    row = re.search(rf'<a href="/sites/{site["id"]}".*?</tr>', index).group(0)
     assert re.findall(r"<td>(\d+)</td>", row) == ["1", "1", "1"]  # walks, maps, jobs
 
     page = client.get(f"/sites/{site['id']}?units=nats").text
@@ -722,7 +729,7 @@ def test_job_lists_hide_turbo_child_jobs_and_a_site_key_sees_its_own_site_only(
     for path in ("/", f"/sites/{site_id}"):
         page = client.get(path).text
         assert f'<a href="/jobs/{p_id}">' in page and f'<a href="/jobs/{c_id}">' not in page
-    row = re.search(rf'<a href="/sites/{site_id}">.*?</tr>', client.get("/").text).group(0)
+    row = re.search(rf'<a href="/sites/{site_id}".*?</tr>', client.get("/").text).group(0)
     assert re.findall(r"<td>(\d+)</td>", row) == ["0", "0", "1"]  # walks, maps, jobs (the parent only)
     head = client.get(f"/jobs/{p_id}").text
     assert 'data-status="waiting"' in head and 'data-action="cancel-job"' in head
@@ -732,7 +739,7 @@ def test_job_lists_hide_turbo_child_jobs_and_a_site_key_sees_its_own_site_only(
     with TestClient(app, headers={"Authorization": f"Bearer {reader}"}) as c:
         index = c.get("/").text
         assert f'<a href="/jobs/{p_id}">' in index and f'<a href="/jobs/{f_id}">' not in index
-        assert f'<a href="/sites/{other}">' not in index and f"/maps/{loose_id}?units" not in index
+        assert f'<a href="/sites/{other}"' not in index and f"/maps/{loose_id}?units" not in index
         assert c.get(f"/sites/{other}").status_code == 404
 
 
@@ -740,7 +747,7 @@ def _form_fields(page: str, action: str) -> dict[str, dict]:
     """Name -> {"default": value or selected option, "options": [...]} of a form's inputs and selects."""
     form = re.search(rf'<form[^>]*data-action="{action}".*?</form>', page, re.S).group(0)
     fields = {}
-    for m in re.finditer(r'<input ([^>]*)>', form):
+    for m in re.finditer(r"<input ([^>]*)>", form):
         attrs = dict(re.findall(r'(\w+)="([^"]*)"', m.group(1)))
         if attrs.get("type") not in ("file", "hidden"):
             fields[attrs["name"]] = {"default": attrs.get("value"), "options": None}

@@ -4,7 +4,6 @@ engine functions called directly with the same inputs."""
 from __future__ import annotations
 
 import numpy as np
-from conftest import random_walk_steps, upload_walks
 
 from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
@@ -12,6 +11,7 @@ from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.walk import parse_walk, walk_to_csv
 from app.worker import Worker
+from tests.helpers import random_walk_steps, upload_walks
 
 
 def _upload_map(client, tmap, site_id) -> int:
@@ -66,7 +66,7 @@ def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings,
     ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])
     params = {
         "rounds": 1,
-        "final_runs_per_walk": 1,  # one child per walk and round (repeats: tests/test_worker_turbo_fanout.py)
+        "final_runs_per_walk": 1,  # one child per walk and round (repeats: test_worker_turbo_fanout.py)
         "processes": 1,
         "rotation_step_deg": 15.0,
         "max_shift_m": 20.0,
@@ -111,4 +111,4 @@ def test_turbo_walks_must_exist_and_share_a_site(client, site_id, rng):
     r = client.post(
         "/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": [ids[0]], "params": {"rounds": -1}}
     )
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params.rounds"
