@@ -12,6 +12,12 @@ CSV: a header row naming the columns (any order, case-insensitive, whitespace an
 allowed), then one row per step; blank trailing lines are ignored. CSV carries steps only: a start
 pose is passed as function arguments. Line numbers in errors count the header as line 1.
 
+Headerless CSV: a file without a header row (one value per line, or several comma-separated) is read
+when its columns are named by the caller (``columns=``, the CLI's ``--columns length_m,heading_rad``);
+:func:`load_walk_columns` joins several such files side by side, e.g. step lengths in one file and
+headings in another. A file whose first line holds numbers and no columns are named raises
+:class:`MissingHeaderError`. Line numbers then count the first row as line 1.
+
 JSON::
 
     {"format": "feetslam-walk", "version": 1,
@@ -31,7 +37,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +73,18 @@ class WalkFormatError(ValueError):
         return (type(self), (str(self), self.line, self.step_index))
 
 
+class MissingHeaderError(WalkFormatError):
+    """A CSV walk whose first line holds numbers, not column names: it needs its columns named
+    (``n_columns`` values a line)."""
+
+    def __init__(self, message: str, n_columns: int):
+        super().__init__(message, line=1)
+        self.n_columns = n_columns
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.n_columns))
+
+
 # A locator turns a 0-based step index into (text for the message, CSV line or None).
 _Locator = Callable[[int], tuple[str, int | None]]
 
@@ -81,6 +99,10 @@ def _json_locator(i: int) -> tuple[str, int | None]:
 
 def _csv_locator(i: int) -> tuple[str, int | None]:
     return f"line {i + 2}", i + 2
+
+
+def _headerless_locator(i: int) -> tuple[str, int | None]:
+    return f"line {i + 1}", i + 1
 
 
 def _fail(locate: _Locator, i: int, what: str, prefix: str = "") -> WalkFormatError:
@@ -285,10 +307,12 @@ def parse_walk(
     start_x_m: float | None = None,
     start_y_m: float | None = None,
     start_heading_rad: float | None = None,
+    columns: Sequence[str] | None = None,
 ) -> Walk:
     """Parse a walk file (CSV or JSON, see the module docstring) into a :class:`Walk`.
 
     ``fmt`` is ``"csv"``, ``"json"`` or None to detect JSON by its first character (``{`` or ``[``).
+    ``columns`` names the columns of a CSV file without a header row (every line is then a step).
     ``filename`` only prefixes error messages. Start-pose arguments that are not None override the
     JSON ``start`` (CSV has none; its default is (0, 0, 0)). Raises :class:`WalkFormatError`.
     """
@@ -304,10 +328,14 @@ def parse_walk(
         text = data[1:] if data.startswith("\ufeff") else data
     else:
         raise TypeError(f"walk data must be bytes or str, not {type(data).__name__}")
+    if columns is not None:
+        if fmt not in (None, "csv"):
+            raise ValueError("columns name the columns of a headerless CSV walk, not of a JSON one")
+        fmt = "csv"
     if fmt is None:
         fmt = "json" if text.lstrip()[:1] in ("{", "[") else "csv"
     if fmt == "csv":
-        dx, dy, t, dz, start = *_parse_csv(text, prefix), {}
+        dx, dy, t, dz, start = *_parse_csv(text, prefix, columns), {}
     elif fmt == "json":
         dx, dy, t, dz, start = _parse_json(text, prefix)
     else:
@@ -329,61 +357,152 @@ def parse_walk(
         raise WalkFormatError(f"{prefix}{exc}") from None
 
 
-def load_walk(path: str | os.PathLike, fmt: str | None = None, **start) -> Walk:
-    """Read and parse a walk file; errors are prefixed with the file name."""
+def load_walk(
+    path: str | os.PathLike, fmt: str | None = None, columns: Sequence[str] | None = None, **start
+) -> Walk:
+    """Read and parse a walk file; errors are prefixed with the file name. ``columns``: see
+    :func:`parse_walk`."""
     with open(path, "rb") as fh:
         data = fh.read()
-    return parse_walk(data, filename=os.path.basename(os.fspath(path)), fmt=fmt, **start)
+    return parse_walk(data, filename=os.path.basename(os.fspath(path)), fmt=fmt, columns=columns, **start)
 
 
-def _parse_header(line: str, prefix: str) -> list[str]:
+def load_walk_columns(paths: Sequence[str | os.PathLike], columns: Sequence[str]) -> Walk:
+    """A walk from headerless CSV files side by side: ``columns`` names their columns in order, the
+    first file's first, e.g. ``["length_m", "heading_rad"]`` for a file of step lengths and a file of
+    headings, one value a line (a file may hold several columns). Every file needs the same number of
+    rows. Errors name the file and line (OSError for a file that cannot be read)."""
+    if len(paths) == 1:
+        return load_walk(paths[0], columns=columns)
+    names = _parse_header(",".join(columns), "", given=True)
+    tables: dict[str, np.ndarray] = {}
+    offset = 0
+    lengths = []
+    for path in paths:
+        label = os.path.basename(os.fspath(path))
+        with open(path, "rb") as fh:
+            text = _decode(fh.read(), f"{label}: ")
+        lines = _content_lines(text, f"{label}: ", headerless=True)
+        width = len(lines[0].split(","))
+        own = names[offset : offset + width]
+        if len(own) < width:
+            raise WalkFormatError(
+                f"{label}: line 1 has {width} values, but only {len(own)} of the {len(names)} columns "
+                f"({','.join(names)}) are left for it; name one column per value"
+            )
+        table = _read_table(lines, own, f"{label}: ", _headerless_locator)
+        tables.update({name: table[:, j] for j, name in enumerate(own)})
+        lengths.append((label, len(lines)))
+        offset += width
+    if offset < len(names):
+        raise WalkFormatError(
+            f"{', '.join(label for label, _ in lengths)}: {offset} columns in the files but "
+            f"{len(names)} named ({','.join(names)}); give one column name per value a line"
+        )
+    if len({n for _, n in lengths}) > 1:
+        rows = ", ".join(f"{label} {n:,}" for label, n in lengths)
+        raise WalkFormatError(f"the files have different numbers of rows ({rows}); one row per step in each")
+    prefix = ", ".join(label for label, _ in lengths) + ": "
+    dx, dy, t, dz = _walk_columns(tables, _headerless_locator, prefix)
+    return Walk(dx, dy, t, dz)
+
+
+def _decode(data: bytes, prefix: str) -> str:
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise WalkFormatError(
+            f"{prefix}not UTF-8 text (byte {exc.start}); save the walk as UTF-8 CSV or JSON"
+        ) from None
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text.strip().replace("_", "!"))
+    except ValueError:
+        return False
+    return True
+
+
+def _parse_header(line: str, prefix: str, given: bool = False) -> list[str]:
+    """The column names of a header row, or (``given``) of the caller's ``columns`` of a headerless
+    file; checked against :data:`COLUMNS` and the two step forms."""
     names = [c.strip().strip('"').strip().lower() for c in line.split(",")]
+    where = "columns" if given else "line 1"
     if not line.strip():
-        raise WalkFormatError(f"{prefix}line 1: expected a header row; {_FORM_HINT}", line=1)
+        raise WalkFormatError(f"{prefix}{where}: expected a header row; {_FORM_HINT}", line=1)
+    if not given and all(_is_number(n) for n in line.split(",")):
+        n = len(names)
+        raise MissingHeaderError(
+            f"{prefix}line 1: no header row: the first line holds {n} number{'s' if n > 1 else ''} "
+            f"({line.strip()[:60]}), not column names; start the file with a header row such as "
+            "length_m,heading_rad or dx_m,dy_m",
+            n,
+        )
     seen = set()
     for pos, name in enumerate(names, start=1):
         if not name:
-            raise WalkFormatError(f"{prefix}line 1: column {pos} has no name; remove the extra comma", line=1)
+            raise WalkFormatError(
+                f"{prefix}{where}: column {pos} has no name; remove the extra comma", line=1
+            )
         if name not in COLUMNS:
             raise WalkFormatError(
-                f"{prefix}line 1: unknown column {name!r}; allowed columns are {', '.join(COLUMNS)}", line=1
+                f"{prefix}{where}: unknown column {name!r}; allowed columns are {', '.join(COLUMNS)}",
+                line=1,
             )
         if name in seen:
-            raise WalkFormatError(f"{prefix}line 1: column {name!r} appears twice", line=1)
+            raise WalkFormatError(f"{prefix}{where}: column {name!r} appears twice", line=1)
         seen.add(name)
     has_cart = any(c in seen for c in _CARTESIAN)
     has_polar = any(c in seen for c in _POLAR)
     if has_cart and has_polar:
         raise WalkFormatError(
-            f"{prefix}line 1: give either dx_m,dy_m or length_m,heading_rad, not columns of both", line=1
+            f"{prefix}{where}: give either dx_m,dy_m or length_m,heading_rad, not columns of both", line=1
         )
     for group in (_CARTESIAN, _POLAR):
         if has_cart and group is _CARTESIAN or has_polar and group is _POLAR:
             missing = [c for c in group if c not in seen]
             if missing:
-                raise WalkFormatError(f"{prefix}line 1: missing column {missing[0]}; {_FORM_HINT}", line=1)
+                raise WalkFormatError(f"{prefix}{where}: missing column {missing[0]}; {_FORM_HINT}", line=1)
     if not (has_cart or has_polar):
-        raise WalkFormatError(f"{prefix}line 1: no step columns; {_FORM_HINT}", line=1)
+        raise WalkFormatError(f"{prefix}{where}: no step columns; {_FORM_HINT}", line=1)
     return names
 
 
-def _parse_csv(
-    text: str, prefix: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """dx_m, dy_m, t_s, dz_m (None when the column is absent) of a CSV walk."""
+def _content_lines(text: str, prefix: str, headerless: bool) -> list[str]:
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:
         raise WalkFormatError(f"{prefix}line 1: the file is empty; {_FORM_HINT}, one row per step", line=1)
-    names = _parse_header(lines[0], prefix)
-    body = lines[1:]
+    if len(lines) - (0 if headerless else 1) > MAX_STEPS:
+        locate = _headerless_locator if headerless else _csv_locator
+        raise _fail(locate, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+    return lines
+
+
+def _parse_csv(
+    text: str, prefix: str, columns: Sequence[str] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """dx_m, dy_m, t_s, dz_m (None when the column is absent) of a CSV walk; ``columns`` names the
+    columns of a file without a header row."""
+    lines = _content_lines(text, prefix, headerless=columns is not None)
+    if columns is not None:
+        names = _parse_header(",".join(columns), prefix, given=True)
+        body, locate = lines, _headerless_locator
+    else:
+        names = _parse_header(lines[0], prefix)
+        body, locate = lines[1:], _csv_locator
     if not body:
         raise WalkFormatError(
             f"{prefix}line 1: no step rows after the header; a walk needs at least one step", line=1
         )
-    if len(body) > MAX_STEPS:
-        raise _fail(_csv_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+    table = _read_table(body, names, prefix, locate)
+    return _walk_columns({name: table[:, j] for j, name in enumerate(names)}, locate, prefix)
+
+
+def _read_table(body: list[str], names: list[str], prefix: str, locate: _Locator) -> np.ndarray:
+    """(len(body), len(names)) floats of the step rows; the first irregular row is reported."""
     ncol = len(names)
     try:  # fast C parser; any irregularity is located by the row-by-row pass below
         table = np.loadtxt(body, delimiter=",", ndmin=2, comments=None, dtype=np.float64)
@@ -391,36 +510,41 @@ def _parse_csv(
     except ValueError:
         regular = False
     if not regular:
-        _raise_first_row_error(body, names, prefix)
-    cols = {name: table[:, j] for j, name in enumerate(names)}
+        _raise_first_row_error(body, names, prefix, locate)
+    return table
+
+
+def _walk_columns(
+    cols: dict[str, np.ndarray], locate: _Locator, prefix: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     if "length_m" in cols:
         with np.errstate(invalid="ignore"):
             dx, dy = _polar_to_cartesian(cols["length_m"], cols["heading_rad"])
     else:
         dx, dy = cols["dx_m"], cols["dy_m"]
-    _check_steps(cols, dx, dy, _csv_locator, prefix)
+    _check_steps(cols, dx, dy, locate, prefix)
     return dx, dy, cols.get("t_s"), cols.get("dz_m")
 
 
-def _raise_first_row_error(body: list[str], names: list[str], prefix: str) -> None:
+def _raise_first_row_error(
+    body: list[str], names: list[str], prefix: str, locate: _Locator = _csv_locator
+) -> None:
     """Find and report the first CSV row that is blank, has the wrong number of values or a non-number."""
     ncol = len(names)
     for i, line in enumerate(body):
         row = line.split(",")
+        if not line.strip():
+            raise _fail(locate, i, "blank line between steps; remove it", prefix)
         if len(row) != ncol:
-            if not line.strip():
-                raise _fail(_csv_locator, i, "blank line between steps; remove it", prefix)
-            raise _fail(
-                _csv_locator, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix
-            )
+            raise _fail(locate, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix)
         for name, value in zip(names, row, strict=True):
             text = value.strip()
             if not text:
-                raise _fail(_csv_locator, i, f"{name} is empty; every step needs a number", prefix)
+                raise _fail(locate, i, f"{name} is empty; every step needs a number", prefix)
             try:
                 float(text.replace("_", "!"))  # like the C parser: no digit separators
             except ValueError:
-                raise _fail(_csv_locator, i, f"{name} value {text!r} is not a number", prefix) from None
+                raise _fail(locate, i, f"{name} value {text!r} is not a number", prefix) from None
     raise WalkFormatError(f"{prefix}the step rows could not be read as numbers")
 
 

@@ -332,3 +332,73 @@ def test_fuzzed_input_raises_only_walk_format_errors(data):
     else:
         assert 1 <= walk.n_steps and np.all(walk.step_lengths_m() <= MAX_STEP_M)
         assert np.all(np.isfinite(walk.positions_m()))
+
+
+# -- headerless files named by their columns (the CLI's --columns) ------------------------------------------
+def test_headerless_files_side_by_side_equal_the_file_with_a_header(tmp_path):
+    """Step lengths in one file and headings in another, one value a line (what a researcher exports),
+    give exactly the walk of the same values under a length_m,heading_rad header; so does one
+    headerless two-column file."""
+    from app.engine.walk import load_walk_columns
+
+    rng = np.random.default_rng(17)
+    length_m = rng.uniform(0.2, 1.5, 40).tolist()
+    heading_rad = np.cumsum(rng.normal(0, 0.3, 40)).tolist()
+    (tmp_path / "len.txt").write_text("".join(f"{v!r}\n" for v in length_m))
+    (tmp_path / "head.txt").write_text("".join(f"{v!r}\n" for v in heading_rad))
+    rows = "".join(f"{a!r},{b!r}\n" for a, b in zip(length_m, heading_rad, strict=True))
+    (tmp_path / "both.csv").write_text(rows)
+    (tmp_path / "header.csv").write_text("length_m,heading_rad\n" + rows)
+    ref = load_walk(tmp_path / "header.csv")
+    two = load_walk_columns([tmp_path / "len.txt", tmp_path / "head.txt"], ["length_m", "heading_rad"])
+    one = load_walk(tmp_path / "both.csv", columns=["length_m", "heading_rad"])
+    for w in (two, one):
+        assert w.n_steps == 40
+        np.testing.assert_array_equal(w.dx_m, ref.dx_m)
+        np.testing.assert_array_equal(w.dy_m, ref.dy_m)
+    np.testing.assert_allclose(two.step_lengths_m(), length_m, rtol=1e-12)
+    # three files: time, then a two-column file of displacements
+    (tmp_path / "t.txt").write_text("".join(f"{k + 1.0}\n" for k in range(40)))
+    pairs = zip(ref.dx_m.tolist(), ref.dy_m.tolist(), strict=True)
+    (tmp_path / "d.csv").write_text("".join(f"{x!r},{y!r}\n" for x, y in pairs))
+    timed = load_walk_columns([tmp_path / "t.txt", tmp_path / "d.csv"], ["t_s", "dx_m", "dy_m"])
+    np.testing.assert_array_equal(timed.t_s, np.arange(1.0, 41.0))
+    np.testing.assert_array_equal(timed.dx_m, ref.dx_m)
+
+
+def test_a_headerless_file_without_columns_says_it_has_no_header(tmp_path):
+    from app.engine.walk import MissingHeaderError
+
+    (tmp_path / "len.txt").write_text("4.2039e-01\n0.5\n")
+    with pytest.raises(MissingHeaderError, match="len.txt: line 1: no header row: the first line holds 1 n"):
+        load_walk(tmp_path / "len.txt")
+    with pytest.raises(MissingHeaderError) as e:
+        load_walk(tmp_path / "len.txt")
+    assert e.value.n_columns == 1 and e.value.line == 1
+    with pytest.raises(MissingHeaderError) as e:
+        parse_walk("0.5,0.1\n0.6,0.2\n")
+    assert e.value.n_columns == 2
+    assert "unknown column" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "files, columns, fragment",
+    [
+        ({"a": "0.5\n0.6\n", "b": "0.1\n"}, "length_m,heading_rad", "different numbers of rows (a 2, b 1)"),
+        ({"a": "0.5\n0.6\n", "b": "0.1\nx\n"}, "length_m,heading_rad", "b: line 2: heading_rad value 'x'"),
+        ({"a": "0.5\n", "b": "0.1,0.2\n"}, "length_m,heading_rad", "b: line 1 has 2 values, but only 1"),
+        ({"a": "0.5\n", "b": "0.1\n"}, "length_m,heading_rad,t_s", "2 columns in the files but 3 named"),
+        ({"a": "0.5\n", "b": "0.1\n"}, "length_m,bogus", "columns: unknown column 'bogus'"),
+        ({"a": "0.5\n", "b": "0.1\n"}, "length_m,dx_m", "not columns of both"),
+        ({"a": "-0.5\n", "b": "0.1\n"}, "length_m,heading_rad", "line 1: length_m is -0.5"),
+        ({"a": "0.5\n\n0.7\n", "b": "0.1\n0.2\n0.3\n"}, "length_m,heading_rad", "a: line 2: blank line"),
+    ],
+)
+def test_headerless_files_errors_name_the_file_and_line(tmp_path, files, columns, fragment):
+    from app.engine.walk import load_walk_columns
+
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(WalkFormatError) as e:
+        load_walk_columns([tmp_path / n for n in files], columns.split(","))
+    assert fragment in str(e.value)
