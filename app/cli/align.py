@@ -2,7 +2,9 @@
 
 Searches every rotation step about the pivot (default (0, 0), a FootSLAM map's start hexagon) and every
 lattice translation within --max-shift-m (a disk), minimising the relative map entropy (eqs. 35/37) or
-the relative step entropy rate (eq. 40); see app/engine/alignment.py.
+the relative step entropy rate (eq. 40); see app/engine/alignment.py. A progress bar on a terminal;
+``--json`` prints the transform, score and profiles with the summary's figures (the aligned map's
+entropies when it is written with ``--out``, wall time).
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 
-from app.cli import UsageError
+from app.cli import UsageError, report
 from app.cli import params as cli_params
 from app.cli.entropy import load_map
 
@@ -22,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("p", metavar="P.json", help="the map to move (feetslam-hexmap file)")
     p.add_argument("q", metavar="Q.json", help="the map it is fitted to; the result is in Q's frame")
     p.add_argument("--out", metavar="ALIGNED.json", help="also write P moved into Q's frame to this file")
-    p.add_argument("--json", action="store_true", help="print transform, score and profiles as JSON")
+    report.add_output_options(p, "print transform, score, profiles and the summary as one JSON document")
     group = p.add_argument_group("alignment parameters (app/engine/alignment_params.py; the API's params)")
     p.set_defaults(func=run, param_options=cli_params.add_options(group, AlignParams))
 
@@ -35,27 +37,43 @@ def run(args) -> int:
     params = cli_params.build(AlignParams, args, args.param_options)
     p = load_map(args.p)
     q = load_map(args.q)
-    try:
-        result = alignment.align_maps(
-            p,
-            q,
-            rotation_step_deg=params.rotation_step_deg,
-            max_shift_m=params.max_shift_m,
-            pivot_m=params.pivot_m,
-            metric=params.metric,
-            units=params.units,
-        )
-    except tm.MapMismatchError as exc:
-        raise UsageError(f"{args.p} vs {args.q}: {exc}") from None
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    if args.out:
+    clock = report.Clock()
+    with report.Bar(report.bar_wanted(args), 1.0, "align") as bar:
         try:
-            tm.save(alignment.apply_alignment(p, result), args.out)
+            result = alignment.align_maps(
+                p,
+                q,
+                rotation_step_deg=params.rotation_step_deg,
+                max_shift_m=params.max_shift_m,
+                pivot_m=params.pivot_m,
+                metric=params.metric,
+                units=params.units,
+                progress=lambda frac, stage: bar.update(round(frac, 3), stage),
+            )
+        except tm.MapMismatchError as exc:
+            raise UsageError(f"{args.p} vs {args.q}: {exc}") from None
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    written, aligned = [], None
+    if args.out:
+        moved = alignment.apply_alignment(p, result)
+        try:
+            tm.save(moved, args.out)
         except OSError as exc:
             raise UsageError(f"{args.out}: cannot write the map: {exc.strerror or exc}") from None
+        written.append({"path": args.out, "what": "map P moved into Q's frame"})
+        aligned = report.map_figures(moved, args.out)
+    doc = {
+        "command": "align",
+        **result.to_json_dict(),
+        "written": written,
+        "aligned_map": aligned,
+        "wall_time_s": clock.seconds(),
+    }
     if args.json:
-        print(json.dumps(result.to_json_dict()))
+        print(json.dumps(doc))
+        return 0
+    if args.quiet:
         return 0
     px, py = result.pivot_m
     print(
@@ -67,4 +85,8 @@ def run(args) -> int:
         f"(lattice shift dq = {result.dq}, dr = {result.dr})"
     )
     print(f"{result.metric.replace('_', ' ')}: {result.score:.6f} {result.units}")
+    if aligned is not None:
+        print(report.written_line(written))
+        print(report.map_line("moved map P", aligned))
+    print(f"wall time: {doc['wall_time_s']:.1f} s")
     return 0

@@ -2,16 +2,19 @@
 
 Runs the SHOE zero-velocity detector, the ZUPT-aided error-state EKF and stride segmentation of
 `app.engine.imu.zupt`; writes the walk (`t_s,dx_m,dy_m,dz_m`) and optionally the full-rate trajectory.
+A progress bar of the stages on a terminal; at the end a summary (app/cli/report.py): files written,
+samples, strides and distance, the estimated initial attitude, wall time (``--json``: as JSON).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 import numpy as np
 
-from app.cli import UsageError
+from app.cli import UsageError, report
 from app.cli import params as cli_params
 from app.engine.imu import imu_io, zupt
 from app.engine.walk import WalkFormatError
@@ -59,6 +62,7 @@ def add_parser(subparsers) -> None:
         default="drop",
         help="what to do with rows whose time does not increase",
     )
+    report.add_output_options(p)
     group = p.add_argument_group("ZUPT parameters (app/engine/imu/params.py)")
     p.set_defaults(param_options=cli_params.add_options(group, zupt.ZuptParams))
     p.set_defaults(func=run)
@@ -74,11 +78,31 @@ def _write(path: str, text: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     params = cli_params.build(zupt.ZuptParams, args, args.param_options)
+    clock = report.Clock()
+    stages = ("reading", "parsing", *zupt.STAGES, "writing")
+    with report.Bar(report.bar_wanted(args), len(stages), "IMU") as bar:
+        rec, steps, traj, walk_text = _process(args, params, lambda i: bar.update(i, stages[i]))
+        bar.update(len(stages) - 1, stages[-1])
+        written = [{"path": args.walk_out, "what": "walk"}]
+        _write(args.walk_out, walk_text)
+        if args.trajectory_out:
+            _write(args.trajectory_out, zupt.trajectory_csv(traj))
+            written.append({"path": args.trajectory_out, "what": "trajectory"})
+        bar.update(len(stages), "done")
+    _warn(rec)
+    doc = summary(rec, steps, traj, written, clock.seconds())
+    report.emit(args, doc, summary_lines(doc))
+    return 0
+
+
+def _process(args, params, stage):
+    stage(0)
     try:
         with open(args.recording, "rb") as fh:
             data = fh.read()
     except OSError as exc:
         raise UsageError(f"cannot read {args.recording}: {exc.strerror}") from None
+    stage(1)
     try:
         rec = imu_io.parse_imu_csv(
             data,
@@ -90,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
             on_bad_time=args.on_bad_time,
             min_samples=max(imu_io.MIN_SAMPLES, params.window_samples),
         )
-        steps, traj = zupt.process_recording(rec, params)
+        steps, traj = zupt.process_recording(rec, params, lambda i, _: stage(min(2 + i, 4)))
     except ValueError as exc:
         raise UsageError(f"{args.recording}: {exc}") from None
     if len(steps) == 0:
@@ -101,10 +125,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.recording}: {exc} (a missed stance joins strides: try a higher --threshold)"
         ) from None
-    _write(args.walk_out, walk_text)
-    if args.trajectory_out:
-        _write(args.trajectory_out, zupt.trajectory_csv(traj))
+    return rec, steps, traj, walk_text
 
+
+def _warn(rec) -> None:
     if rec.dropped_lines:
         shown = ", ".join(map(str, rec.dropped_lines[:5]))
         more = " ..." if len(rec.dropped_lines) > 5 else ""
@@ -119,9 +143,37 @@ def run(args: argparse.Namespace) -> int:
         )
     if len(rec.gaps) > 5:
         print(f"warning: {len(rec.gaps) - 5} more gap(s)", file=sys.stderr)
+
+
+def summary(rec, steps, traj, written: list[dict], wall_time_s: float) -> dict:
+    """The recording, the strides found and the distance walked, the zero-velocity share, and what the
+    filter estimated at the start: the sensor's roll and pitch from gravity (its yaw is 0 by definition)."""
     length_m = float(np.hypot(steps.d_m[:, 0], steps.d_m[:, 1]).sum())
-    print(
-        f"{rec.n_samples} samples at {rec.sample_rate_hz:.1f} Hz over {rec.duration_s:.1f} s; "
-        f"{len(steps)} strides, {length_m:.2f} m walked; wrote {args.walk_out}"
-    )
-    return 0
+    return {
+        "command": "imu",
+        "written": written,
+        "samples": rec.n_samples,
+        "sample_rate_hz": rec.sample_rate_hz,
+        "duration_s": rec.duration_s,
+        "dropped_rows": len(rec.dropped_lines),
+        "gaps": len(rec.gaps),
+        "strides": len(steps),
+        "length_m": length_m,
+        "climb_m": float(steps.d_m[:, 2].sum()),
+        "zero_velocity_frac": float(np.mean(traj.zv)),
+        "initial_roll_rad": float(traj.euler_rad[0, 0]),
+        "initial_pitch_rad": float(traj.euler_rad[0, 1]),
+        "wall_time_s": wall_time_s,
+    }
+
+
+def summary_lines(doc: dict) -> list[str]:
+    return [
+        report.written_line(doc["written"]),
+        f"{doc['samples']} samples at {doc['sample_rate_hz']:.1f} Hz over {doc['duration_s']:.1f} s; "
+        f"{doc['strides']} strides, {doc['length_m']:.2f} m walked, {doc['climb_m']:+.2f} m height change",
+        f"zero velocity {100 * doc['zero_velocity_frac']:.1f} % of the samples; initial attitude roll "
+        f"{math.degrees(doc['initial_roll_rad']):.2f} deg, "
+        f"pitch {math.degrees(doc['initial_pitch_rad']):.2f} deg",
+        f"wall time: {doc['wall_time_s']:.1f} s",
+    ]

@@ -4,8 +4,10 @@ Outputs: the accumulated posterior map (eq. 9), optionally the best particle's m
 (``step,x_m,y_m,heading_rad``, one row per pose including the start) and the entropy time series
 (``step,map_entropy_bits,step_entropy_rate_bits,hexes``). Every input is read and checked before the
 filter starts and the files are written only when it has finished, each atomically, so a bad walk,
-prior or parameter file leaves nothing behind (exit code 2). A progress bar goes to stderr when it
-is a terminal.
+prior or parameter file leaves nothing behind (exit code 2). A progress bar (step, ESS) goes to
+stderr when it is a terminal; at the end a summary (app/cli/report.py): the files written, the maps'
+entropies, ESS and resamplings, the best particle's stride scale error, wall time; ``--json`` prints
+it as JSON. A walk may be headerless files named by ``--columns`` (app/cli/walkfiles.py).
 """
 
 from __future__ import annotations
@@ -14,9 +16,8 @@ import json
 import os
 import sys
 import tempfile
-import time
 
-from app.cli import UsageError
+from app.cli import UsageError, report, walkfiles
 from app.cli import params as cli_params
 
 #: FootSLAM parameters without an option here: this command writes no snapshots.
@@ -29,7 +30,13 @@ def add_parser(sub) -> None:
     from app.engine.footslam import FootSlamParams
 
     p = sub.add_parser("run", help="run FootSLAM on a walk: accumulated map, best map and path, entropy")
-    p.add_argument("walk", metavar="WALK.csv", help="walk file (CSV or JSON, see app.engine.walk)")
+    p.add_argument(
+        "walk",
+        nargs="+",
+        metavar="WALK.csv",
+        help="walk file (CSV or JSON, see app.engine.walk); with --columns, headerless files side by side",
+    )
+    walkfiles.add_columns_option(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0): same seed, same result")
     p.add_argument("--map-out", required=True, metavar="MAP.json", help="accumulated posterior map")
     p.add_argument("--best-map-out", metavar="B.json", help="the best particle's map")
@@ -45,6 +52,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--threads", type=int, default=None, help="numba threads (default: all cores; the result is the same)"
     )
+    report.add_output_options(p)
     group = p.add_argument_group("FootSLAM parameters (app/engine/footslam/params.py; the API's params)")
     p.set_defaults(func=run, param_options=cli_params.add_options(group, FootSlamParams, EXCLUDED, ALIASES))
 
@@ -57,14 +65,8 @@ def _load_inputs(args):
     from app.engine import transition_map as tm
     from app.engine.footslam import FootSlamParams
     from app.engine.footslam.params import MAX_PRIOR_WEIGHT
-    from app.engine.walk import WalkFormatError, load_walk
 
-    try:
-        walk = load_walk(args.walk)
-    except WalkFormatError as exc:
-        raise UsageError(_one_line(exc)) from None
-    except OSError as exc:
-        raise UsageError(f"{args.walk}: cannot read the walk: {_one_line(exc.strerror or exc)}") from None
+    walk = walkfiles.load(args.walk, args.columns)
     params = {}
     if args.params:
         try:
@@ -131,30 +133,6 @@ def series_csv(series) -> str:
     return "\n".join(rows) + "\n"
 
 
-class _Progress:
-    """A one-line progress bar on a terminal, redrawn at most 10 times a second."""
-
-    def __init__(self, stream):
-        self.stream = stream
-        self.last = 0.0
-        self.t0 = time.monotonic()
-
-    def __call__(self, status) -> None:
-        now = time.monotonic()
-        if now - self.last < 0.1 and status.step < status.n_steps:
-            return
-        self.last = now
-        frac = status.step / status.n_steps
-        bar = "#" * int(30 * frac)
-        self.stream.write(
-            f"\r[{bar:<30}] {100 * frac:5.1f}% step {status.step}/{status.n_steps} "
-            f"ESS {status.ess:8.0f} {now - self.t0:6.1f} s"
-        )
-        if status.step == status.n_steps:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def run(args) -> int:
     import numba
 
@@ -177,21 +155,72 @@ def _run(args, walk, params, prior, weight) -> int:
 
     outputs = [args.map_out, args.best_map_out, args.path_out, args.entropy_out]
     _check_outputs([p for p in outputs if p])
+    clock = report.Clock()
     fs = FootSlam(walk, params, seed=args.seed, prior_map=prior, prior_weight=weight)
-    progress = _Progress(sys.stderr) if sys.stderr.isatty() else None
-    try:
-        for status in fs:
-            if progress is not None:
-                progress(status)
-    except KeyboardInterrupt:
-        print("\nfeetslam run: interrupted; nothing written", file=sys.stderr)
-        return 130
+    resamplings = 0
+    with report.Bar(report.bar_wanted(args), walk.n_steps, "FootSLAM") as bar:
+        try:
+            for status in fs:
+                resamplings += status.resampled
+                bar.update(status.step, f"ESS {status.ess:,.0f} resampled {resamplings}")
+        except KeyboardInterrupt:
+            print("\nfeetslam run: interrupted; nothing written", file=sys.stderr)
+            return 130
     res = fs.result()
+    written = [{"path": args.map_out, "what": "accumulated map"}]
     _write_atomic(args.map_out, tm.dumps(res.accumulated_map))
     if args.best_map_out:
         _write_atomic(args.best_map_out, tm.dumps(res.best_map))
+        written.append({"path": args.best_map_out, "what": "best particle's map"})
     if args.path_out:
         _write_atomic(args.path_out, path_csv(res.best_path))
+        written.append({"path": args.path_out, "what": "best particle's path"})
     if args.entropy_out:
         _write_atomic(args.entropy_out, series_csv(res.entropy_series))
+        written.append({"path": args.entropy_out, "what": "entropy series"})
+    doc = summary(res, params, args, written, clock.seconds())
+    report.emit(args, doc, summary_lines(doc))
     return 0
+
+
+def summary(res, params, args, written: list[dict], wall_time_s: float) -> dict:
+    """The run's figures: what was written, both maps' entropies (bits), the ESS (particles) and the
+    resamplings, the best particle's estimated stride scale error, the wall time."""
+    ess = res.ess
+    doc = {
+        "command": "run",
+        "walk": args.walk if len(args.walk) > 1 else args.walk[0],
+        "written": written,
+        "steps": int(res.steps_done),
+        "particles": int(params.n_particles),
+        "seed": args.seed,
+        "accumulated_map": report.map_figures(res.accumulated_map, args.map_out),
+        "best_map": report.map_figures(res.best_map, args.best_map_out),
+        "ess_final": float(ess[-1]) if len(ess) else float(params.n_particles),
+        "ess_min": float(ess.min()) if len(ess) else float(params.n_particles),
+        "ess_mean": float(ess.mean()) if len(ess) else float(params.n_particles),
+        "resamplings": int(len(res.resample_steps)),
+        "log_evidence_nats": float(res.log_evidence_nats),
+        # the odometry parameters the filter estimates: the stride scale error of eq. (1 + s) R z
+        "odometry": {"scale_error_frac": float(res.best_scale_error_frac)}
+        if params.scale_sigma_frac > 0
+        else None,
+        "wall_time_s": wall_time_s,
+    }
+    return doc
+
+
+def summary_lines(doc: dict) -> list[str]:
+    n = doc["particles"]
+    lines = [
+        report.written_line(doc["written"]),
+        report.map_line("accumulated map", doc["accumulated_map"]),
+        report.map_line("best particle's map", doc["best_map"]),
+        f"ESS: final {doc['ess_final']:,.0f}, lowest {doc['ess_min']:,.0f}, mean {doc['ess_mean']:,.0f} "
+        f"of {n:,} particles; {doc['resamplings']:,} resamplings over {doc['steps']:,} steps",
+    ]
+    if doc["odometry"] is not None:
+        s = doc["odometry"]["scale_error_frac"]
+        lines.append(f"odometry: best particle's stride scale error {100 * s:+.2f} % (steps x {1 + s:.4f})")
+    lines.append(f"wall time: {doc['wall_time_s']:.1f} s")
+    return lines

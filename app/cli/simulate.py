@@ -9,6 +9,10 @@ With ``--walkers N`` > 1 every file name gets the walker index before its extens
 ``--symmetric`` simulates the plain rectangular office without the features that break its symmetry
 (north-corridor step, cross corridor, wing, irregular rooms), for comparison: there a walker's map
 fits another's about as well rotated by 180 deg as in the true placement.
+
+A progress bar on a terminal; at the end a summary (app/cli/report.py): per walker the start pose, the
+walk's length, the drawn INS errors (stride scale factor, final heading error) and the dead-reckoning
+error, the files written, wall time (``--json``: as JSON).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import json
 import math
 import os
 
-from app.cli import UsageError
+from app.cli import UsageError, report
 
 MAX_WALKERS = 100
 
@@ -57,6 +61,7 @@ def add_parser(sub) -> None:
         action="store_true",
         help="the plain rectangular office without step, cross corridor, wing or irregular rooms",
     )
+    report.add_output_options(p)
     p.set_defaults(func=run)
 
 
@@ -84,7 +89,7 @@ def _write(path: str, text: str) -> None:
 
 def run(args) -> int:
     from app.engine.sim import SYMMETRIC_LAYOUT, InsErrorModel, simulate_office
-    from app.engine.walk import MAX_STEPS, walk_to_csv, walk_to_json_dict
+    from app.engine.walk import MAX_STEPS
 
     if not 1 <= args.steps <= MAX_STEPS:
         raise UsageError(f"--steps must be between 1 and {MAX_STEPS:,}, not {args.steps}")
@@ -111,49 +116,100 @@ def run(args) -> int:
         folder = os.path.dirname(os.path.abspath(path)) if path else None
         if folder and not os.path.isdir(folder):
             raise UsageError(f"{path}: the folder {folder} does not exist")
-    try:
-        layout = SYMMETRIC_LAYOUT if args.symmetric else None
-        result = simulate_office(args.steps, args.seed, n_walkers=args.walkers, ins=ins, layout=layout)
-    except ValueError as exc:  # the walk limits (e.g. a 3 m step from extreme noise settings)
-        raise UsageError(" ".join(str(exc).split())) from None
+    clock = report.Clock()
+    with report.Bar(report.bar_wanted(args), 1 + args.walkers, "simulate") as bar:
+        bar.update(0, f"{args.walkers} walker(s) x {args.steps:,} steps")
+        try:
+            layout = SYMMETRIC_LAYOUT if args.symmetric else None
+            result = simulate_office(args.steps, args.seed, n_walkers=args.walkers, ins=ins, layout=layout)
+        except ValueError as exc:  # the walk limits (e.g. a 3 m step from extreme noise settings)
+            raise UsageError(" ".join(str(exc).split())) from None
+        walkers, written = _write_walkers(args, result, lambda i: bar.update(1 + i, f"wrote walker {i}"))
+        if args.plan_out:
+            _write(args.plan_out, json.dumps(_plan_doc(args, result)) + "\n")
+            written.append({"path": args.plan_out, "what": "floor plan"})
+    doc = {
+        "command": "simulate",
+        "written": written,
+        "seed": args.seed,
+        "symmetric": bool(args.symmetric),
+        "walkers": walkers,
+        "wall_time_s": clock.seconds(),
+    }
+    report.emit(args, doc, summary_lines(doc))
+    return 0
+
+
+def _write_walkers(args, result, done) -> tuple[list[dict], list[dict]]:
+    from app.engine.walk import walk_to_csv, walk_to_json_dict
 
     n = len(result.walkers)
+    walkers, written = [], []
     for i, walker in enumerate(result.walkers, start=1):
-        written = []
+        files = {}
         if args.walk_out:
             path = indexed_path(args.walk_out, i, n)
             if path.lower().endswith(".json"):
                 _write(path, json.dumps(walk_to_json_dict(walker.walk)) + "\n")
             else:
                 _write(path, walk_to_csv(walker.walk))
-            written.append(path)
+            written.append({"path": path, "what": f"walk of walker {i}"})
+            files["walk_file"] = path
         if args.truth_out:
             path = indexed_path(args.truth_out, i, n)
             _write(path, _truth_csv(walker.truth_in_walk_frame()))
-            written.append(path)
+            written.append({"path": path, "what": f"ground truth of walker {i}"})
+            files["truth_file"] = path
         x, y, h = walker.start_pose
         err = walker.dead_reckoning_errors_m()
-        print(
-            f"walker {i}: start pose x_m={x:.3f} y_m={y:.3f} heading_rad={h:.4f} (building frame); "
-            f"{walker.walk.n_steps} steps, {walker.walk.length_m:.1f} m; "
-            f"dead-reckoning error mean {err.mean():.2f} m, final {err[-1]:.2f} m"
-            + (f"; wrote {', '.join(written)}" if written else "")
-        )
-    if args.plan_out:
-        doc = result.floor_plan.to_json_dict()
-        doc["walkers"] = [
+        walkers.append(
             {
                 "walker": i,
-                "start_pose": dict(zip(("x_m", "y_m", "heading_rad"), w.start_pose, strict=True)),
-                "walk_file": indexed_path(args.walk_out, i, n) if args.walk_out else None,
-                "truth_file": indexed_path(args.truth_out, i, n) if args.truth_out else None,
+                "start_pose": {"x_m": x, "y_m": y, "heading_rad": h},
+                "steps": walker.walk.n_steps,
+                "length_m": float(walker.walk.length_m),
+                # the odometry errors drawn for this walker (what `feetslam run` estimates)
+                "ins_scale_factor": float(walker.scale_factor),
+                "ins_heading_error_final_rad": float(walker.heading_error_rad[-1]),
+                "dead_reckoning_error_mean_m": float(err.mean()),
+                "dead_reckoning_error_final_m": float(err[-1]),
+                **files,
             }
-            for i, w in enumerate(result.walkers, start=1)
-        ]
-        doc["note"] = (
-            "walls, corridors and rooms are in the building frame; each walker's walk and truth files are in "
-            "its walk frame: building = start_pose applied to walk-frame coordinates"
         )
-        _write(args.plan_out, json.dumps(doc) + "\n")
-        print(f"wrote {args.plan_out}")
-    return 0
+        done(i)
+    return walkers, written
+
+
+def _plan_doc(args, result) -> dict:
+    n = len(result.walkers)
+    doc = result.floor_plan.to_json_dict()
+    doc["walkers"] = [
+        {
+            "walker": i,
+            "start_pose": dict(zip(("x_m", "y_m", "heading_rad"), w.start_pose, strict=True)),
+            "walk_file": indexed_path(args.walk_out, i, n) if args.walk_out else None,
+            "truth_file": indexed_path(args.truth_out, i, n) if args.truth_out else None,
+        }
+        for i, w in enumerate(result.walkers, start=1)
+    ]
+    doc["note"] = (
+        "walls, corridors and rooms are in the building frame; each walker's walk and truth files are in "
+        "its walk frame: building = start_pose applied to walk-frame coordinates"
+    )
+    return doc
+
+
+def summary_lines(doc: dict) -> list[str]:
+    lines = []
+    for w in doc["walkers"]:
+        p = w["start_pose"]
+        lines.append(
+            f"walker {w['walker']}: start pose x_m={p['x_m']:.3f} y_m={p['y_m']:.3f} "
+            f"heading_rad={p['heading_rad']:.4f} (building frame); {w['steps']} steps, "
+            f"{w['length_m']:.1f} m; "
+            f"INS stride scale x {w['ins_scale_factor']:.4f}, final heading error "
+            f"{math.degrees(w['ins_heading_error_final_rad']):+.1f} deg; dead-reckoning error mean "
+            f"{w['dead_reckoning_error_mean_m']:.2f} m, final {w['dead_reckoning_error_final_m']:.2f} m"
+        )
+    lines += [report.written_line(doc["written"]), f"wall time: {doc['wall_time_s']:.1f} s"]
+    return lines

@@ -1,13 +1,16 @@
-"""`feetslam turbo WALK1.csv WALK2.csv ...`: merge several walks of one building with Turbo FeetSLAM."""
+"""`feetslam turbo WALK1.csv WALK2.csv ...`: merge several walks of one building with Turbo FeetSLAM.
+
+A progress bar of the FootSLAM runs on a terminal; at the end a summary (app/cli/report.py): the merged
+map written and its entropies, each round's figures, each walk's transform into the common frame and
+stride scale correction, the runs' ESS and resamplings, wall time (``--json``: as JSON).
+"""
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 
-from app.cli import UsageError
 from app.cli import params as cli_params
+from app.cli import report, walkfiles
 
 #: Parameters without an option here: snapshots are not written; the start spread of rounds >= 1 is
 #: set by start_position_sigma_m and start_heading_sigma_deg.
@@ -20,10 +23,13 @@ def add_parser(sub) -> None:
     from app.engine.turbo import TurboParams
 
     p = sub.add_parser("turbo", help="merge walks of one building with Turbo FeetSLAM")
-    p.add_argument("walks", nargs="+", metavar="WALK", help="walk files (CSV or JSON)")
+    p.add_argument(
+        "walks", nargs="+", metavar="WALK", help="walk files (CSV or JSON; headerless CSV with --columns)"
+    )
+    walkfiles.add_columns_option(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--map-out", required=True, metavar="MERGED.json")
-    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    report.add_output_options(p)
     group = p.add_argument_group(
         "Turbo FeetSLAM and per-walk FootSLAM parameters (app/engine/turbo/model.py; the API's params, "
         "FootSLAM's under params.footslam)"
@@ -34,27 +40,55 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from app.engine import transition_map as tm
     from app.engine.turbo import TurboParams, run_turbo
-    from app.engine.walk import WalkFormatError, load_walk
 
-    walks = []
-    for path in args.walks:
-        try:
-            walks.append(load_walk(path))
-        except WalkFormatError as exc:
-            raise UsageError(f"{path}: {exc}") from None
-        except OSError as exc:
-            raise UsageError(f"{path}: {exc.strerror}") from None
+    walks = [walkfiles.load([path], args.columns) for path in args.walks]
     params = cli_params.build(TurboParams, args, args.param_options)
+    clock = report.Clock()
+    runs: list = []  # (run, result) of every FootSLAM run, in order
 
-    def progress(frac, msg):
-        if sys.stderr.isatty() and not args.json:
-            print(f"\r[{frac * 100:5.1f}%] {msg:<40}", end="", file=sys.stderr, flush=True)
+    with report.Bar(report.bar_wanted(args), 1.0, "Turbo FeetSLAM") as bar:
 
-    result = run_turbo(walks, params, seed=args.seed, progress=progress)
-    if sys.stderr.isatty() and not args.json:
-        print(file=sys.stderr)
+        def progress(frac, msg):
+            bar.update(round(frac, 3), msg)
+
+        def on_run(run_, result):
+            runs.append((run_, result))
+
+        result = run_turbo(walks, params, seed=args.seed, progress=progress, on_run=on_run)
     tm.save(result.merged_map, args.map_out)
-    doc = {
+    doc = summary(args, params, result, runs, clock.seconds())
+    report.emit(args, doc, summary_lines(doc, args.map_out))
+    return 0
+
+
+def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
+    """The figures of ``run_turbo`` (rounds, transforms), the merged map's entropies, all runs' ESS and
+    resamplings, and per walk the last round's runs the merge kept (its likeliest candidate): their
+    mean stride scale correction, ESS and resamplings."""
+    from app.engine.turbo.rounds import likeliest_candidate
+
+    last = max((r.round for r, _ in runs), default=0)
+    walks = []
+    for i, (path, w) in enumerate(zip(args.walks, result.walks, strict=True)):
+        candidates: dict[int, list] = {}
+        for r, res in runs:
+            if r.round == last and r.index == i:
+                candidates.setdefault(r.candidate, []).append(res)
+        own = likeliest_candidate(list(candidates.values())) if candidates else []
+        walks.append(
+            {
+                "walk": path,
+                **w.transform.as_dict(),
+                "scale_error_frac": _mean([x.scale_error_frac for x in own]),
+                "ess_final": _mean([x.ess_final for x in own]),
+                "resamplings": sum(x.resamplings for x in own),
+            }
+        )
+    results = [res for _, res in runs]
+    return {
+        "command": "turbo",
+        "written": [{"path": args.map_out, "what": "merged map"}],
+        "merged_map": report.map_figures(result.merged_map, args.map_out),
         "reference_walk": args.walks[result.reference_walk],
         "rounds": [
             {
@@ -65,26 +99,50 @@ def run(args) -> int:
             }
             for f in result.rounds
         ],
-        "walks": [
-            {"walk": path, **w.transform.as_dict()} for path, w in zip(args.walks, result.walks, strict=True)
-        ],
+        "walks": walks,
+        "runs": len(results),
+        "particles": int(params.footslam.n_particles),
+        "ess_final_min": min((x.ess_final for x in results), default=None),
+        "ess_min": min((x.ess_min for x in results), default=None),
+        "resamplings": sum(x.resamplings for x in results),
         "hexes": result.merged_map.n_hexes,
         "units": "bits",
+        "wall_time_s": wall_time_s,
     }
-    if args.json:
-        print(json.dumps(doc, indent=2))
-        return 0
-    print(f"common frame: {doc['reference_walk']}; merged map: {doc['hexes']} hexagons -> {args.map_out}")
+
+
+def _mean(values: list[float]) -> float | None:
+    return math.fsum(values) / len(values) if values else None
+
+
+def summary_lines(doc: dict, map_out: str) -> list[str]:
+    lines = [
+        report.written_line(doc["written"]),
+        report.map_line("merged map", doc["merged_map"]),
+        f"common frame: {doc['reference_walk']}",
+    ]
     for f in doc["rounds"]:
         rel = f["relative_map_entropy_to_previous"]
         rel_s = "" if rel is None else f", relative map entropy to previous {rel:.4f} bits"
-        print(
+        lines.append(
             f"round {f['round']}: map entropy {f['map_entropy']:.4f} bits, "
             f"step entropy rate {f['step_entropy_rate']:.4f} bits{rel_s}"
         )
     for w in doc["walks"]:
-        print(
-            f"{w['walk']}: rotation {math.degrees(w['rotation_rad']):.1f} deg, "
-            f"shift ({w['tx_m']:.2f}, {w['ty_m']:.2f}) m"
+        scale = (
+            ""
+            if w["scale_error_frac"] is None
+            else f", stride scale error {100 * w['scale_error_frac']:+.2f} %"
         )
-    return 0
+        lines.append(
+            f"{w['walk']}: rotation {math.degrees(w['rotation_rad']):.1f} deg, "
+            f"shift ({w['tx_m']:.2f}, {w['ty_m']:.2f}) m{scale}"
+        )
+    if doc["runs"]:
+        lines.append(
+            f"ESS: lowest final {doc['ess_final_min']:,.0f}, lowest {doc['ess_min']:,.0f} of "
+            f"{doc['particles']:,} particles; {doc['resamplings']:,} resamplings in "
+            f"{doc['runs']} FootSLAM runs"
+        )
+    lines.append(f"wall time: {doc['wall_time_s']:.1f} s")
+    return lines

@@ -38,6 +38,7 @@ Figures 12-14 note its "smaller differences").
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,14 +249,17 @@ def align_maps(
     rotations_rad=None,
     method: str = "fft",
     top_k: int = DEFAULT_TOP_K,
+    progress: Callable[[float, str], None] | None = None,
 ) -> AlignmentResult:
     """Best rotation about ``pivot_m`` + lattice translation of P onto Q (paper 5.2.2, eqs. 35/37, 40).
 
     Minimises ``metric`` over ``rotations_rad`` (default every ``rotation_step_deg`` over the full
     circle) x every lattice shift with |t| <= ``max_shift_m``. ``method="fft"`` is the fast search,
     ``"brute_force"`` the definition at every point; either way the ``top_k`` best are re-scored exactly.
+    ``progress(fraction, stage)`` is called as the search goes (rotating P, the grid search, re-scoring).
     Raises ``ValueError`` for bad arguments or an empty map, ``MapMismatchError`` for different radii.
     """
+    report = progress or (lambda frac, stage: None)
     pivot = _check_args(p, q, metric, units, method, pivot_m, top_k)
     if rotations_rad is None:
         rotations = default_rotations_rad(rotation_step_deg)
@@ -264,7 +268,12 @@ def align_maps(
         if len(rotations) == 0 or not np.all(np.isfinite(rotations)):
             raise ValueError("rotations_rad must be a non-empty list of finite angles")
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
-    rotated = [_rotated(p, a, pivot) for a in rotations]
+    rotated = []
+    for k, a in enumerate(rotations):
+        if k % 8 == 0:
+            report(0.2 * k / len(rotations), f"rotating P {k}/{len(rotations)}")
+        rotated.append(_rotated(p, a, pivot))
+    report(0.2, f"searching {len(rotations)} rotations x {int(mask.sum()):,} shifts")
     if method == "fft":
         scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric)
     else:
@@ -273,6 +282,7 @@ def align_maps(
 
     # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
     cand = scores.best(int(top_k))
+    report(0.9, f"re-scoring the best {len(cand)}")
     exact = [exact_score(_shifted(rotated[a], int(dq[i]), int(dr[j])), q, metric, "nats") for a, i, j in cand]
     a, i, j = cand[int(np.argmin(exact))]
 
@@ -283,6 +293,7 @@ def align_maps(
         if return_grid
         else None
     )
+    report(1.0, "done")
     return AlignmentResult(
         rotation_rad=float(rotations[a]),
         tx_m=float(tx),
@@ -398,9 +409,7 @@ def align_path(
         ang = float(rotations[c // n_off])
         t = coarse_off[c % n_off] + np.array(hexgrid.hex_to_point(dq[i], dr[j], radius))
         distinct = all(
-            _angle_gap_rad(ang, a0) > math.radians(4.0)
-            or np.hypot(*(t - t0)) > 1.5
-            for a0, t0 in seeds
+            _angle_gap_rad(ang, a0) > math.radians(4.0) or np.hypot(*(t - t0)) > 1.5 for a0, t0 in seeds
         )
         if distinct:
             seeds.append((ang, t))

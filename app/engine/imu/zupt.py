@@ -81,8 +81,9 @@ class Steps:
 # --------------------------------------------------------------------------------------------
 
 
-def _shoe_windows(accel_w: np.ndarray, gyro_w: np.ndarray, gravity_mps2: float, sa2: float,
-                  sw2: float) -> np.ndarray:
+def _shoe_windows(
+    accel_w: np.ndarray, gyro_w: np.ndarray, gravity_mps2: float, sa2: float, sw2: float
+) -> np.ndarray:
     """SHOE statistic of each window, for windows given as (n_windows, W, 3) arrays."""
     mean_a = accel_w.mean(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):  # a zero mean gives NaN: "moving"
@@ -116,8 +117,13 @@ def shoe_statistic(
     sa2, sw2 = sigma_accel_mps2**2, sigma_gyro_radps**2
     if mode == "block":
         n_win = n // w
-        t = _shoe_windows(acc[: n_win * w].reshape(n_win, w, 3),
-                          gyr[: n_win * w].reshape(n_win, w, 3), gravity_mps2, sa2, sw2)
+        t = _shoe_windows(
+            acc[: n_win * w].reshape(n_win, w, 3),
+            gyr[: n_win * w].reshape(n_win, w, 3),
+            gravity_mps2,
+            sa2,
+            sw2,
+        )
         out = np.zeros(n)
         out[: n_win * w] = np.repeat(t, w)
         return out
@@ -137,9 +143,13 @@ def detect_zero_velocity(
     """Boolean zero-velocity decision per sample: SHOE statistic below the threshold."""
     p = dataclasses.replace(params or ZuptParams(), **overrides)
     t = shoe_statistic(
-        accel_mps2, gyro_radps, window_samples=p.window_samples,
-        sigma_accel_mps2=p.sigma_accel_mps2, sigma_gyro_radps=p.sigma_gyro_radps,
-        gravity_mps2=p.detector_gravity_mps2, mode=p.detector_mode,
+        accel_mps2,
+        gyro_radps,
+        window_samples=p.window_samples,
+        sigma_accel_mps2=p.sigma_accel_mps2,
+        sigma_gyro_radps=p.sigma_gyro_radps,
+        gravity_mps2=p.detector_gravity_mps2,
+        mode=p.detector_mode,
     )
     return t < p.threshold
 
@@ -213,8 +223,9 @@ def segment_strides(
         else:
             keep_t.append(float(t_end[-1]))
             keep_d.append(carry)
-    return Steps(np.asarray(keep_t), np.asarray(keep_d).reshape(-1, 3),
-                 [(int(s[0]), int(s[1])) for s in stances])
+    return Steps(
+        np.asarray(keep_t), np.asarray(keep_d).reshape(-1, 3), [(int(s[0]), int(s[1])) for s in stances]
+    )
 
 
 def _check_units(recording: ImuRecording) -> None:
@@ -237,16 +248,23 @@ def _check_units(recording: ImuRecording) -> None:
         )
 
 
+#: the stages of :func:`process_recording`, in order, as its ``progress`` callback names them
+STAGES = ("zero-velocity detection", "ZUPT filter", "stride segmentation")
+
+
 def process_recording(
-    recording: ImuRecording, params: ZuptParams | None = None
+    recording: ImuRecording, params: ZuptParams | None = None, progress=None
 ) -> tuple[Steps, Trajectory]:
     """Recording -> (steps, full-rate trajectory): detect, initialise, filter, segment.
 
     Roll and pitch come from the mean specific force of the first static interval (yaw 0); the
-    filter starts at that interval's first sample, which is the navigation origin.
+    filter starts at that interval's first sample, which is the navigation origin. ``progress(i,
+    stage)`` is called before each of the :data:`STAGES` (i = 0, 1, 2) and with (3, "done") at the end.
     """
     p = params or ZuptParams()
+    report = progress or (lambda i, stage: None)
     _check_units(recording)
+    report(0, STAGES[0])
     zv_all = detect_zero_velocity(recording.accel_mps2, recording.gyro_radps, p)
     period_s = recording.sample_period_s
     start, stop = first_static_interval(zv_all, max(1, int(round(p.min_static_s / period_s))))
@@ -255,9 +273,13 @@ def process_recording(
     sl = slice(start, None)
     t_s = recording.t_s[sl]
     zv = zv_all[sl]
+    report(1, STAGES[1])
     pos, vel, eul, _ = run_ins(t_s, recording.accel_mps2[sl], recording.gyro_radps[sl], zv, c0, p)
     traj = Trajectory(t_s=t_s, pos_m=pos, vel_mps=vel, euler_rad=eul, zv=zv, start_index=start)
-    return segment_strides(t_s, pos, zv, p), traj
+    report(2, STAGES[2])
+    steps = segment_strides(t_s, pos, zv, p)
+    report(3, "done")
+    return steps, traj
 
 
 # --------------------------------------------------------------------------------------------
@@ -277,8 +299,7 @@ def walk_csv(steps: Steps) -> str:
 
 def trajectory_csv(traj: Trajectory) -> str:
     """Full-rate trajectory: time, position, velocity, attitude and the zero-velocity flag."""
-    cols = np.column_stack((traj.t_s, traj.pos_m, traj.vel_mps, traj.euler_rad,
-                            traj.zv.astype(np.float64)))
+    cols = np.column_stack((traj.t_s, traj.pos_m, traj.vel_mps, traj.euler_rad, traj.zv.astype(np.float64)))
     buf = io.StringIO()
     header = "t_s,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,zv"
     fmt = ["%.6f"] + ["%.6f"] * 6 + ["%.6f"] * 3 + ["%d"]
@@ -318,4 +339,3 @@ def armse_m(est_m: np.ndarray, ref_m: np.ndarray, dims: int = 2) -> float:
     squared error), i.e. the horizontal error divided by sqrt(2) for dims=2."""
     diff = np.asarray(est_m)[:, :dims] - np.asarray(ref_m)[:, :dims]
     return float(np.mean(np.sqrt(np.mean(diff**2, axis=1))))
-

@@ -64,6 +64,11 @@ class RunResult:
     log_evidence_nats: float = 0.0
     #: the best particle's stride scale correction (FootSlamResult.best_scale_error_frac)
     scale_error_frac: float = 0.0
+    #: the filter's effective sample size after the last step and its lowest, particles (NaN: unknown)
+    ess_final: float = math.nan
+    ess_min: float = math.nan
+    #: how many times the run resampled its particles (-1: unknown)
+    resamplings: int = -1
 
 
 @dataclass
@@ -159,7 +164,16 @@ def run(walk: Walk, run_: Run, params: TurboParams, progress=None) -> RunResult:
         fix = realign(path, run_.prior, params)
         if fix != Transform():
             tmap, path = fix.apply_map(tmap), fix.apply_poses(path)
-    return RunResult(tmap, path, res.log_evidence_nats, res.best_scale_error_frac)
+    ess = res.ess
+    return RunResult(
+        tmap,
+        path,
+        res.log_evidence_nats,
+        res.best_scale_error_frac,
+        float(ess[-1]) if len(ess) else math.nan,
+        float(ess.min()) if len(ess) else math.nan,
+        int(len(res.resample_steps)),
+    )
 
 
 def entropy_order(maps: Sequence[TransitionMap]) -> list[int]:
@@ -240,7 +254,6 @@ def _alternatives(res: alignment.PathAlignment, params: TurboParams) -> list[Tra
     return out
 
 
-
 def merge(
     params: TurboParams, state: TurboState | None, results: Sequence[RunResult]
 ) -> tuple[TurboState, list[WalkOutcome]]:
@@ -279,6 +292,12 @@ def merge(
     return new, outcomes
 
 
+def likeliest_candidate(candidates: Sequence[Sequence[RunResult]]) -> Sequence[RunResult]:
+    """Of a walk's candidates (each the runs from one start), the one of highest mean log marginal
+    likelihood: the runs whose outcome the merge keeps."""
+    return max(candidates, key=lambda g: float(np.mean([x.log_evidence_nats for x in g])))
+
+
 def _combine(
     r: int, params: TurboParams, state: TurboState, results: Sequence[RunResult]
 ) -> tuple[list[WalkOutcome], list[float]]:
@@ -298,10 +317,7 @@ def _combine(
         groups.setdefault((i, c), []).append(res)
     outcomes, scales = [], []
     for i in range(len(state.transforms)):
-        runs = max(
-            (g for (j, _), g in groups.items() if j == i),
-            key=lambda g: float(np.mean([x.log_evidence_nats for x in g])),
-        )
+        runs = likeliest_candidate([g for (j, _), g in groups.items() if j == i])
         mean_start = mean_pose(np.array([x.best_path[0] for x in runs]))
         k = len(runs)
         tmap = runs[0].map if k == 1 else tm.weighted_sum([x.map for x in runs], [1 / k] * k)
@@ -309,7 +325,6 @@ def _combine(
         outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, native=True))
         scales.append(float(np.mean([x.scale_error_frac for x in runs])))
     return outcomes, scales
-
 
 
 def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]:
@@ -358,4 +373,3 @@ def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:
     ]
     merged = tm.sum_maps([o.map for o in walks])  # the walks' maps moved, summed: the merge in that frame
     return TurboResult(merged, walks, list(state.figures), state.reference)
-

@@ -21,13 +21,15 @@ def run_turbo(
     seed: int = 0,
     progress: Callable[[float, str], None] | None = None,
     cancelled: Callable[[], bool] | None = None,
+    on_run: Callable[[rounds.Run, rounds.RunResult], None] | None = None,
 ) -> TurboResult:
     """Run Turbo FeetSLAM on several walks of one building (paper 5.2.2, see :mod:`app.engine.turbo`).
 
     The rounds are the steps of :mod:`app.engine.turbo.rounds` (which the service fans out as child
     jobs), run here with the FootSLAM runs of a round in parallel processes. Deterministic for a
     seed: every run has its own seed from ``SeedSequence(seed)``. ``progress(fraction, message)`` is
-    called after every run; ``cancelled()`` is checked between runs and raises :class:`Cancelled`.
+    called after every run, and ``on_run(run, result)`` with the run's own figures (ESS,
+    resamplings, scale correction); ``cancelled()`` is checked between runs and raises :class:`Cancelled`.
     """
     params = params or TurboParams()
     if len(walks) < 1:
@@ -57,8 +59,10 @@ def run_turbo(
             ) as pool:
                 futures = [pool.submit(_run_task, t) for t in tasks]
                 try:
-                    for f in futures:
+                    for x, f in zip(runs, futures, strict=True):
                         results.append(f.result())
+                        if on_run is not None:
+                            on_run(x, results[-1])
                         done += n / len(runs)
                         report(f"round {runs[0].round}: FootSLAM {len(results)}/{len(runs)}")
                         check()
@@ -68,6 +72,8 @@ def run_turbo(
         else:
             for t in tasks:
                 results.append(_run_task(t))
+                if on_run is not None:
+                    on_run(t[1], results[-1])
                 done += n / len(runs)
                 report(f"round {runs[0].round}: FootSLAM {len(results)}/{len(runs)}")
                 check()
