@@ -48,7 +48,7 @@ class Transform:
 
     def compose(self, other: Transform) -> Transform:
         """``self`` after ``other``: the transform that applies ``other`` first."""
-        ((x, y),) = self.apply_points(np.array([[other.tx_m, other.ty_m]]))
+        (x, y), = self.apply_points(np.array([[other.tx_m, other.ty_m]]))
         return Transform(float(wrap_rad(self.rotation_rad + other.rotation_rad)), float(x), float(y))
 
     def inverse(self) -> Transform:
