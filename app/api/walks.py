@@ -52,6 +52,15 @@ def upload_walk(
     time_col: Annotated[str, Form(max_length=100, min_length=1, description="IMU: time column, s")] = "t_s",
     accel_cols: Annotated[str, _COLS] = "ax,ay,az",
     gyro_cols: Annotated[str, _COLS] = "gx,gy,gz",
+    columns: Annotated[
+        str | None,
+        Form(
+            max_length=100,
+            pattern=r"^[A-Za-z_ ]+(,[A-Za-z_ ]+)*$",
+            description="walk: the columns of a CSV without a header row, in order, e.g. "
+            "length_m,heading_rad or t_s,dx_m,dy_m (a file with a header row names its own)",
+        ),
+    ] = None,
 ) -> WalkOut:
     data = file.file.read()
     if format == "imu":
@@ -66,7 +75,7 @@ def upload_walk(
             session, site_id, data, file.filename, name, options, settings.max_attempts
         )
         return WalkOut.model_validate(row)
-    return WalkOut.model_validate(service.create_walk(session, site_id, data, file.filename, name))
+    return WalkOut.model_validate(service.create_walk(session, site_id, data, file.filename, name, columns))
 
 
 @router.get("", operation_id="listWalks", responses=problems(422))

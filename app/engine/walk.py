@@ -407,6 +407,12 @@ def load_walk_columns(paths: Sequence[str | os.PathLike], columns: Sequence[str]
     return Walk(dx, dy, t, dz)
 
 
+def check_columns(columns: Sequence[str]) -> list[str]:
+    """The column names of a headerless walk, normalised (lower case, stripped); a WalkFormatError
+    (``columns: ...``) if a name is unknown, repeated or the two step forms are mixed or incomplete."""
+    return _parse_header(",".join(columns), "", given=True)
+
+
 def _decode(data: bytes, prefix: str) -> str:
     try:
         return data.decode("utf-8-sig")

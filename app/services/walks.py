@@ -17,28 +17,58 @@ from app.services.errors import ConflictError, InvalidInputError
 from app.services.sites import get_site
 
 
-def _parse_walk(data: bytes, filename: str | None, fmt: str | None) -> walk_io.Walk:
-    return walk_io.parse_walk(data, filename=filename, fmt=fmt)
+def _parse_walk(
+    data: bytes, filename: str | None, fmt: str | None, columns: list[str] | None = None
+) -> walk_io.Walk:
+    return walk_io.parse_walk(data, filename=filename, fmt=fmt, columns=columns)
 
 
-def parse_upload(data: bytes, filename: str | None) -> walk_io.Walk:
-    """Parse a walk CSV/JSON upload; a bad row becomes a 422 naming its line (CSV) or step (JSON)."""
+def parse_upload(data: bytes, filename: str | None, columns: str | None = None) -> walk_io.Walk:
+    """Parse a walk CSV/JSON upload; a bad row becomes a 422 naming its line (CSV) or step (JSON).
+    ``columns`` (comma-separated) names the columns of a CSV without a header row."""
     fmt = None
     if filename and filename.lower().endswith(".json"):
         fmt = "json"
     elif filename and filename.lower().endswith(".csv"):
         fmt = "csv"
+    names = None
+    if columns is not None:
+        if fmt == "json" or (fmt is None and data.lstrip()[:1] in (b"{", b"[")):
+            raise InvalidInputError(
+                "columns name the columns of a headerless CSV walk; a JSON walk names its own",
+                field="columns",
+            )
+        try:
+            names = walk_io.check_columns(columns.split(","))
+        except walk_io.WalkFormatError as exc:
+            raise InvalidInputError(str(exc), field="columns") from None
+        fmt = "csv"
     try:
-        return cpu.run(_parse_walk, data, filename or None, fmt)
+        return cpu.run(_parse_walk, data, filename or None, fmt, names)
+    except walk_io.MissingHeaderError as exc:
+        raise InvalidInputError(
+            f"invalid walk file: {exc}; or name its columns in the form field columns "
+            "(e.g. columns=length_m,heading_rad)",
+            field="file",
+            line=exc.line,
+        ) from None
     except walk_io.WalkFormatError as exc:
         raise InvalidInputError(f"invalid walk file: {exc}", field="file", line=exc.line) from None
 
 
-def create_walk(session: Session, site_id: int, data: bytes, filename: str | None, name: str | None) -> Walk:
-    """Validate and store an uploaded walk in its JSON form; commits."""
+def create_walk(
+    session: Session,
+    site_id: int,
+    data: bytes,
+    filename: str | None,
+    name: str | None,
+    columns: str | None = None,
+) -> Walk:
+    """Validate and store an uploaded walk in its JSON form; commits. ``columns``: see
+    :func:`parse_upload`."""
     get_site(session, site_id, field="site_id")
     filename = (filename or "").replace("\x00", "")[:255]
-    walk = parse_upload(data, filename)
+    walk = parse_upload(data, filename, columns)
     row = Walk(
         site_id=site_id,
         name=(name or filename)[:200],

@@ -228,6 +228,9 @@ def upload_walk_form(site_id: int) -> str:
         '<label>name <input name="name" maxlength="200"></label>'
         '<label>format <select name="format"><option value="walk" selected>walk (steps)</option>'
         '<option value="imu">raw foot-mounted IMU recording</option></select></label>'
+        "<details><summary>walk CSV without a header row</summary>"
+        '<label>its columns, in order <input name="columns" maxlength="100" '
+        'placeholder="e.g. length_m,heading_rad"></label></details>'
         "<details><summary>IMU recording: columns and units</summary>"
         '<label>time column, s <input name="time_col" value="t_s" maxlength="100" required></label>'
         '<label>accelerometer columns <input name="accel_cols" value="ax,ay,az" required></label>'

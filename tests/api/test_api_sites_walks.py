@@ -80,6 +80,51 @@ def test_bad_walk_row_is_named_by_line_and_nothing_is_stored(client, site_id):
     assert client.get("/v1/walks").json()["total"] == 0
 
 
+def test_a_headerless_walk_is_read_when_its_columns_are_given(client, site_id, rng):
+    """A CSV of step lengths and headings without a header row: 201 with columns=length_m,heading_rad,
+    the steps those values give; without columns a 422 that says there is no header row and names the
+    columns field; bad column names and columns for a JSON walk are 422 on the field columns."""
+    length_m = rng.uniform(0.3, 1.4, 30).tolist()
+    heading_rad = np.cumsum(rng.normal(0.0, 0.4, 30)).tolist()
+    text = "".join(f"{a!r},{b!r}\n" for a, b in zip(length_m, heading_rad, strict=True))
+    r = client.post(
+        "/v1/walks",
+        data={"site_id": site_id, "columns": "length_m,heading_rad"},
+        files={"file": ("polar.txt", text)},
+    )
+    assert r.status_code == 201, r.text
+    assert r.json()["n_steps"] == 30 and np.isclose(r.json()["length_m"], sum(length_m), rtol=1e-12)
+    steps = client.get(f"/v1/walks/{r.json()['id']}/steps").json()["steps"]
+    np.testing.assert_allclose(
+        [s["dx_m"] for s in steps], np.multiply(length_m, np.cos(heading_rad)), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        [s["dy_m"] for s in steps], np.multiply(length_m, np.sin(heading_rad)), rtol=1e-12
+    )
+
+    body = _is_problem(
+        client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("p.csv", text)}), 422
+    )
+    assert "line 1: no header row" in body["detail"] and "form field columns" in body["detail"]
+    assert body["errors"][0] == {**body["errors"][0], "field": "file", "line": 1}
+    for columns, fragment in (("length_m,speed", "unknown column 'speed'"), ("length_m", "missing column")):
+        body = _is_problem(
+            client.post(
+                "/v1/walks", data={"site_id": site_id, "columns": columns}, files={"file": ("p.csv", text)}
+            ),
+            422,
+        )
+        assert fragment in body["detail"] and body["errors"][0]["field"] == "columns"
+    body = _is_problem(
+        client.post(
+            "/v1/walks", data={"site_id": site_id, "columns": "dx_m,dy_m"}, files={"file": ("w.json", "[]")}
+        ),
+        422,
+    )
+    assert body["errors"][0]["field"] == "columns" and "JSON" in body["detail"]
+    assert client.get("/v1/walks").json()["total"] == 1
+
+
 def test_walk_for_missing_site_is_404_and_missing_field_422(client, rng):
     csv = steps_csv(random_walk_steps(rng, 5))
     body = _is_problem(client.post("/v1/walks", data={"site_id": 77}, files={"file": ("w.csv", csv)}), 404)

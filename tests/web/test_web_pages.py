@@ -768,10 +768,10 @@ def test_upload_walk_form_offers_the_apis_imu_fields_and_its_defaults_work(clien
     ref = op["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"].rsplit("/", 1)[1]
     props = client.app.openapi()["components"]["schemas"][ref]["properties"]
     imu = {"time_col", "accel_cols", "accel_units", "gyro_cols", "gyro_units"}
-    assert set(fields) == {"name", "format"} | imu
+    assert set(fields) == {"name", "format", "columns"} | imu
     for name, f in fields.items():
         assert name in props
-        if name != "name":
+        if name not in ("name", "columns"):  # no default: the file's own name, its own header row
             assert f["default"] == props[name]["default"], name
         if f["options"] is not None:
             assert f["options"] == props[name]["enum"], name

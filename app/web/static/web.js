@@ -96,6 +96,7 @@ const ACTIONS = {
     const body = new FormData(form);
     body.append("site_id", form.dataset.siteId);
     if (!body.get("name")) body.delete("name");
+    if (!body.get("columns")) body.delete("columns");
     const walk = await api("/v1/walks", { method: "POST", body });
     location.assign(`/sites/${walk.site_id}?uploaded=${walk.id}#walk-${walk.id}`);
   },
