@@ -602,7 +602,7 @@ def test_long_names_are_cut_on_the_pages_with_the_full_name_in_title(client, rng
     map_id = r.json()["id"]
     upload_map(client, walked_map(rng)[0], site["id"])  # a second map: the align form is offered
     index = client.get("/").text
-    assert f'<a class="name" href="/sites/{site["id"]}" title="{long["site"]}">{long["site"]}</a>' in index
+    assert f'<a href="/sites/{site["id"]}" class="name" title="{long["site"]}">{long["site"]}</a>' in index
     assert f'<option value="{site["id"]}" title="{long["site"]}">{long["site"][:47]}\u2026</option>' in index
     assert f'<span class="name text" title="{"d" * 300}">' in index  # the description in the list
     page = client.get(f"/sites/{site['id']}").text
@@ -611,7 +611,7 @@ def test_long_names_are_cut_on_the_pages_with_the_full_name_in_title(client, rng
     assert page.count(cut.format(long["walk"])) == (2 if "turbo_feetslam" in REGISTRY else 1)
     assert cut.format(long["map"]) in page  # the maps table
     assert f'<p class="lead">{"d" * 300}</p>' in page  # the description, wrapped (CSS below)
-    assert f'<a class="name" href="/sites/{site["id"]}" title="{long["site"]}">' in page  # breadcrumbs
+    assert f'<a href="/sites/{site["id"]}" class="name" title="{long["site"]}">' in page  # breadcrumbs
     if "align" in REGISTRY:
         cut_map = long["map"][:47] + "\u2026"
         assert f'<option value="{map_id}" title="{long["map"]}">map {map_id} {cut_map}</option>' in page
