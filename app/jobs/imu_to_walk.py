@@ -32,7 +32,7 @@ def convert(
     :class:`app.engine.cancel.Cancelled`."""
     parse = {k: options[k] for k in PARSE_OPTIONS if k in options}
     recording = imu_io.parse_imu_csv(imu_csv, **parse, cancelled=cancelled)
-    steps, _ = zupt.process_recording(recording, params, cancelled)
+    steps, _ = zupt.process_recording(recording, params, cancelled=cancelled)
     return steps, zupt.steps_to_walk(steps)
 
 

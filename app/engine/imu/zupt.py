@@ -249,19 +249,29 @@ def _check_units(recording: ImuRecording) -> None:
         )
 
 
+#: the stages of :func:`process_recording`, in order, as its ``progress`` callback names them
+STAGES = ("zero-velocity detection", "ZUPT filter", "stride segmentation")
+
+
 def process_recording(
-    recording: ImuRecording, params: ZuptParams | None = None, cancelled: CancelCheck = None
+    recording: ImuRecording,
+    params: ZuptParams | None = None,
+    progress=None,
+    cancelled: CancelCheck = None,
 ) -> tuple[Steps, Trajectory]:
     """Recording -> (steps, full-rate trajectory): detect, initialise, filter, segment.
 
     Roll and pitch come from the mean specific force of the first static interval (yaw 0); the
-    filter starts at that interval's first sample, which is the navigation origin. ``cancelled`` is
-    asked between the phases (each about half a second for the largest upload; raises
-    :class:`app.engine.cancel.Cancelled`).
+    filter starts at that interval's first sample, which is the navigation origin. ``progress(i,
+    stage)`` is called before each of the :data:`STAGES` (i = 0, 1, 2) and with (3, "done") at the end.
+    ``cancelled`` is asked between the stages (each about half a second for the largest upload;
+    raises :class:`app.engine.cancel.Cancelled`).
     """
     p = params or ZuptParams()
+    report = progress or (lambda i, stage: None)
     _check_units(recording)
     check(cancelled)
+    report(0, STAGES[0])
     zv_all = detect_zero_velocity(recording.accel_mps2, recording.gyro_radps, p)
     check(cancelled)
     period_s = recording.sample_period_s
@@ -271,10 +281,14 @@ def process_recording(
     sl = slice(start, None)
     t_s = recording.t_s[sl]
     zv = zv_all[sl]
+    report(1, STAGES[1])
     pos, vel, eul, _ = run_ins(t_s, recording.accel_mps2[sl], recording.gyro_radps[sl], zv, c0, p)
     check(cancelled)
     traj = Trajectory(t_s=t_s, pos_m=pos, vel_mps=vel, euler_rad=eul, zv=zv, start_index=start)
-    return segment_strides(t_s, pos, zv, p), traj
+    report(2, STAGES[2])
+    steps = segment_strides(t_s, pos, zv, p)
+    report(3, "done")
+    return steps, traj
 
 
 # --------------------------------------------------------------------------------------------

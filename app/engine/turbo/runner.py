@@ -28,15 +28,17 @@ def run_turbo(
     seed: int = 0,
     progress: Callable[[float, str], None] | None = None,
     cancelled: CancelCheck = None,
+    on_run: Callable[[rounds.Run, rounds.RunResult], None] | None = None,
 ) -> TurboResult:
     """Run Turbo FeetSLAM on several walks of one building (paper 5.2.2, see :mod:`app.engine.turbo`).
 
     The rounds are the steps of :mod:`app.engine.turbo.rounds` (which the service fans out as child
     jobs), run here with the FootSLAM runs of a round in parallel processes. Deterministic for a
     seed: every run has its own seed from ``SeedSequence(seed)``. ``progress(fraction, message)`` is
-    called after every run; ``cancelled()`` is checked between the filter steps of every run, in the
-    merges' alignments and, while a pool runs a round, every :data:`POLL_S` (the pool's runs are then
-    stopped at their next step); it raises :class:`app.engine.cancel.Cancelled`.
+    called after every run, and ``on_run(run, result)`` with the run's own figures (ESS,
+    resamplings, scale correction); ``cancelled()`` is checked between the filter steps of every run,
+    in the merges' alignments and, while a pool runs a round, every :data:`POLL_S` (the pool's runs
+    are then stopped at their next step); it raises :class:`app.engine.cancel.Cancelled`.
     """
     params = params or TurboParams()
     if len(walks) < 1:
@@ -49,8 +51,10 @@ def run_turbo(
         if progress is not None:
             progress(min(done / total, 1.0), msg)
 
-    def finished_one(runs, results) -> None:
+    def finished_one(runs, results, run_) -> None:
         nonlocal done
+        if on_run is not None:
+            on_run(run_, results[-1])
         done += n / len(runs)
         report(f"round {runs[0].round}: FootSLAM {len(results)}/{len(runs)}")
 
@@ -68,11 +72,11 @@ def run_turbo(
             stopping = False
             try:
                 futures = [pool.submit(_run_task, t) for t in tasks]
-                for f in futures:
+                for x, f in zip(runs, futures, strict=True):
                     while not wait([f], timeout=POLL_S, return_when=FIRST_COMPLETED).done:
                         check(cancelled)
                     results.append(f.result())
-                    finished_one(runs, results)
+                    finished_one(runs, results, x)
                     check(cancelled)
             except BaseException:
                 # the running tasks stop at their next filter step, the queued ones never start: the
@@ -85,7 +89,7 @@ def run_turbo(
         else:
             for walk, run_, p in tasks:
                 results.append(rounds.run(walk, run_, p, cancelled=cancelled))
-                finished_one(runs, results)
+                finished_one(runs, results, run_)
         return results
 
     def next_round(state, outcomes) -> tuple[rounds.TurboState, list[WalkOutcome]]:
