@@ -185,7 +185,7 @@ def test_imu_conversion_looks_every_chunk_and_stops(long_imu_csv, parser):
     csv = long_imu_csv if parser == "fast" else long_imu_csv.replace("\n", "\r\n")
     never = CancelAfter(float("inf"))
     rec = imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=never)
-    steps, _ = zupt.process_recording(rec, None, never)
+    steps, _ = zupt.process_recording(rec, None, cancelled=never)
     assert rec.n_samples == len(csv.splitlines()) - 1 == 8 * 9800 and len(steps.t_s) > 100
     gaps = np.diff(never.calls)
     assert len(never.calls) >= 8 and gaps.max() < MAX_GAP_S, gaps.max()
