@@ -1,10 +1,4 @@
-"""Walk files: the per-step odometry that users upload (what a ZUPT-aided foot-mounted INS outputs).
-
-A walk is one row per step in the walker's own odometry frame, either as step displacements
-``dx_m,dy_m`` or as stride length and absolute heading ``length_m,heading_rad`` (heading measured
-counter-clockwise from +x of that frame), with optional ``t_s`` (time at the end of the step) and
-``dz_m`` (vertical displacement). The walk starts at (0, 0) with heading 0 unless a start pose is
-given; the start pose rotates and translates the whole walk (:meth:`Walk.positions_m`).
+"""Walk files: reading and writing the CSV and JSON forms of a walk (:mod:`app.engine.walk.model`).
 
 File forms
 ----------
@@ -27,9 +21,6 @@ JSON::
 or a bare list of step objects. Each step uses one of the two forms (they may be mixed between
 steps); ``t_s`` / ``dz_m`` must be given for every step or for none. Errors name ``steps[i]``
 (0-based index).
-
-Limits: every value finite, lengths non-negative, horizontal step length and ``|dz_m|`` at most
-:data:`MAX_STEP_M`, ``t_s`` non-decreasing, at least one and at most :data:`MAX_STEPS` steps.
 """
 
 from __future__ import annotations
@@ -37,263 +28,33 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 
 from app.engine import jsondoc
+from app.engine.walk.model import (
+    CARTESIAN_COLUMNS,
+    COLUMNS,
+    FORM_HINT,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    MAX_STEPS,
+    OPTIONAL_COLUMNS,
+    POLAR_COLUMNS,
+    Locator,
+    MissingHeaderError,
+    Walk,
+    WalkFormatError,
+    check_steps,
+    csv_locator,
+    headerless_locator,
+    json_locator,
+    polar_to_cartesian,
+    step_error,
+)
 
-MAX_STEP_M = 3.0
-MAX_STEPS = 1_000_000
-FORMAT_NAME = "feetslam-walk"
-FORMAT_VERSION = 1
-
-#: Every column a walk file may have; a file uses exactly one of the two step forms.
-COLUMNS = ("t_s", "dx_m", "dy_m", "dz_m", "length_m", "heading_rad")
-_CARTESIAN = ("dx_m", "dy_m")
-_POLAR = ("length_m", "heading_rad")
-_OPTIONAL = ("t_s", "dz_m")
 _START_KEYS = ("x_m", "y_m", "heading_rad")
-_FORM_HINT = "a walk needs the columns dx_m,dy_m or length_m,heading_rad (optionally t_s, dz_m)"
-
-
-class WalkFormatError(ValueError):
-    """A walk that breaks the format or its limits; the message names the line (CSV) or step (JSON).
-
-    ``line`` is the 1-based CSV line (header = line 1) and ``step_index`` the 0-based step, when known.
-    """
-
-    def __init__(self, message: str, line: int | None = None, step_index: int | None = None):
-        super().__init__(message)
-        self.line = line
-        self.step_index = step_index
-
-    def __reduce__(self):  # pickles with its line and step (parsing runs in a process pool)
-        return (type(self), (str(self), self.line, self.step_index))
-
-
-class MissingHeaderError(WalkFormatError):
-    """A CSV walk whose first line holds numbers, not column names: it needs its columns named
-    (``n_columns`` values a line)."""
-
-    def __init__(self, message: str, n_columns: int):
-        super().__init__(message, line=1)
-        self.n_columns = n_columns
-
-    def __reduce__(self):
-        return (type(self), (str(self), self.n_columns))
-
-
-# A locator turns a 0-based step index into (text for the message, CSV line or None).
-_Locator = Callable[[int], tuple[str, int | None]]
-
-
-def _step_locator(i: int) -> tuple[str, int | None]:
-    return f"step {i}", None
-
-
-def _json_locator(i: int) -> tuple[str, int | None]:
-    return f"steps[{i}]", None
-
-
-def _csv_locator(i: int) -> tuple[str, int | None]:
-    return f"line {i + 2}", i + 2
-
-
-def _headerless_locator(i: int) -> tuple[str, int | None]:
-    return f"line {i + 1}", i + 1
-
-
-def _fail(locate: _Locator, i: int, what: str, prefix: str = "") -> WalkFormatError:
-    where, line = locate(i)
-    return WalkFormatError(f"{prefix}{where}: {what}", line=line, step_index=i)
-
-
-def _first_true(mask: np.ndarray) -> int | None:
-    idx = np.flatnonzero(mask)
-    return int(idx[0]) if idx.size else None
-
-
-def _check_steps(
-    raw: Mapping[str, np.ndarray | None],
-    dx_m: np.ndarray,
-    dy_m: np.ndarray,
-    locate: _Locator,
-    prefix: str = "",
-) -> None:
-    """Check the limits of the module docstring on the columns as given (``raw``, by name) and the
-    resulting displacements; report the earliest offending step."""
-    n = dx_m.shape[0]
-    if n == 0:
-        raise WalkFormatError(f"{prefix}the walk has no steps; {_FORM_HINT}, one row per step")
-    if n > MAX_STEPS:
-        raise _fail(locate, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
-    problems: list[tuple[int, str]] = []
-    for name, col in raw.items():
-        if col is None:
-            continue
-        i = _first_true(~np.isfinite(col))
-        if i is not None:
-            problems.append((i, f"{name} is {float(col[i])!r}; every value must be a finite number"))
-    with np.errstate(invalid="ignore", over="ignore"):
-        length = raw.get("length_m")
-        if length is not None:
-            i = _first_true(length < 0)
-            if i is not None:
-                problems.append((i, f"length_m is {float(length[i])!r}; stride lengths must not be negative"))
-        horizontal = np.hypot(dx_m, dy_m)
-        i = _first_true(horizontal > MAX_STEP_M)
-        if i is not None:
-            problems.append(
-                (
-                    i,
-                    f"step length {horizontal[i]:.3f} m exceeds the {MAX_STEP_M} m limit; fix the step",
-                )
-            )
-        dz_m = raw.get("dz_m")
-        if dz_m is not None:
-            i = _first_true(np.abs(dz_m) > MAX_STEP_M)
-            if i is not None:
-                problems.append((i, f"|dz_m| = {abs(dz_m[i]):.3f} m exceeds the {MAX_STEP_M} m limit"))
-        t_s = raw.get("t_s")
-        if t_s is not None and n > 1:
-            j = _first_true(t_s[1:] < t_s[:-1])
-            if j is not None:
-                problems.append(
-                    (
-                        j + 1,
-                        f"t_s {float(t_s[j + 1])!r} < previous {float(t_s[j])!r}; times must not decrease",
-                    )
-                )
-    if problems:
-        i, what = min(problems, key=lambda p: p[0])
-        raise _fail(locate, i, what, prefix)
-
-
-def _as_column(values) -> np.ndarray:
-    arr = np.array(values, dtype=np.float64).reshape(-1)
-    arr.setflags(write=False)
-    return arr
-
-
-def _polar_to_cartesian(length_m: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return length_m * np.cos(heading_rad), length_m * np.sin(heading_rad)
-
-
-@dataclass(frozen=True, eq=False)
-class Walk:
-    """One walker's steps (``dx_m``, ``dy_m`` per step, optional ``t_s``, ``dz_m``) and start pose.
-
-    Immutable value with read-only float64 arrays; the constructor enforces the module's limits and
-    raises :class:`WalkFormatError` naming the step index. Steps are in the walk's own frame; the
-    start pose places that frame: position = start + R(start_heading_rad) @ cumulative steps.
-    """
-
-    dx_m: np.ndarray
-    dy_m: np.ndarray
-    t_s: np.ndarray | None = None
-    dz_m: np.ndarray | None = None
-    start_x_m: float = 0.0
-    start_y_m: float = 0.0
-    start_heading_rad: float = 0.0
-
-    def __post_init__(self):
-        cols = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
-        n = None
-        for name, values in cols.items():
-            if values is None:
-                continue
-            arr = _as_column(values)
-            if n is None:
-                n = arr.shape[0]
-            elif arr.shape[0] != n:
-                raise WalkFormatError(f"{name} has {arr.shape[0]} values but dx_m has {n}")
-            object.__setattr__(self, name, arr)
-        for name in ("start_x_m", "start_y_m", "start_heading_rad"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise WalkFormatError(f"start pose {name} is {value!r}; it must be a finite number")
-            object.__setattr__(self, name, value)
-        raw = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
-        _check_steps(raw, self.dx_m, self.dy_m, _step_locator)
-
-    # -- construction -------------------------------------------------------------------------
-    @classmethod
-    def from_polar(cls, length_m, heading_rad, t_s=None, dz_m=None, **start) -> Walk:
-        """Steps given as stride length and absolute heading in the walk frame."""
-        length_m = np.asarray(length_m, np.float64).reshape(-1)
-        heading_rad = np.asarray(heading_rad, np.float64).reshape(-1)
-        if length_m.shape != heading_rad.shape:
-            raise WalkFormatError(
-                f"length_m has {length_m.size} values but heading_rad has {heading_rad.size}"
-            )
-        with np.errstate(invalid="ignore"):
-            dx, dy = _polar_to_cartesian(length_m, heading_rad)
-        raw = {"length_m": length_m, "heading_rad": heading_rad}
-        _check_steps(raw, dx, dy, _step_locator)
-        return cls(dx, dy, t_s, dz_m, **start)
-
-    @classmethod
-    def from_positions(cls, xy_m, t_s=None) -> Walk:
-        """The walk whose dead-reckoned positions are ``xy_m`` (n+1, 2), started at xy_m[0], heading 0."""
-        xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
-        d = np.diff(xy, axis=0)
-        return cls(d[:, 0], d[:, 1], t_s, None, float(xy[0, 0]), float(xy[0, 1]), 0.0)
-
-    def with_start(self, x_m: float = 0.0, y_m: float = 0.0, heading_rad: float = 0.0) -> Walk:
-        """The same steps placed at another start pose."""
-        return Walk(self.dx_m, self.dy_m, self.t_s, self.dz_m, x_m, y_m, heading_rad)
-
-    # -- derived quantities ---------------------------------------------------------------------
-    @property
-    def n_steps(self) -> int:
-        return int(self.dx_m.shape[0])
-
-    @property
-    def length_m(self) -> float:
-        """Total horizontal distance walked (sum of the step lengths)."""
-        return float(self.step_lengths_m().sum())
-
-    def step_lengths_m(self) -> np.ndarray:
-        """Horizontal length of each step."""
-        return np.hypot(self.dx_m, self.dy_m)
-
-    def step_headings_rad(self) -> np.ndarray:
-        """Direction of each step in the frame of :meth:`positions_m` (walk-frame heading plus the
-        start heading), wrapped to [-pi, pi); a zero-length step has the start heading."""
-        return _wrap_rad(np.arctan2(self.dy_m, self.dx_m) + self.start_heading_rad)
-
-    def positions_m(self) -> np.ndarray:
-        """Dead-reckoned positions (n+1, 2) including the start: start + R(start heading) cumsum(steps)."""
-        c, s = math.cos(self.start_heading_rad), math.sin(self.start_heading_rad)
-        out = np.empty((self.n_steps + 1, 2))
-        out[0] = 0.0
-        np.cumsum(c * self.dx_m - s * self.dy_m, out=out[1:, 0])
-        np.cumsum(s * self.dx_m + c * self.dy_m, out=out[1:, 1])
-        out[:, 0] += self.start_x_m
-        out[:, 1] += self.start_y_m
-        return out
-
-    def equals(self, other: Walk) -> bool:
-        """Exact equality of steps, optional columns and start pose."""
-
-        def same(a, b):
-            return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
-
-        return (
-            isinstance(other, Walk)
-            and same(self.dx_m, other.dx_m)
-            and same(self.dy_m, other.dy_m)
-            and same(self.t_s, other.t_s)
-            and same(self.dz_m, other.dz_m)
-            and (self.start_x_m, self.start_y_m, self.start_heading_rad)
-            == (other.start_x_m, other.start_y_m, other.start_heading_rad)
-        )
-
-
-def _wrap_rad(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 # -- parsing ------------------------------------------------------------------------------------------
@@ -390,7 +151,7 @@ def load_walk_columns(paths: Sequence[str | os.PathLike], columns: Sequence[str]
                 f"{label}: line 1 has {width} values, but only {len(own)} of the {len(names)} columns "
                 f"({','.join(names)}) are left for it; name one column per value"
             )
-        table = _read_table(lines, own, f"{label}: ", _headerless_locator)
+        table = _read_table(lines, own, f"{label}: ", headerless_locator)
         tables.update({name: table[:, j] for j, name in enumerate(own)})
         lengths.append((label, len(lines)))
         offset += width
@@ -403,7 +164,7 @@ def load_walk_columns(paths: Sequence[str | os.PathLike], columns: Sequence[str]
         rows = ", ".join(f"{label} {n:,}" for label, n in lengths)
         raise WalkFormatError(f"the files have different numbers of rows ({rows}); one row per step in each")
     prefix = ", ".join(label for label, _ in lengths) + ": "
-    dx, dy, t, dz = _walk_columns(tables, _headerless_locator, prefix)
+    dx, dy, t, dz = _walk_columns(tables, headerless_locator, prefix)
     return Walk(dx, dy, t, dz)
 
 
@@ -436,7 +197,7 @@ def _parse_header(line: str, prefix: str, given: bool = False) -> list[str]:
     names = [c.strip().strip('"').strip().lower() for c in line.split(",")]
     where = "columns" if given else "line 1"
     if not line.strip():
-        raise WalkFormatError(f"{prefix}{where}: expected a header row; {_FORM_HINT}", line=1)
+        raise WalkFormatError(f"{prefix}{where}: expected a header row; {FORM_HINT}", line=1)
     if not given and all(_is_number(n) for n in line.split(",")):
         n = len(names)
         raise MissingHeaderError(
@@ -459,19 +220,19 @@ def _parse_header(line: str, prefix: str, given: bool = False) -> list[str]:
         if name in seen:
             raise WalkFormatError(f"{prefix}{where}: column {name!r} appears twice", line=1)
         seen.add(name)
-    has_cart = any(c in seen for c in _CARTESIAN)
-    has_polar = any(c in seen for c in _POLAR)
+    has_cart = any(c in seen for c in CARTESIAN_COLUMNS)
+    has_polar = any(c in seen for c in POLAR_COLUMNS)
     if has_cart and has_polar:
         raise WalkFormatError(
             f"{prefix}{where}: give either dx_m,dy_m or length_m,heading_rad, not columns of both", line=1
         )
-    for group in (_CARTESIAN, _POLAR):
-        if has_cart and group is _CARTESIAN or has_polar and group is _POLAR:
+    for group in (CARTESIAN_COLUMNS, POLAR_COLUMNS):
+        if has_cart and group is CARTESIAN_COLUMNS or has_polar and group is POLAR_COLUMNS:
             missing = [c for c in group if c not in seen]
             if missing:
-                raise WalkFormatError(f"{prefix}{where}: missing column {missing[0]}; {_FORM_HINT}", line=1)
+                raise WalkFormatError(f"{prefix}{where}: missing column {missing[0]}; {FORM_HINT}", line=1)
     if not (has_cart or has_polar):
-        raise WalkFormatError(f"{prefix}{where}: no step columns; {_FORM_HINT}", line=1)
+        raise WalkFormatError(f"{prefix}{where}: no step columns; {FORM_HINT}", line=1)
     return names
 
 
@@ -480,10 +241,10 @@ def _content_lines(text: str, prefix: str, headerless: bool) -> list[str]:
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:
-        raise WalkFormatError(f"{prefix}line 1: the file is empty; {_FORM_HINT}, one row per step", line=1)
+        raise WalkFormatError(f"{prefix}line 1: the file is empty; {FORM_HINT}, one row per step", line=1)
     if len(lines) - (0 if headerless else 1) > MAX_STEPS:
-        locate = _headerless_locator if headerless else _csv_locator
-        raise _fail(locate, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+        locate = headerless_locator if headerless else csv_locator
+        raise step_error(locate, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
     return lines
 
 
@@ -495,10 +256,10 @@ def _parse_csv(
     lines = _content_lines(text, prefix, headerless=columns is not None)
     if columns is not None:
         names = _parse_header(",".join(columns), prefix, given=True)
-        body, locate = lines, _headerless_locator
+        body, locate = lines, headerless_locator
     else:
         names = _parse_header(lines[0], prefix)
-        body, locate = lines[1:], _csv_locator
+        body, locate = lines[1:], csv_locator
     if not body:
         raise WalkFormatError(
             f"{prefix}line 1: no step rows after the header; a walk needs at least one step", line=1
@@ -507,7 +268,7 @@ def _parse_csv(
     return _walk_columns({name: table[:, j] for j, name in enumerate(names)}, locate, prefix)
 
 
-def _read_table(body: list[str], names: list[str], prefix: str, locate: _Locator) -> np.ndarray:
+def _read_table(body: list[str], names: list[str], prefix: str, locate: Locator) -> np.ndarray:
     """(len(body), len(names)) floats of the step rows; the first irregular row is reported."""
     ncol = len(names)
     try:  # fast C parser; any irregularity is located by the row-by-row pass below
@@ -521,36 +282,38 @@ def _read_table(body: list[str], names: list[str], prefix: str, locate: _Locator
 
 
 def _walk_columns(
-    cols: dict[str, np.ndarray], locate: _Locator, prefix: str
+    cols: dict[str, np.ndarray], locate: Locator, prefix: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     if "length_m" in cols:
         with np.errstate(invalid="ignore"):
-            dx, dy = _polar_to_cartesian(cols["length_m"], cols["heading_rad"])
+            dx, dy = polar_to_cartesian(cols["length_m"], cols["heading_rad"])
     else:
         dx, dy = cols["dx_m"], cols["dy_m"]
-    _check_steps(cols, dx, dy, locate, prefix)
+    check_steps(cols, dx, dy, locate, prefix)
     return dx, dy, cols.get("t_s"), cols.get("dz_m")
 
 
 def _raise_first_row_error(
-    body: list[str], names: list[str], prefix: str, locate: _Locator = _csv_locator
+    body: list[str], names: list[str], prefix: str, locate: Locator = csv_locator
 ) -> None:
     """Find and report the first CSV row that is blank, has the wrong number of values or a non-number."""
     ncol = len(names)
     for i, line in enumerate(body):
         row = line.split(",")
         if not line.strip():
-            raise _fail(locate, i, "blank line between steps; remove it", prefix)
+            raise step_error(locate, i, "blank line between steps; remove it", prefix)
         if len(row) != ncol:
-            raise _fail(locate, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix)
+            raise step_error(
+                locate, i, f"expected {ncol} values ({','.join(names)}), found {len(row)}", prefix
+            )
         for name, value in zip(names, row, strict=True):
             text = value.strip()
             if not text:
-                raise _fail(locate, i, f"{name} is empty; every step needs a number", prefix)
+                raise step_error(locate, i, f"{name} is empty; every step needs a number", prefix)
             try:
                 float(text.replace("_", "!"))  # like the C parser: no digit separators
             except ValueError:
-                raise _fail(locate, i, f"{name} value {text!r} is not a number", prefix) from None
+                raise step_error(locate, i, f"{name} value {text!r} is not a number", prefix) from None
     raise WalkFormatError(f"{prefix}the step rows could not be read as numbers")
 
 
@@ -614,11 +377,13 @@ def _parse_json(text: str, prefix: str):
     if not steps:
         raise WalkFormatError(f"{prefix}steps is empty; a walk needs at least one step")
     if len(steps) > MAX_STEPS:
-        raise _fail(_json_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix)
+        raise step_error(
+            json_locator, MAX_STEPS, f"too many steps: at most {MAX_STEPS:,} are allowed", prefix
+        )
     n = len(steps)
     dx, dy = np.empty(n), np.empty(n)
     first = steps[0] if isinstance(steps[0], dict) else {}
-    optional = {k: (np.empty(n) if k in first else None) for k in _OPTIONAL}
+    optional = {k: (np.empty(n) if k in first else None) for k in OPTIONAL_COLUMNS}
     for i, step in enumerate(steps):
         where = f"steps[{i}]"
         if not isinstance(step, dict):
@@ -632,8 +397,8 @@ def _parse_json(text: str, prefix: str):
                 f"{prefix}{where}: unknown key {unknown[0]!r}; allowed keys are {', '.join(COLUMNS)}",
                 step_index=i,
             )
-        cart = [k in step for k in _CARTESIAN]
-        polar = [k in step for k in _POLAR]
+        cart = [k in step for k in CARTESIAN_COLUMNS]
+        polar = [k in step for k in POLAR_COLUMNS]
         if any(cart) and any(polar):
             raise WalkFormatError(
                 f"{prefix}{where}: give either dx_m,dy_m or length_m,heading_rad, not both", step_index=i
@@ -651,9 +416,9 @@ def _parse_json(text: str, prefix: str):
                 )
             dx[i], dy[i] = length * math.cos(heading), length * math.sin(heading)
         else:
-            group = _CARTESIAN if any(cart) else _POLAR
+            group = CARTESIAN_COLUMNS if any(cart) else POLAR_COLUMNS
             missing = next((k for k in group if k not in step), group[0])
-            raise WalkFormatError(f"{prefix}{where}: missing {missing}; {_FORM_HINT}", step_index=i)
+            raise WalkFormatError(f"{prefix}{where}: missing {missing}; {FORM_HINT}", step_index=i)
         for key, arr in optional.items():
             if (key in step) != (arr is not None):
                 said = "given in steps[0] but missing here" if arr is not None else "missing in steps[0]"
@@ -664,7 +429,7 @@ def _parse_json(text: str, prefix: str):
             if arr is not None:
                 arr[i] = _json_number(step[key], where, key, prefix, i)
     raw = {"dx_m": dx, "dy_m": dy, "t_s": optional["t_s"], "dz_m": optional["dz_m"]}
-    _check_steps(raw, dx, dy, _json_locator, prefix)
+    check_steps(raw, dx, dy, json_locator, prefix)
     return dx, dy, optional["t_s"], optional["dz_m"], start
 
 
