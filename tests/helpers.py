@@ -19,7 +19,7 @@ def steps_csv(steps_m: np.ndarray) -> str:
 
 def upload_walks(client, site_id: int, walks) -> list[int]:
     """Upload walks (``app.engine.walk.Walk``) to a site as walk CSV files; their ids, in order."""
-    from app.engine.walk import walk_to_csv
+    from app.engine.walk_files import walk_to_csv
 
     ids = []
     for i, w in enumerate(walks):

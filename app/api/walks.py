@@ -43,7 +43,7 @@ _COLS = Form(max_length=200, pattern=r"^[^,]+,[^,]+,[^,]+$", description="three 
 def upload_walk(
     session: SessionDep,
     settings: SettingsDep,
-    file: Annotated[UploadFile, File(description="walk CSV or JSON (see app/engine/walk/files.py), or IMU CSV")],
+    file: Annotated[UploadFile, File(description="walk CSV or JSON (app/engine/walk_files.py), or IMU CSV")],
     site_id: Annotated[int, Form(ge=1, le=MAX_ID)],
     name: Annotated[str | None, Form(max_length=200, pattern=TEXT_PATTERN)] = None,
     format: Annotated[Literal["walk", "imu"], Form(description="walk file or raw IMU recording")] = "walk",

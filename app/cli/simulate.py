@@ -141,7 +141,7 @@ def run(args) -> int:
 
 
 def _write_walkers(args, result, done) -> tuple[list[dict], list[dict]]:
-    from app.engine.walk import walk_to_csv, walk_to_json_dict
+    from app.engine.walk_files import walk_to_csv, walk_to_json_dict
 
     n = len(result.walkers)
     walkers, written = [], []

@@ -37,7 +37,8 @@ def _hint(n_columns: int) -> str:
 def load(paths: list[str], columns: list[str] | None):
     """One walk from ``paths`` (one file, or with ``columns`` several headerless files side by side);
     a bad file is a UsageError naming it (and, for a file without a header row, saying to use --columns)."""
-    from app.engine.walk import MissingHeaderError, WalkFormatError, load_walk, load_walk_columns
+    from app.engine.walk import MissingHeaderError, WalkFormatError
+    from app.engine.walk_files import load_walk, load_walk_columns
 
     try:
         if columns is None:

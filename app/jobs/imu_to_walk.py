@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Walk
 from app.engine import walk as walk_io
+from app.engine import walk_files
 from app.engine.imu import imu_io, zupt
 from app.jobs.base import JobFailed, JobKind, JobSnapshot
 
@@ -60,7 +61,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             raise JobFailed(f"walk {walk_id} was deleted while its IMU recording was converted")
         row.n_steps = walk.n_steps
         row.length_m = walk.length_m
-        row.walk_json = json.dumps(walk_io.walk_to_json_dict(walk), separators=(",", ":"))
+        row.walk_json = json.dumps(walk_files.walk_to_json_dict(walk), separators=(",", ":"))
         row.status = "ready"
         return {"walk_id": walk_id, "n_steps": int(walk.n_steps), "length_m": float(walk.length_m)}
 

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session, defer
 
 from app.db.models import ACTIVE_STATUSES, Job, JobStatus, Walk
 from app.engine import walk as walk_io
+from app.engine import walk_files
 from app.engine.imu import imu_io, zupt
 from app.services import cpu, queue, scope
 from app.services.common import get_or_404, paginate
@@ -20,7 +21,7 @@ from app.services.sites import get_site
 def _parse_walk(
     data: bytes, filename: str | None, fmt: str | None, columns: list[str] | None = None
 ) -> walk_io.Walk:
-    return walk_io.parse_walk(data, filename=filename, fmt=fmt, columns=columns)
+    return walk_files.parse_walk(data, filename=filename, fmt=fmt, columns=columns)
 
 
 def parse_upload(data: bytes, filename: str | None, columns: str | None = None) -> walk_io.Walk:
@@ -39,7 +40,7 @@ def parse_upload(data: bytes, filename: str | None, columns: str | None = None) 
                 field="columns",
             )
         try:
-            names = walk_io.check_columns(columns.split(","))
+            names = walk_files.check_columns(columns.split(","))
         except walk_io.WalkFormatError as exc:
             raise InvalidInputError(str(exc), field="columns") from None
         fmt = "csv"
@@ -75,7 +76,7 @@ def create_walk(
         filename=filename,
         n_steps=walk.n_steps,
         length_m=walk.length_m,
-        walk_json=json.dumps(walk_io.walk_to_json_dict(walk), separators=(",", ":")),
+        walk_json=json.dumps(walk_files.walk_to_json_dict(walk), separators=(",", ":")),
     )
     session.add(row)
     session.commit()
@@ -171,7 +172,7 @@ def require_ready(session: Session, walk: Walk) -> None:
 
 def load_walk(session: Session, walk_id: int, field: str | None = None) -> walk_io.Walk:
     """The engine Walk of a stored walk (start pose included)."""
-    return walk_io.parse_walk(get_walk(session, walk_id, field).walk_json, fmt="json")
+    return walk_files.parse_walk(get_walk(session, walk_id, field).walk_json, fmt="json")
 
 
 def list_walks(

@@ -26,6 +26,7 @@ from app.cli.openapi import DEFAULT_PATH
 from app.db.models import Map, Walk
 from app.engine import transition_map as tm
 from app.engine import walk as walk_io
+from app.engine import walk_files
 from app.engine.imu import imu_io
 from app.engine.transition_map import MapFormatError, TransitionMap
 from tests.helpers import random_walk_steps, steps_csv
@@ -149,7 +150,7 @@ def _check_walk(w: walk_io.Walk) -> None:
 @given(data=st.one_of(mutated(WALK_CSV), mutated(WALK_JSON), st.binary(max_size=200)))
 def test_walk_parser_returns_a_valid_walk_or_a_walk_format_error(data):
     try:
-        w = walk_io.parse_walk(data)
+        w = walk_files.parse_walk(data)
     except walk_io.WalkFormatError as exc:
         event("rejected")
         assert str(exc)
@@ -230,7 +231,7 @@ def test_walk_upload_answers_only_documented_errors_and_stores_nothing_rejected(
         assert after == before + 1
         steps = client.get(f"/v1/walks/{r.json()['id']}/steps").json()
         suffix = (filename or "").lower().rsplit(".", 1)[-1]
-        parsed = walk_io.parse_walk(body, fmt=suffix if suffix in ("csv", "json") else None)
+        parsed = walk_files.parse_walk(body, fmt=suffix if suffix in ("csv", "json") else None)
         assert steps["total"] == parsed.n_steps
         np.testing.assert_array_equal([s["dx_m"] for s in steps["steps"]], parsed.dx_m)
     else:

@@ -24,7 +24,7 @@ from app.engine import transition_map as tm
 from app.engine.footslam import FootSlamParams, run_footslam
 from app.engine.sim import imu_signal, simulate_office
 from app.engine.turbo import TurboParams, run_turbo
-from app.engine.walk import load_walk, write_walk_csv
+from app.engine.walk_files import load_walk, write_walk_csv
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -14,7 +14,8 @@ from app.engine import hexgrid
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlam, FootSlamParams, run_footslam
 from app.engine.transition_map import MapMismatchError, TransitionMap
-from app.engine.walk import Walk, write_walk_csv
+from app.engine.walk import Walk
+from app.engine.walk_files import write_walk_csv
 
 
 def _loop_walk(laps=2, seed=0, stride_m=0.8, heading_drift_deg=0.4):

@@ -16,7 +16,7 @@ from app.engine.alignment import align_maps
 from app.engine.sim import SYMMETRIC_LAYOUT, InsErrorModel, OfficeLayout, office_floor, simulate_office
 from app.engine.sim.routes import door_corner_cut_m, walk_polyline
 from app.engine.transition_map import TransitionMap
-from app.engine.walk import load_walk
+from app.engine.walk_files import load_walk
 
 
 @pytest.fixture(scope="module")

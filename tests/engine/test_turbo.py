@@ -279,7 +279,7 @@ def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_pa
     import json
 
     from app.cli import main
-    from app.engine.walk import write_walk_csv
+    from app.engine.walk_files import write_walk_csv
 
     sim = simulate_office(150, 4, n_walkers=2)
     files = []

@@ -10,11 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.engine.walk import (
-    MAX_STEP_M,
-    MAX_STEPS,
-    Walk,
-    WalkFormatError,
+from app.engine.walk import MAX_STEP_M, MAX_STEPS, Walk, WalkFormatError
+from app.engine.walk_files import (
     load_walk,
     parse_walk,
     walk_to_csv,
@@ -339,7 +336,7 @@ def test_headerless_files_side_by_side_equal_the_file_with_a_header(tmp_path):
     """Step lengths in one file and headings in another, one value a line (what a researcher exports),
     give exactly the walk of the same values under a length_m,heading_rad header; so does one
     headerless two-column file."""
-    from app.engine.walk import load_walk_columns
+    from app.engine.walk_files import load_walk_columns
 
     rng = np.random.default_rng(17)
     length_m = rng.uniform(0.2, 1.5, 40).tolist()
@@ -395,7 +392,7 @@ def test_a_headerless_file_without_columns_says_it_has_no_header(tmp_path):
     ],
 )
 def test_headerless_files_errors_name_the_file_and_line(tmp_path, files, columns, fragment):
-    from app.engine.walk import load_walk_columns
+    from app.engine.walk_files import load_walk_columns
 
     for name, text in files.items():
         (tmp_path / name).write_text(text)

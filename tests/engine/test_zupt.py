@@ -17,16 +17,20 @@ from app.cli import main as cli_main
 from app.engine.imu import ins, zupt
 from app.engine.imu.imu_io import ImuFormatError, recording_from_arrays
 from app.engine.sim import imu_signal
-from app.engine.walk import parse_walk
+from app.engine.walk_files import parse_walk
 
 VICON_DIR = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "imu" / "pyshoe-vicon"
 TRIALS = [
-    "2017-11-22-11-22-03", "2017-11-22-11-22-46", "2017-11-22-11-23-25", "2017-11-22-11-25-20",
-    "2017-11-27-11-11-24", "2017-11-27-11-12-18", "2017-12-15-17-59-19", "2018-02-09-11-16-53",
+    "2017-11-22-11-22-03",
+    "2017-11-22-11-22-46",
+    "2017-11-22-11-23-25",
+    "2017-11-22-11-25-20",
+    "2017-11-27-11-11-24",
+    "2017-11-27-11-12-18",
+    "2017-12-15-17-59-19",
+    "2018-02-09-11-16-53",
 ]
-needs_vicon = pytest.mark.skipif(
-    not VICON_DIR.is_dir(), reason=f"PyShoe Vicon data not found at {VICON_DIR}"
-)
+needs_vicon = pytest.mark.skipif(not VICON_DIR.is_dir(), reason=f"PyShoe Vicon data not found at {VICON_DIR}")
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -59,8 +63,7 @@ def test_shoe_statistic_matches_brute_force_in_both_modes(w):
     acc = rng.normal([0.3, -0.2, 9.7], 0.5, (n, 3))
     gyr = rng.normal(0.0, 0.3, (n, 3))
     kw = dict(window_samples=w, sigma_accel_mps2=0.02, sigma_gyro_radps=0.003, gravity_mps2=9.81)
-    brute_all = _shoe_brute_force(acc.tolist(), gyr.tolist(), w, 0.02, 0.003, 9.81,
-                                  range(n - w + 1))
+    brute_all = _shoe_brute_force(acc.tolist(), gyr.tolist(), w, 0.02, 0.003, 9.81, range(n - w + 1))
     sliding = zupt.shoe_statistic(acc, gyr, mode="sliding", **kw)
     centre = np.clip(np.arange(n) - w // 2, 0, n - w)  # window centred on each sample
     np.testing.assert_allclose(sliding, brute_all[centre], rtol=1e-12)
@@ -107,8 +110,7 @@ def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
     """The same filter with dense 9x9 matrices, scipy's matrix exponential and np.linalg.inv."""
     n = t_s.size
     c = c0.copy()
-    cov = np.diag([p.init_pos_sigma_m**2] * 3 + [p.init_vel_sigma_mps**2] * 3
-                  + [p.init_att_sigma_rad**2] * 3)
+    cov = np.diag([p.init_pos_sigma_m**2] * 3 + [p.init_vel_sigma_mps**2] * 3 + [p.init_att_sigma_rad**2] * 3)
     h = np.zeros((3, 9))
     h[:, 3:6] = np.eye(3)
     r = p.zupt_sigma_mps**2 * np.eye(3)
@@ -128,8 +130,11 @@ def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
         f = np.eye(9)
         f[0:3, 3:6] = dt * np.eye(3)
         f[3:6, 6:9] = -dt * _skew(fn)
-        q = np.diag([0.0] * 3 + [p.accel_noise_density_mps2_rthz**2 * dt] * 3
-                    + [p.gyro_noise_density_radps_rthz**2 * dt] * 3)
+        q = np.diag(
+            [0.0] * 3
+            + [p.accel_noise_density_mps2_rthz**2 * dt] * 3
+            + [p.gyro_noise_density_radps_rthz**2 * dt] * 3
+        )
         cov = f @ cov @ f.T + q
         if zv[k]:
             gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + r)
@@ -172,8 +177,15 @@ def test_synthetic_imu_is_consistent_with_its_trajectory():
     against scipy's rotation between neighbours, the accelerometer against the second difference
     of position plus gravity."""
     rng = np.random.default_rng(40)
-    w = imu_signal.simulate_walk_imu(rng, 3, rate_hz=2000.0, accel_noise_mps2=0.0, gyro_noise_radps=0.0,
-                               accel_bias_mps2=(0, 0, 0), gyro_bias_radps=(0, 0, 0))
+    w = imu_signal.simulate_walk_imu(
+        rng,
+        3,
+        rate_hz=2000.0,
+        accel_noise_mps2=0.0,
+        gyro_noise_radps=0.0,
+        accel_bias_mps2=(0, 0, 0),
+        gyro_bias_radps=(0, 0, 0),
+    )
     dt = w.t_s[1] - w.t_s[0]
     rot = Rotation.from_matrix(w.c_world_sensor)
     rate_fd = (rot[:-2].inv() * rot[2:]).as_rotvec() / (2 * dt)
@@ -219,8 +231,7 @@ def test_nominal_timing_removes_timestamp_jitter():
     rec = recording_from_arrays(t_jit, w.accel_mps2, w.gyro_radps)
     err = {}
     for timing in ("timestamps", "nominal"):
-        steps, _ = zupt.process_recording(rec, dataclasses.replace(zupt.ZuptParams(),
-                                                                   timing=timing))
+        steps, _ = zupt.process_recording(rec, dataclasses.replace(zupt.ZuptParams(), timing=timing))
         assert len(steps) == 10
         err[timing] = float(np.abs(steps.d_m - true_steps).max())
     assert err["nominal"] < 0.0015  # measured 0.65 mm
@@ -232,8 +243,7 @@ def test_nominal_intervals_keep_gaps():
     t = np.array([0.0, 0.011, 0.019, 0.030, 0.5, 0.511, 0.520])
     dt = ins._dt_array(t, "nominal")
     ordinary = np.mean([0.011, 0.008, 0.011, 0.011, 0.009])
-    np.testing.assert_allclose(dt, [0.0, ordinary, ordinary, ordinary, 0.47, ordinary, ordinary],
-                               rtol=1e-12)
+    np.testing.assert_allclose(dt, [0.0, ordinary, ordinary, ordinary, 0.47, ordinary, ordinary], rtol=1e-12)
     np.testing.assert_allclose(ins._dt_array(t, "timestamps")[1:], np.diff(t), rtol=0)
 
 
@@ -245,8 +255,7 @@ def test_without_zupts_the_same_walk_drifts_far():
     zv = np.zeros(w.t_s.size, dtype=bool)
     zv[:200] = True
     roll, pitch = ins.initial_attitude_rad(w.accel_mps2[:200].mean(axis=0))
-    pos, *_ = ins.run_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv,
-                           ins.rotation_from_euler(roll, pitch, 0.0))
+    pos, *_ = ins.run_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv, ins.rotation_from_euler(roll, pitch, 0.0))
     yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
     true_end = Rotation.from_euler("z", -yaw0).apply(w.pos_m[-1] - w.pos_m[0])
     assert np.linalg.norm(pos[-1] - true_end) > 0.5
@@ -263,8 +272,16 @@ def test_segment_strides_on_a_hand_made_walk():
     stances = [(0, 50), (80, 100), (103, 110), (150, 170), (200, 260), (300, 320), (350, 400)]
     for a, b in stances:
         zv[a:b] = True
-    anchors = np.array([[0, 0, 0], [1.0, 0.2, 0.0], [2.2, 0.1, 0.17], [2.21, 0.12, 0.17],
-                        [3.0, -0.5, 0.17], [3.0, -1.5, 0.0]])
+    anchors = np.array(
+        [
+            [0, 0, 0],
+            [1.0, 0.2, 0.0],
+            [2.2, 0.1, 0.17],
+            [2.21, 0.12, 0.17],
+            [3.0, -0.5, 0.17],
+            [3.0, -1.5, 0.0],
+        ]
+    )
     # foot positions: constant in each (merged) stance, anything in between
     merged = [(0, 50), (80, 110), (150, 170), (200, 260), (300, 320), (350, 400)]
     pos = np.full((400, 3), np.nan)
@@ -332,8 +349,7 @@ def test_alignment_and_error_metric():
     rng = np.random.default_rng(53)
     ref = np.cumsum(rng.normal(0, 0.1, (300, 3)), axis=0)
     ang = 1.1
-    rz = np.array([[math.cos(ang), -math.sin(ang), 0], [math.sin(ang), math.cos(ang), 0],
-                   [0, 0, 1]])
+    rz = np.array([[math.cos(ang), -math.sin(ang), 0], [math.sin(ang), math.cos(ang), 0], [0, 0, 1]])
     est = (ref - ref[0]) @ rz.T + [5.0, -2.0, 1.0]
     aligned, ref0 = zupt.align_start_pose(est, ref)
     np.testing.assert_allclose(aligned, ref - ref[0], atol=1e-12)
@@ -357,8 +373,9 @@ def vicon_trials():
 
 
 def _pyshoe_params(trial) -> zupt.ZuptParams:
-    return dataclasses.replace(zupt.ZuptParams(), **zupt.PYSHOE_VICON_DETECTOR,
-                               threshold=float(trial["G_shoe_opt"].item()))
+    return dataclasses.replace(
+        zupt.ZuptParams(), **zupt.PYSHOE_VICON_DETECTOR, threshold=float(trial["G_shoe_opt"].item())
+    )
 
 
 def _vicon_error(trial, params: zupt.ZuptParams) -> tuple[float, int]:
@@ -371,7 +388,7 @@ def _vicon_error(trial, params: zupt.ZuptParams) -> tuple[float, int]:
     imu = trial["imu"]
     rec = recording_from_arrays(trial["ts"].ravel(), imu[:, :3], imu[:, 3:])
     steps, traj = zupt.process_recording(rec, params)
-    ref = trial["gt"][traj.start_index:] * [1.0, -1.0, 1.0]
+    ref = trial["gt"][traj.start_index :] * [1.0, -1.0, 1.0]
     est, ref = zupt.align_start_pose(traj.pos_m, ref)
     return zupt.armse_m(est, ref), len(steps)
 
@@ -410,8 +427,9 @@ def test_trajectory_stays_close_to_vicon(vicon_trials, name):
 # ---------------------------------------------------------------------------------------------
 
 
-def _write_recording(path: Path, w: imu_signal.SyntheticWalk, names=("t_s", "ax", "ay", "az", "gx",
-                                                                 "gy", "gz")) -> None:
+def _write_recording(
+    path: Path, w: imu_signal.SyntheticWalk, names=("t_s", "ax", "ay", "az", "gx", "gy", "gz")
+) -> None:
     acc_g = w.accel_mps2 / 9.80665
     gyr_deg = np.rad2deg(w.gyro_radps)
     with open(path, "w") as fh:
@@ -426,9 +444,24 @@ def test_cli_converts_a_recording(tmp_path, capsys):
     rec_path = tmp_path / "rec.csv"
     _write_recording(rec_path, w, names=("time", "ax", "ay", "az", "wx", "wy", "wz"))
     walk_path, traj_path = tmp_path / "walk.csv", tmp_path / "traj.csv"
-    code = cli_main(["imu", str(rec_path), "--accel-units", "g", "--gyro-units", "deg/s",
-                     "--time-col", "time", "--gyro-cols", "wx,wy,wz",
-                     "--walk-out", str(walk_path), "--trajectory-out", str(traj_path)])
+    code = cli_main(
+        [
+            "imu",
+            str(rec_path),
+            "--accel-units",
+            "g",
+            "--gyro-units",
+            "deg/s",
+            "--time-col",
+            "time",
+            "--gyro-cols",
+            "wx,wy,wz",
+            "--walk-out",
+            str(walk_path),
+            "--trajectory-out",
+            str(traj_path),
+        ]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "6 strides" in out
@@ -454,8 +487,12 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, capsys):
     bad_path = tmp_path / "bad.csv"
     bad_path.write_text("\n".join(lines) + "\n")
     walk_path = str(tmp_path / "walk.csv")
-    assert cli_main(["imu", str(bad_path), "--accel-units", "g", "--gyro-units", "deg/s",
-                     "--walk-out", walk_path]) == 2
+    assert (
+        cli_main(
+            ["imu", str(bad_path), "--accel-units", "g", "--gyro-units", "deg/s", "--walk-out", walk_path]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "line 41: column 'az' is not a number" in err
     # wrong units: g data read as m/s^2

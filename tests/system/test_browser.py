@@ -24,7 +24,7 @@ import pytest
 
 from app.engine import transition_map as tm
 from app.engine.sim import simulate_office
-from app.engine.walk import walk_to_csv
+from app.engine.walk_files import walk_to_csv
 from app.web import colours
 from app.web.samples import disc_map
 

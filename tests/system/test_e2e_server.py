@@ -22,7 +22,7 @@ import pytest
 
 from app.cli.serve import KEY_LINE_PREFIX
 from app.engine.sim import simulate_office
-from app.engine.walk import walk_to_csv
+from app.engine.walk_files import walk_to_csv
 from tests.helpers import random_walk_steps, steps_csv
 
 REPO = Path(__file__).resolve().parents[2]

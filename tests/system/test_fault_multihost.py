@@ -36,7 +36,7 @@ from app.db.session import engine_for, make_session_factory
 from app.engine import transition_map as tm
 from app.engine import turbo
 from app.engine.sim import simulate_office
-from app.engine.walk import parse_walk, walk_to_csv
+from app.engine.walk_files import parse_walk, walk_to_csv
 from app.services import keys, scope
 
 REPO = Path(__file__).resolve().parents[2]

@@ -15,7 +15,7 @@ from app.engine import alignment, hexgrid
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlam, FootSlamParams
 from app.engine.transition_map import TransitionMap
-from app.engine.walk import parse_walk
+from app.engine.walk_files import parse_walk
 from app.jobs import REGISTRY
 from app.services import maps as map_service
 from app.services import queue, scope

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from app.db.models import Walk
-from app.engine import walk as walk_io
+from app.engine import walk_files
 from app.engine.imu import imu_io, zupt
 from app.engine.sim import imu_signal
 
@@ -55,7 +55,7 @@ def test_imu_upload_becomes_the_walk_process_recording_makes(client, worker, sit
     np.testing.assert_array_equal([s["dx_m"] for s in body["steps"]], steps.d_m[:, 0])
     np.testing.assert_array_equal([s["dy_m"] for s in body["steps"]], steps.d_m[:, 1])
     np.testing.assert_array_equal([s["t_s"] for s in body["steps"]], steps.t_s)
-    assert walk_io.parse_walk(zupt.walk_csv(steps)).equals(expect)
+    assert walk_files.parse_walk(zupt.walk_csv(steps)).equals(expect)
 
     r = client.post(
         "/v1/jobs", json={"kind": "footslam", "walk_id": walk["id"], "params": {"n_particles": 20}}

@@ -9,7 +9,7 @@ from sqlalchemy import select
 from app.db.models import Map
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlam, FootSlamParams
-from app.engine.walk import parse_walk
+from app.engine.walk_files import parse_walk
 from app.services.artifacts import artifact_data
 from tests.helpers import random_walk_steps, steps_csv
 

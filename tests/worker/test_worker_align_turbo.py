@@ -9,7 +9,7 @@ from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
 from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
-from app.engine.walk import parse_walk, walk_to_csv
+from app.engine.walk_files import parse_walk, walk_to_csv
 from app.worker import Worker
 from tests.helpers import random_walk_steps, upload_walks
 

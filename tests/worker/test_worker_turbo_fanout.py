@@ -16,7 +16,7 @@ from app.engine import transition_map as tm
 from app.engine import turbo
 from app.engine.sim import simulate_office
 from app.engine.turbo import rounds
-from app.engine.walk import parse_walk, walk_to_csv
+from app.engine.walk_files import parse_walk, walk_to_csv
 from app.jobs import REGISTRY
 from app.jobs.base import JobKind
 from app.jobs.turbo_feetslam import state_doc, state_of

@@ -26,7 +26,8 @@ import numpy as np
 from app.engine.imu.imu_io import STANDARD_GRAVITY_MPS2, ImuFormatError, ImuRecording
 from app.engine.imu.ins import initial_attitude_rad, rotation_from_euler, run_ins
 from app.engine.imu.params import PYSHOE_VICON_DETECTOR, ZuptParams
-from app.engine.walk import Walk, walk_to_csv
+from app.engine.walk import Walk
+from app.engine.walk_files import walk_to_csv
 
 __all__ = [
     "PYSHOE_VICON_DETECTOR",

@@ -1,4 +1,4 @@
-"""Walk files: reading and writing the CSV and JSON forms of a walk (:mod:`app.engine.walk.model`).
+"""Walk files: reading and writing the CSV and JSON forms of a walk (:mod:`app.engine.walk`).
 
 File forms
 ----------
@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.engine import jsondoc
-from app.engine.walk.model import (
+from app.engine.walk import (
     CARTESIAN_COLUMNS,
     COLUMNS,
     FORM_HINT,
