@@ -46,8 +46,9 @@ def test_default_columns_and_si_units_round_trip_exactly():
 def test_units_g_and_deg_per_s_are_converted_to_si():
     rng = np.random.default_rng(1)
     tab = _table(rng)
-    rec = parse_imu_csv(_csv(["t_s", "ax", "ay", "az", "gx", "gy", "gz"], tab),
-                        accel_units="g", gyro_units="deg/s")
+    rec = parse_imu_csv(
+        _csv(["t_s", "ax", "ay", "az", "gx", "gy", "gz"], tab), accel_units="g", gyro_units="deg/s"
+    )
     np.testing.assert_allclose(rec.accel_mps2, tab[:, 1:4] * G0_MPS2, rtol=1e-15)
     np.testing.assert_allclose(rec.gyro_radps, np.deg2rad(tab[:, 4:7]), rtol=1e-15)
 
@@ -60,8 +61,12 @@ def test_custom_column_names_in_any_order_with_extra_columns_and_bom():
     names = ["time", "accX", "accY", "accZ", "gyrX", "gyrY", "gyrZ", "temperature"]
     full = np.column_stack((tab, rng.normal(20, 1, 30)))
     text = _csv([f" {names[i]} " for i in order], full[:, order]).replace("\n", "\r\n")
-    rec = parse_imu_csv(("\ufeff" + text).encode("utf-8"), time_col="time",
-                        accel_cols="accX,accY,accZ", gyro_cols=["gyrX", "gyrY", "gyrZ"])
+    rec = parse_imu_csv(
+        ("\ufeff" + text).encode("utf-8"),
+        time_col="time",
+        accel_cols="accX,accY,accZ",
+        gyro_cols=["gyrX", "gyrY", "gyrZ"],
+    )
     np.testing.assert_array_equal(rec.t_s, tab[:, 0])
     np.testing.assert_array_equal(rec.accel_mps2, tab[:, 1:4])
     np.testing.assert_array_equal(rec.gyro_radps, tab[:, 4:7])
@@ -163,8 +168,10 @@ def test_fast_and_row_by_row_parsers_agree():
     tab = _table(rng, 80)
     tab[30, 0] = tab[29, 0]  # a repeated stamp, dropped on both paths
     plain = _csv(["t_s", "ax", "ay", "az", "gx", "gy", "gz"], tab)
-    recs = [parse_imu_csv(text) for text in
-            (plain, plain.replace("\n", "\r\n"), plain.replace("t_s,", '"t_s",', 1))]
+    recs = [
+        parse_imu_csv(text)
+        for text in (plain, plain.replace("\n", "\r\n"), plain.replace("t_s,", '"t_s",', 1))
+    ]
     for rec in recs[1:]:
         np.testing.assert_array_equal(rec.t_s, recs[0].t_s)
         np.testing.assert_array_equal(rec.accel_mps2, recs[0].accel_mps2)

@@ -311,4 +311,3 @@ def _fill_hash(keys, table, rows):
             s = (s + 1) & mask
         table[s] = keys[i]
         rows[s] = i
-

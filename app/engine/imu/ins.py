@@ -27,11 +27,13 @@ def rotation_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 @njit(cache=True)
@@ -64,8 +66,7 @@ def _matmul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _predict_cov(P: np.ndarray, M: np.ndarray, dt: float, fn: np.ndarray, q_v: float,
-                 q_a: float) -> None:
+def _predict_cov(P: np.ndarray, M: np.ndarray, dt: float, fn: np.ndarray, q_v: float, q_a: float) -> None:
     """P <- F P F^T + Q for F = [[I, dt I, 0], [0, I, S], [0, 0, I]], S = -dt [fn x].
 
     Written as F = I + N with the two non-zero 3x3 blocks of N, so both products touch only the
@@ -107,8 +108,9 @@ def _predict_cov(P: np.ndarray, M: np.ndarray, dt: float, fn: np.ndarray, q_v: f
 
 
 @njit(cache=True)
-def _zupt_update(P: np.ndarray, K: np.ndarray, G: np.ndarray, v: np.ndarray, r_var: float,
-                 dx: np.ndarray) -> None:
+def _zupt_update(
+    P: np.ndarray, K: np.ndarray, G: np.ndarray, v: np.ndarray, r_var: float, dx: np.ndarray
+) -> None:
     """Kalman update with z = 0 - v, H = [0 I 0], R = r I; writes the error state into dx.
 
     K = P H^T (H P H^T + R)^-1 with the 3x3 inverse by cofactors; P <- P - K H P.
@@ -145,8 +147,9 @@ def _euler_of(C: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _ins_kernel(dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag,
-                pos, vel, euler, pos_var):  # pragma: no cover - compiled
+def _ins_kernel(
+    dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag, pos, vel, euler, pos_var
+):  # pragma: no cover - compiled
     """Strapdown mechanisation + 9-state error EKF with ZUPTs over all samples.
 
     Attitude by the exact rotation of the mean rate over each interval, velocity by the
@@ -179,8 +182,12 @@ def _ins_kernel(dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag,
     euler[0, 0], euler[0, 1], euler[0, 2] = ang[0], ang[1], ang[2]
     for k in range(1, n):
         dt = dt_s[k]
-        _rodrigues(0.5 * (gyr[k - 1, 0] + gyr[k, 0]) * dt, 0.5 * (gyr[k - 1, 1] + gyr[k, 1]) * dt,
-                   0.5 * (gyr[k - 1, 2] + gyr[k, 2]) * dt, E)
+        _rodrigues(
+            0.5 * (gyr[k - 1, 0] + gyr[k, 0]) * dt,
+            0.5 * (gyr[k - 1, 1] + gyr[k, 1]) * dt,
+            0.5 * (gyr[k - 1, 2] + gyr[k, 2]) * dt,
+            E,
+        )
         _matmul3(C, E, T)
         C[:, :] = T
         if (k & 1023) == 0:  # re-orthonormalise: C <- C (3 I - C^T C) / 2
@@ -255,10 +262,22 @@ def run_ins(
     acc = np.ascontiguousarray(accel_mps2, dtype=np.float64)
     gyr = np.ascontiguousarray(gyro_radps, dtype=np.float64)
     zv_u8 = np.ascontiguousarray(zv, dtype=np.uint8)
-    p0 = np.array([p.init_pos_sigma_m] * 3 + [p.init_vel_sigma_mps] * 3
-                  + [p.init_att_sigma_rad] * 3) ** 2
+    p0 = np.array([p.init_pos_sigma_m] * 3 + [p.init_vel_sigma_mps] * 3 + [p.init_att_sigma_rad] * 3) ** 2
     pos, vel, eul, pvar = (np.empty((n, 3)) for _ in range(4))
-    _ins_kernel(_dt_array(t_s, p.timing), acc, gyr, zv_u8, np.ascontiguousarray(c0, dtype=float),
-                float(p.gravity_mps2), p.accel_noise_density_mps2_rthz**2,
-                p.gyro_noise_density_radps_rthz**2, p.zupt_sigma_mps**2, p0, pos, vel, eul, pvar)
+    _ins_kernel(
+        _dt_array(t_s, p.timing),
+        acc,
+        gyr,
+        zv_u8,
+        np.ascontiguousarray(c0, dtype=float),
+        float(p.gravity_mps2),
+        p.accel_noise_density_mps2_rthz**2,
+        p.gyro_noise_density_radps_rthz**2,
+        p.zupt_sigma_mps**2,
+        p0,
+        pos,
+        vel,
+        eul,
+        pvar,
+    )
     return pos, vel, eul, pvar

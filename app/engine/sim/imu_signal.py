@@ -35,19 +35,27 @@ class SyntheticWalk:
 def _euler_rates_to_body(roll, pitch, droll, dpitch, dyaw):
     """Z-Y-X Euler angle rates -> body angular rate (columns x, y, z)."""
     sr, cr, sp, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
-    return np.column_stack((droll - dyaw * sp, dpitch * cr + dyaw * cp * sr,
-                            -dpitch * sr + dyaw * cp * cr))
+    return np.column_stack((droll - dyaw * sp, dpitch * cr + dyaw * cp * sr, -dpitch * sr + dyaw * cp * cr))
 
 
 def _rot_zyx(roll, pitch, yaw) -> np.ndarray:
     """Stack of Rz(yaw) Ry(pitch) Rx(roll) for arrays of angles, shape (n, 3, 3)."""
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1),
-    ], -2)
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )
 
 
 def simulate_walk_imu(
@@ -87,8 +95,14 @@ def simulate_walk_imu(
         segs["p"].append(np.tile(pos, (n, 1)))
         for k in ("v", "a"):
             segs[k].append(np.zeros((n, 3)))
-        for k, val in (("roll", 0.0), ("pitch", 0.0), ("yaw", yaw), ("droll", 0.0),
-                       ("dpitch", 0.0), ("dyaw", 0.0)):
+        for k, val in (
+            ("roll", 0.0),
+            ("pitch", 0.0),
+            ("yaw", yaw),
+            ("droll", 0.0),
+            ("dpitch", 0.0),
+            ("dyaw", 0.0),
+        ):
             segs[k].append(np.full(n, val))
         segs["stance"].append(np.ones(n, dtype=bool))
 
@@ -120,12 +134,12 @@ def simulate_walk_imu(
     c_motion = _rot_zyx(cat["roll"], cat["pitch"], cat["yaw"])
     c_mount = rotation_from_euler(*mount_euler_rad)
     c_ws = c_motion @ c_mount
-    w_motion = _euler_rates_to_body(cat["roll"], cat["pitch"], cat["droll"], cat["dpitch"],
-                                    cat["dyaw"])
+    w_motion = _euler_rates_to_body(cat["roll"], cat["pitch"], cat["droll"], cat["dpitch"], cat["dyaw"])
     gyro = w_motion @ c_mount  # C_mount^T w for each row
     f_world = cat["a"] + np.array([0.0, 0.0, gravity_mps2])
     accel = np.einsum("nji,nj->ni", c_ws, f_world)
     accel += np.asarray(accel_bias_mps2) + accel_noise_mps2 * rng.standard_normal((n, 3))
     gyro = gyro + np.asarray(gyro_bias_radps) + gyro_noise_radps * rng.standard_normal((n, 3))
-    return SyntheticWalk(np.arange(n) * dt_s, accel, gyro, cat["p"], c_ws, cat["stance"],
-                         np.asarray(strides).reshape(-1, 3))
+    return SyntheticWalk(
+        np.arange(n) * dt_s, accel, gyro, cat["p"], c_ws, cat["stance"], np.asarray(strides).reshape(-1, 3)
+    )
