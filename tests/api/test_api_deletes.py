@@ -169,7 +169,7 @@ def test_delete_job_removes_its_outputs_unless_another_job_reads_them(
 
 def test_delete_a_turbo_job_removes_its_child_jobs_and_round_maps(client, worker, session_factory, keys):
     from app.engine.sim import simulate_office
-    from app.engine.walk import walk_to_csv
+    from app.engine.walk_files import walk_to_csv
 
     a, *_ = keys
     walk_ids = []
@@ -272,7 +272,7 @@ def test_a_round_map_of_a_waiting_turbo_job_is_409_until_the_job_has_ended(
     deleting that map is refused while the job is active, allowed once it is cancelled; the cancelled
     job's result still names it."""
     from app.engine.sim import simulate_office
-    from app.engine.walk import walk_to_csv
+    from app.engine.walk_files import walk_to_csv
     from app.worker import Worker
 
     a, *_ = keys
