@@ -126,6 +126,7 @@ def test_quiet_prints_no_summary_but_json_still_prints(tmp_path, capsys, walks):
 
 
 # -- turbo ------------------------------------------------------------------------------------------------
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_turbo_json_summary_has_the_merged_map_and_every_runs_figures(tmp_path, capsys, walks):
     out = tmp_path / "merged.json"
     argv = ["turbo", *walks["paths"], "--particles", "120", "--rounds", "1", "--final-runs-per-walk", "2"]
@@ -302,7 +303,7 @@ def _commands(walks, tmp: Path) -> dict[str, tuple[list[str], str]]:
     }
 
 
-@pytest.mark.parametrize("command", ["run", "turbo", "simulate"])
+@pytest.mark.parametrize("command", ["run", pytest.param("turbo", marks=pytest.mark.slow), "simulate"])
 def test_a_progress_bar_goes_to_a_terminal_and_never_to_a_pipe(tmp_path, walks, command):
     argv, done = _commands(walks, tmp_path)[command]
     code, terminal, stdout = _run_with_stderr_on_a_pty([*argv, "--json"], REPO)

@@ -95,6 +95,7 @@ def small_turbo():
     return sim, params, res, seen
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_small_turbo_run_outputs(small_turbo):
     sim, params, res, seen = small_turbo
     assert len(res.rounds) == 2 and [f.round for f in res.rounds] == [0, 1]
@@ -127,6 +128,7 @@ def test_small_turbo_run_outputs(small_turbo):
     assert all(h[0] < v for v in h[1:])
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_small_turbo_run_is_deterministic(small_turbo):
     sim, params, res, _ = small_turbo
     again = run_turbo([w.walk for w in sim.walkers], TurboParams(**{**vars(params), "processes": 1}), seed=7)
@@ -161,6 +163,7 @@ def test_params_from_dict_rejects_unknown_and_bad_values():
         TurboParams.from_dict({"prior_weight": 0})
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_round1_keeps_the_likeliest_of_a_walks_candidates():
     """A walk whose round-0 transform is replaced by its half-turn (the Figure 14 minimum) and that keeps
     the true one as an alternative: round 1 runs both and keeps the one whose steps the prior explains."""
@@ -273,6 +276,7 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
         rounds._combine(1, params, state, results[:5])
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_cli_turbo_prints_rounds_and_transforms_and_writes_the_merged_map(tmp_path, capsys):
     """`feetslam turbo W1.csv W2.csv ... --json`: the figures of run_turbo for the same seed and
     parameters, the merged map in --map-out; a bad walk file is one line on stderr and exit 2."""

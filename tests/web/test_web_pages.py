@@ -481,6 +481,7 @@ def test_alignment_job_page_plots_the_three_profiles(client, worker, site_id, rn
     assert overlay.find(f".//{SVG_NS}g[@class='scale-bar']") is not None
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_turbo_feetslam_job_page_draws_each_walk_in_its_colour_and_the_rounds(client, worker, site_id):
     if "turbo_feetslam" not in REGISTRY:
         pytest.skip("the turbo_feetslam job kind is not available (its engine is missing)")

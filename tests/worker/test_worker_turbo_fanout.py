@@ -160,6 +160,7 @@ def test_cancelling_a_waiting_parent_cancels_its_children(client, session_factor
     assert client.post(f"/v1/jobs/{parent}/cancel").status_code == 409
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_three_workers_at_once_give_run_turbos_result_with_each_result_written_once(
     client, session_factory, settings, site_id, anonymous
 ):
