@@ -27,6 +27,7 @@ if [ "$(id -u)" = 0 ]; then
     export FEETSLAM_REQUIRE_NETNS="${FEETSLAM_REQUIRE_NETNS:-1}"
 fi
 .venv/bin/ruff check .
+.venv/bin/ruff format --check .
 .venv/bin/lint-imports
 .venv/bin/mypy
 # -m "": every layer, with the slow and system tests that plain `pytest` leaves out (pyproject's addopts).

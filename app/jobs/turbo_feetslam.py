@@ -208,9 +208,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             state = None if record["state"] is None else state_of(record["state"])
             r, results = _load_round(session, record["children"])
     if record is None:
-        return _fan_out(
-            job, walk_ids, rounds.round_runs(n, params, seed, None), None, max_attempts, total
-        )
+        return _fan_out(job, walk_ids, rounds.round_runs(n, params, seed, None), None, max_attempts, total)
     report_progress(n * (r + 1) / total, f"round {r}: aligning and merging {n} maps")
     try:
         state, outcomes = rounds.merge(params, state, results, is_cancelled)

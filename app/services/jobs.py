@@ -166,9 +166,7 @@ def delete_job(session: Session, job_id: int) -> Deleted:
     waiting, and for a child job (it is deleted with its parent)."""
     job = get_job(session, job_id)
     if job.parent_id is not None:
-        raise ConflictError(
-            f"job {job_id} is a step of job {job.parent_id}; it is deleted with that job"
-        )
+        raise ConflictError(f"job {job_id} is a step of job {job.parent_id}; it is deleted with that job")
     family = _family(session, job_id)
     if job.status in ACTIVE_STATUSES and job.cancel_requested:
         raise ConflictError(f"job {job_id} is {job.status}, its cancel requested; retry once it has stopped")

@@ -115,6 +115,7 @@ class FootSlamResult:
     best_scale_error_frac: float = 0.0
     timings_s: dict[str, float] = field(default_factory=dict)
 
+
 # -- the filter ---------------------------------------------------------------------------------------------
 def _walk_steps(walk_or_steps) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
     """Measured steps (n, 2) in the filter frame, measured pose headings (n+1,), start pose."""
