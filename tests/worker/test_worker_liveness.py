@@ -68,11 +68,12 @@ def test_healthz_probes_the_database_once_per_interval(app, client, settings, si
     app.state.health_probe = None
     csv = steps_csv(random_walk_steps(rng, 20))
     walk = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.csv", csv)}).json()["id"]
-    t0 = time.monotonic()
+    before = time.monotonic()
     assert client.get("/healthz").json()["queue"]["queued"] == 0
+    t0 = time.monotonic()  # the probe was made between `before` and this
     client.post("/v1/jobs", json={"kind": "footslam", "walk_id": walk, "params": {"n_particles": 20}})
     cached = [client.get("/healthz") for _ in range(20)]
-    if time.monotonic() - t0 < 2.0:  # all within the interval (a stalled machine may take longer)
+    if time.monotonic() - before < 2.0:  # all within the interval (a stalled machine may take longer)
         assert {r.status_code for r in cached} == {200}
         assert {r.json()["queue"]["queued"] for r in cached} == {0}
     time.sleep(max(0.0, 2.05 - (time.monotonic() - t0)))
