@@ -305,7 +305,7 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
                     .group_by(JobArtifact.job_id)
                 ).all()
             )
-            n_maps = s.scalar(select(func.count()).select_from(Map).where(Map.job_id == parent_id))
+            roles = list(s.scalars(select(Map.role).where(Map.job_id == parent_id)))
         assert {c.status for c in children} == {"succeeded"}
         # one run per walk in round 0, final_runs_per_walk in round 1 (the last), and its runs from
         # round-0 alignment alternatives
@@ -313,7 +313,8 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
         assert PARAMS["rounds"] == 1 and len(own) == N_WALKS * (1 + PARAMS["final_runs_per_walk"])
         assert {c.inputs["round"] for c in children if c not in own} <= {1}
         assert {c.id: runs.get(c.id, 0) for c in children} == {c.id: 1 for c in children}  # exactly once
-        assert n_maps == 1 + N_WALKS
+        # the merged map, each walk's map, and round 0's merged map (kept should the job be cancelled)
+        assert len(roles) == 1 + N_WALKS + PARAMS["rounds"] and roles.count("round-0") == 1
         by_id = {c.id: c for c in children}
         survivor = workers[3 - cut - killed].pid
         for job_id in (cut_job, killed_job):  # both were taken over after their lease expired

@@ -216,3 +216,74 @@ def test_three_workers_at_once_give_run_turbos_result_with_each_result_written_o
     assert anonymous.get(f"/v1/jobs/{parent}", headers=outsider).status_code == 404
     assert anonymous.get(f"/v1/jobs/{children[0]['id']}", headers=outsider).status_code == 404
     assert anonymous.get("/v1/jobs", params={"parent_id": parent}, headers=outsider).json()["total"] == 0
+
+
+def _run_steps(worker, n: int) -> list[int | None]:
+    return [worker.run_once() for _ in range(n)]
+
+
+def test_a_turbo_job_cancelled_in_round_1_keeps_round_0(client, session_factory, settings, site_id):
+    """Cancelled while round 1's runs wait (the page's "child jobs .., 0/6 done"): the job keeps round
+    0 as it was merged: its map (the one run_turbo gives with no further round: the runs' seeds do not
+    depend on the number of rounds), its figures and transforms in ``result``, its paths; the job page
+    shows the round and links every child job."""
+    parent, walk_ids, csvs = _post_turbo(client, site_id)
+    worker = Worker(session_factory, settings, "w")
+    assert _run_steps(worker, 5) == [parent, parent + 1, parent + 2, parent + 3, parent]  # round 0, merged
+    waiting = client.get(f"/v1/jobs/{parent}").json()
+    assert waiting["status"] == "waiting" and [r["round"] for r in waiting["result"]["rounds"]] == [0]
+    r = client.post(f"/v1/jobs/{parent}/cancel")
+    assert r.status_code == 200 and r.json()["status"] == "cancelled"
+    assert worker.run_once() is None  # round 1's runs were cancelled with it
+
+    job = client.get(f"/v1/jobs/{parent}").json()
+    assert job["status"] == "cancelled"
+    res = job["result"]
+    direct = turbo.run_turbo(
+        [parse_walk(c) for c in csvs], turbo.TurboParams.from_dict({**PARAMS, "rounds": 0, "processes": 1}), 9
+    )
+    (round0,) = res["rounds"]
+    assert round0["round"] == 0 and round0["map_id"] == res["maps"]["merged"]
+    assert round0["map_entropy"] == direct.rounds[0].map_entropy_bits
+    assert round0["step_entropy_rate"] == direct.rounds[0].step_entropy_rate_bits
+    assert round0["merge_order_walk_ids"] == [walk_ids[i] for i in direct.rounds[0].merge_order]
+    assert res["transforms"] == {
+        str(w): o.transform.as_dict() for w, o in zip(walk_ids, direct.walks, strict=True)
+    }
+    merged = tm.loads(client.get(f"/v1/maps/{round0['map_id']}/file").content)
+    assert merged.equals(direct.merged_map)
+    meta = client.get(f"/v1/maps/{round0['map_id']}").json()
+    assert (meta["job_id"], meta["role"], meta["origin"]) == (parent, "round-0", "job")
+    with session_factory() as s:
+        paths = s.scalar(
+            select(JobArtifact.data).where(JobArtifact.job_id == parent, JobArtifact.name == "paths")
+        )
+    for wid, o in zip(walk_ids, direct.walks, strict=True):
+        np.testing.assert_array_equal(paths[str(wid)]["x_m"], o.path_common()[:, 0])
+
+    children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
+    assert [c["status"] for c in children[:3]] == ["succeeded"] * 3
+    assert {c["status"] for c in children[3:]} == {"cancelled"} and len(children) > 3
+    page = client.get(f"/jobs/{parent}").text
+    assert "cancelled after round 0" in page and f'href="/maps/{round0["map_id"]}' in page
+    assert all(f'href="/jobs/{c["id"]}"' in page for c in children)
+    results = client.get(f"/jobs/{parent}/results").text
+    assert "Rounds" in results and "walk " in results
+
+
+def test_a_turbo_jobs_started_at_is_its_first_claim(client, session_factory, settings, site_id):
+    """Claimed again after each round's runs, the parent keeps the time it first started."""
+    parent, _, _ = _post_turbo(client, site_id, n_walks=1, params={**PARAMS, "final_runs_per_walk": 1})
+    worker = Worker(session_factory, settings, "w")
+    assert worker.run_once() == parent
+    started = client.get(f"/v1/jobs/{parent}").json()["started_at"]
+    assert started is not None
+    assert _run_steps(worker, 4) == [parent + 1, parent, parent + 2, parent]
+    job = client.get(f"/v1/jobs/{parent}").json()
+    assert job["status"] == "succeeded" and job["started_at"] == started
+    assert job["finished_at"] > started
+    rounds_ = job["result"]["rounds"]  # each round names its merged map; the last one is the result's
+    assert [r["round"] for r in rounds_] == [0, 1] and rounds_[-1]["map_id"] == job["result"]["maps"][
+        "merged"
+    ]
+    assert client.get(f"/v1/maps/{rounds_[0]['map_id']}").json()["role"] == "round-0"
