@@ -576,3 +576,39 @@ def test_the_api_docs_render_offline_from_packaged_assets(server, page):
     local = (server, "data:", f"blob:{server}")  # ReDoc runs its search in a worker made from a blob
     foreign = [u for u in requested if not u.startswith(local)]
     assert foreign == [], foreign
+
+
+def test_a_cancelled_turbo_job_shows_its_finished_rounds_and_links_its_children(server, admin_key, api, page):
+    """A Turbo FeetSLAM job cancelled once round 0 is merged: its page says after which round it was
+    cancelled, draws the kept rounds' results and links every child job (issue 17)."""
+    site = api.post("/v1/sites", json={"name": "cancelled turbo"}).json()["id"]
+    walk_ids = []
+    for i, w in enumerate(simulate_office(120, seed=4, n_walkers=3).walkers):
+        r = api.post("/v1/walks", data={"site_id": site}, files={"file": (f"w{i}.csv", walk_to_csv(w.walk))})
+        walk_ids.append(r.json()["id"])
+    params = {"rounds": 6, "rotation_step_deg": 15.0, "max_shift_m": 20.0, "footslam": {"n_particles": 200}}
+    job = api.post("/v1/jobs", json={"kind": "turbo_feetslam", "walk_ids": walk_ids, "params": params})
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+    deadline = time.monotonic() + 120
+    while not (api.get(f"/v1/jobs/{job_id}").json().get("result") or {}).get("rounds"):
+        assert time.monotonic() < deadline, api.get(f"/v1/jobs/{job_id}").json()
+        time.sleep(0.2)
+    assert api.post(f"/v1/jobs/{job_id}/cancel").status_code == 200
+    done = api.get(f"/v1/jobs/{job_id}").json()
+    assert done["status"] == "cancelled"
+    kept = [r["round"] for r in done["result"]["rounds"]]
+    assert kept[0] == 0 and kept == list(range(len(kept))) and len(kept) < 7
+    children = api.get("/v1/jobs", params={"parent_id": job_id, "limit": 500}).json()["items"]
+    assert len(children) >= 3 and {c["status"] for c in children[:3]} == {"succeeded"}
+
+    log_in(page, server, admin_key, f"/jobs/{job_id}")
+    page.wait_for_selector(
+        "#job-results[data-loaded=cancelled], .job-head[data-status=cancelled]", timeout=30_000
+    )
+    assert f"cancelled after round {kept[-1]}" in page.inner_text("#job-results")
+    for c in children:
+        assert page.locator(f"#job-results a[href='/jobs/{c['id']}']").count() == 1
+    merged = done["result"]["maps"]["merged"]
+    assert page.locator(f"#job-results a[href^='/maps/{merged}']").count() >= 1
+    _shot(page, "11-turbo-cancelled")
