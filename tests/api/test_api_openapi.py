@@ -74,6 +74,7 @@ def seeded_app(app, client, rng):
     return app
 
 
+@pytest.mark.slow  # fuzzing every operation (12 s a mode and database): scripts/test.sh runs it
 @pytest.mark.parametrize("mode", [GenerationMode.POSITIVE, GenerationMode.NEGATIVE])
 def test_fuzzing_from_the_exported_document_finds_no_server_error(seeded_app, admin_key, mode):
     """Every operation of openapi/openapi.json, with valid and invalid generated requests, answers < 500

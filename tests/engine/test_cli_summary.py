@@ -303,7 +303,10 @@ def _commands(walks, tmp: Path) -> dict[str, tuple[list[str], str]]:
     }
 
 
-@pytest.mark.parametrize("command", ["run", pytest.param("turbo", marks=pytest.mark.slow), "simulate"])
+@pytest.mark.parametrize(
+    "command",
+    [pytest.param("run", marks=pytest.mark.slow), pytest.param("turbo", marks=pytest.mark.slow), "simulate"],
+)
 def test_a_progress_bar_goes_to_a_terminal_and_never_to_a_pipe(tmp_path, walks, command):
     argv, done = _commands(walks, tmp_path)[command]
     code, terminal, stdout = _run_with_stderr_on_a_pty([*argv, "--json"], REPO)

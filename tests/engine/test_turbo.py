@@ -54,6 +54,7 @@ def test_transform_of_a_simulated_walk_matches_the_truth_frames():
     np.testing.assert_allclose(t.apply_points(own), in_ref, atol=1e-9)
 
 
+@pytest.mark.slow  # every walker of the office aligned (9 s): scripts/test.sh runs it, plain pytest not
 def test_align_path_recovers_every_walker_of_the_office():
     """Truth paths of walkers with unknown start poses: back within 1 m and 3 degrees of the truth."""
     sim = simulate_office(400, 11, n_walkers=3)
@@ -344,6 +345,7 @@ def test_rounds_rescale_each_path_about_its_own_start_by_the_walks_mean_scale_co
         m.scaled(0.0)
 
 
+@pytest.mark.slow  # 10 000-particle FootSLAM runs (5 s): scripts/test.sh runs it, plain pytest not
 def test_footslam_reports_the_best_particles_stride_scale_correction():
     """A walk whose steps are 3 % too long, run against the truth map of its own path: the best
     particle corrects the stride by about 1/1.03 - 1 = -2.9 %."""

@@ -7,6 +7,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from app.engine import alignment, entropy, turbo
 from app.engine import transition_map as tm
@@ -92,6 +93,7 @@ def test_align_rejects_bad_params_and_other_radii(client, site_id, rng):
     assert r.status_code == 422 and r.json()["errors"][0]["field"] == "params.metric"
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run: scripts/test.sh runs it, plain pytest not
 def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings, site_id):
     sim = simulate_office(120, seed=4, n_walkers=2)
     ids = upload_walks(client, site_id, [w.walk for w in sim.walkers])

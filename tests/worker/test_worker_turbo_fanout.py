@@ -38,7 +38,8 @@ def _walks(n: int, n_steps: int = 100, seed: int = 4):
 
 
 @pytest.mark.parametrize(
-    ("n_rounds", "tolerance_bits", "n_walks"), [(0, 1e-3, 3), (2, 1e-3, 3), (3, 10.0, 2), (1, 1e-3, 1)]
+    ("n_rounds", "tolerance_bits", "n_walks"),
+    [(0, 1e-3, 3), pytest.param(2, 1e-3, 3, marks=pytest.mark.slow), (3, 10.0, 2), (1, 1e-3, 1)],
 )
 def test_run_turbo_runs_every_round_unless_the_entropy_settles(n_rounds, tolerance_bits, n_walks):
     """Every round runs, except after a round whose merged map's entropy changed by less than the
@@ -222,6 +223,7 @@ def _run_steps(worker, n: int) -> list[int | None]:
     return [worker.run_once() for _ in range(n)]
 
 
+@pytest.mark.slow  # a whole Turbo FeetSLAM run: scripts/test.sh runs it, plain pytest not
 def test_a_turbo_job_cancelled_in_round_1_keeps_round_0(client, session_factory, settings, site_id):
     """Cancelled while round 1's runs wait (the page's "child jobs .., 0/6 done"): the job keeps round
     0 as it was merged: its map (the one run_turbo gives with no further round: the runs' seeds do not
