@@ -602,7 +602,9 @@ def test_a_cancelled_turbo_job_shows_its_finished_rounds_and_links_its_children(
     children = api.get("/v1/jobs", params={"parent_id": job_id, "limit": 500}).json()["items"]
     assert len(children) >= 3 and {c["status"] for c in children[:3]} == {"succeeded"}
 
-    log_in(page, server, admin_key, f"/jobs/{job_id}")
+    page.goto(f"{server}/jobs/{job_id}")
+    if "/login" in page.url:  # run alone: this browser has not logged in yet
+        log_in(page, server, admin_key, f"/jobs/{job_id}")
     page.wait_for_selector(
         "#job-results[data-loaded=cancelled], .job-head[data-status=cancelled]", timeout=30_000
     )

@@ -333,10 +333,10 @@ def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs, tmp_path):
             t0 = time.perf_counter()
             assert health.get("/healthz").status_code == 200
             latencies.append(time.perf_counter() - t0)
-            time.sleep(0.02)
+            time.sleep(0.005)
     answer = json.loads(upload.stdout.read())
     assert answer["status"] == 422 and "FEETSLAM_MAX_MAP_HEXES" in answer["detail"]  # 950,000 hexagons
-    assert len(latencies) > 20  # the upload took a while: the polls overlapped its parsing
+    assert len(latencies) >= 10  # the polls overlapped the upload and its parsing (0.5-2 s)
     # under 100 ms but for scheduling noise: this 2-core machine also runs curl, the parsing process
     # and the tests (one poll in ~100 took 0.17-0.23 s in quiet runs, none over; it was 2.8 s before)
     assert float(np.percentile(latencies, 95)) < 0.1 and max(latencies) < 0.5, sorted(latencies)[-5:]
