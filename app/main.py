@@ -20,6 +20,8 @@ from app.api.problems import Problem
 from app.api.schemas import MapFile
 from app.config import Settings, get_settings
 from app.db.session import engine_for, make_session_factory
+from app.engine.imu.params import ZuptParams
+from app.engine.params import adapter as params_adapter
 from app.services import cpu
 from app.services.maps import MapCache
 from app.web import pages, render
@@ -80,6 +82,9 @@ def openapi_document(app: FastAPI) -> dict:
         js = model.model_json_schema(ref_template="#/components/schemas/{model}")
         schemas.update(js.pop("$defs", {}))
         schemas[model.__name__] = js
+    # the ZUPT parameters of an IMU upload (form field imu_params, a JSON text)
+    zupt_schema = params_adapter(ZuptParams).json_schema(ref_template="#/components/schemas/{model}")
+    schemas["ZuptParams"] = zupt_schema
     ref = {"$ref": "#/components/schemas/Problem"}
     doc["components"]["securitySchemes"] = {
         "accessKey": {

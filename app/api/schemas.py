@@ -92,6 +92,17 @@ class Step(BaseModel):
     dy_m: float
     t_s: float | None = None
     dz_m: float | None = None
+    heading_sigma_rad: float | None = Field(
+        None, description="IMU walks: standard deviation of the heading change over the stride, rad"
+    )
+    pos_sigma_m: float | None = Field(
+        None, description="IMU walks: standard deviation of the stride per horizontal axis, m"
+    )
+    flag: int | None = Field(
+        None,
+        description="IMU walks: gait-check bits (1 a re-detected stance, 2 split at a velocity minimum, "
+        "4 still implausibly long)",
+    )
 
 
 class WalkSteps(Page):

@@ -34,8 +34,10 @@ _COLS = Form(max_length=200, pattern=r"^[^,]+,[^,]+,[^,]+$", description="three 
     responses=problems(404, 413, 422),
     dependencies=[Contributor, SingleFormParts],
     description="Upload a walk file (format=walk, the default), or a raw foot-mounted IMU recording "
-    "(format=imu: CSV with a header; time in seconds, column names and units chosen by the fields "
-    "below). An IMU recording is checked at once (422 naming the line) and answers 201 with the walk "
+    "(format=imu: CSV with a header; time in seconds, or evenly spaced samples at rate_hz; column "
+    "names and units chosen by the fields below; every detector and filter constant in imu_params, "
+    "a JSON object of ZuptParams fields). An IMU recording is checked at once (422 naming the line) "
+    "and answers 201 with the walk "
     'in status "pending" and its job_id: the imu_to_walk job runs the ZUPT-aided INS and stores the '
     'steps, after which the walk is "ready" (or "failed", with the reason in the job). Pending or '
     "failed walks answer 409 to /steps and to FootSLAM jobs.",
@@ -52,6 +54,28 @@ def upload_walk(
     time_col: Annotated[str, Form(max_length=100, min_length=1, description="IMU: time column, s")] = "t_s",
     accel_cols: Annotated[str, _COLS] = "ax,ay,az",
     gyro_cols: Annotated[str, _COLS] = "gx,gy,gz",
+    rate_hz: Annotated[
+        float | None,
+        Form(
+            gt=0,
+            le=100_000,
+            description="IMU: sample rate of a file without a time column, Hz (the samples are taken as "
+            "evenly spaced; a time column is not read)",
+        ),
+    ] = None,
+    imu_params: Annotated[
+        str | None,
+        Form(
+            max_length=20_000,
+            description="IMU: the ZUPT detector and filter parameters, a JSON object of ZuptParams fields "
+            '(components/schemas/ZuptParams), e.g. {"window_s": 0.04, "zupt_sigma_mps": 0.02}; '
+            "omitted fields keep their defaults; stored as the imu_to_walk job's params",
+            json_schema_extra={
+                "contentMediaType": "application/json",
+                "contentSchema": {"$ref": "#/components/schemas/ZuptParams"},
+            },
+        ),
+    ] = None,
     columns: Annotated[
         str | None,
         Form(
@@ -71,8 +95,10 @@ def upload_walk(
             "accel_units": accel_units,
             "gyro_units": gyro_units,
         }
+        if rate_hz is not None:
+            options["rate_hz"] = rate_hz
         row = service.create_imu_walk(
-            session, site_id, data, file.filename, name, options, settings.max_attempts
+            session, site_id, data, file.filename, name, options, settings.max_attempts, imu_params
         )
         return WalkOut.model_validate(row)
     return WalkOut.model_validate(service.create_walk(session, site_id, data, file.filename, name, columns))

@@ -51,6 +51,13 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--time-col", default=imu_io.DEFAULT_TIME_COL, help="time column (seconds)")
     p.add_argument(
+        "--rate-hz",
+        type=float,
+        default=None,
+        help="sample rate of a file without a time column, Hz (the samples are then taken as evenly "
+        "spaced; a time column is not read)",
+    )
+    p.add_argument(
         "--accel-cols", default=",".join(imu_io.DEFAULT_ACCEL_COLS), help="accelerometer x,y,z column names"
     )
     p.add_argument(
@@ -107,12 +114,12 @@ def _process(args, params, stage):
         rec = imu_io.parse_imu_csv(
             data,
             time_col=args.time_col,
+            rate_hz=args.rate_hz,
             accel_cols=args.accel_cols,
             gyro_cols=args.gyro_cols,
             accel_units=args.accel_units,
             gyro_units=args.gyro_units,
             on_bad_time=args.on_bad_time,
-            min_samples=max(imu_io.MIN_SAMPLES, params.window_samples),
         )
         steps, traj = zupt.process_recording(rec, params, lambda i, _: stage(min(2 + i, 4)))
     except ValueError as exc:
@@ -121,10 +128,8 @@ def _process(args, params, stage):
         raise UsageError(f"{args.recording}: no stride found (the foot never left a stance)")
     try:
         walk_text = zupt.walk_csv(steps)
-    except WalkFormatError as exc:
-        raise UsageError(
-            f"{args.recording}: {exc} (a missed stance joins strides: try a higher --threshold)"
-        ) from None
+    except WalkFormatError as exc:  # pragma: no cover - the gait check splits over-long strides
+        raise UsageError(f"{args.recording}: {exc}") from None
     return rec, steps, traj, walk_text
 
 
@@ -160,6 +165,13 @@ def summary(rec, steps, traj, written: list[dict], wall_time_s: float) -> dict:
         "strides": len(steps),
         "length_m": length_m,
         "climb_m": float(steps.d_m[:, 2].sum()),
+        "flagged_strides": steps.flag_counts(),
+        "noise": {
+            "sigma_accel_mps2": traj.noise.sigma_accel_mps2,
+            "sigma_gyro_radps": traj.noise.sigma_gyro_radps,
+            "gravity_mps2": traj.noise.gravity_mps2,
+            "estimated": traj.noise.estimated,
+        },
         "zero_velocity_frac": float(np.mean(traj.zv)),
         "initial_roll_rad": float(traj.euler_rad[0, 0]),
         "initial_pitch_rad": float(traj.euler_rad[0, 1]),
@@ -175,5 +187,27 @@ def summary_lines(doc: dict) -> list[str]:
         f"zero velocity {100 * doc['zero_velocity_frac']:.1f} % of the samples; initial attitude roll "
         f"{math.degrees(doc['initial_roll_rad']):.2f} deg, "
         f"pitch {math.degrees(doc['initial_pitch_rad']):.2f} deg",
+        _flag_line(doc["flagged_strides"]),
+        _noise_line(doc["noise"]),
         f"wall time: {doc['wall_time_s']:.1f} s",
     ]
+
+
+def _noise_line(noise: dict) -> str:
+    return (
+        f"sensor noise{' (estimated)' if noise['estimated'] else ''}: accelerometer "
+        f"{noise['sigma_accel_mps2']:.3g} m/s^2, gyroscope {noise['sigma_gyro_radps']:.3g} rad/s, "
+        f"gravity {noise['gravity_mps2']:.4f} m/s^2"
+    )
+
+
+def _flag_line(counts: dict[str, int]) -> str:
+    if not any(counts.values()):
+        return "gait check: every stride plausible"
+    said = {
+        "redetected": "with a re-detected stance",
+        "split": "split at a velocity minimum",
+        "long": "still long (kept)",
+    }
+    parts = [f"{n} {said[k]}" for k, n in counts.items() if n]
+    return "gait check (walk column flag): " + ", ".join(parts)

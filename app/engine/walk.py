@@ -3,31 +3,50 @@
 A walk is one row per step in the walker's own odometry frame, either as step displacements
 ``dx_m,dy_m`` or as stride length and absolute heading ``length_m,heading_rad`` (heading measured
 counter-clockwise from +x of that frame), with optional ``t_s`` (time at the end of the step) and
-``dz_m`` (vertical displacement). The walk starts at (0, 0) with heading 0 unless a start pose is
-given; the start pose rotates and translates the whole walk (:meth:`Walk.positions_m`).
+``dz_m`` (vertical displacement). Walks made from raw IMU data also carry, per stride, the EKF's
+``heading_sigma_rad`` (standard deviation of the heading change over the step) and ``pos_sigma_m``
+(of the step's displacement per horizontal axis), and a ``flag`` (bits: 1 a re-detected stance, 2 a
+split stride, 4 a stride still too long; :mod:`app.engine.imu.zupt`). The walk starts at (0, 0)
+with heading 0 unless a start pose is given; the start pose rotates and translates the whole walk
+(:meth:`Walk.positions_m`).
 
-Limits: every value finite, lengths non-negative, horizontal step length and ``|dz_m|`` at most
-:data:`MAX_STEP_M`, ``t_s`` non-decreasing, at least one and at most :data:`MAX_STEPS` steps.
+Limits: every value finite, lengths and sigmas non-negative, flags whole numbers 0..7, horizontal
+step length and ``|dz_m|`` at most :data:`MAX_STEP_M` (a running stride: about 4 m), ``t_s``
+non-decreasing, at least one and at most :data:`MAX_STEPS` steps.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-MAX_STEP_M = 3.0
+MAX_STEP_M = 4.0
 MAX_STEPS = 1_000_000
 FORMAT_NAME = "feetslam-walk"
 FORMAT_VERSION = 1
 
 #: Every column a walk file may have; a file uses exactly one of the two step forms.
-COLUMNS = ("t_s", "dx_m", "dy_m", "dz_m", "length_m", "heading_rad")
+COLUMNS = (
+    "t_s",
+    "dx_m",
+    "dy_m",
+    "dz_m",
+    "length_m",
+    "heading_rad",
+    "heading_sigma_rad",
+    "pos_sigma_m",
+    "flag",
+)
 CARTESIAN_COLUMNS = ("dx_m", "dy_m")
 POLAR_COLUMNS = ("length_m", "heading_rad")
-OPTIONAL_COLUMNS = ("t_s", "dz_m")
+OPTIONAL_COLUMNS = ("t_s", "dz_m", "heading_sigma_rad", "pos_sigma_m", "flag")
+#: the optional per-step columns that walks made from raw IMU data add
+UNCERTAINTY_COLUMNS = ("heading_sigma_rad", "pos_sigma_m", "flag")
+MAX_FLAG = 7
 FORM_HINT = "a walk needs the columns dx_m,dy_m or length_m,heading_rad (optionally t_s, dz_m)"
 
 
@@ -115,13 +134,25 @@ def check_steps(
             i = _first_true(length < 0)
             if i is not None:
                 problems.append((i, f"length_m is {float(length[i])!r}; stride lengths must not be negative"))
+        for name in ("heading_sigma_rad", "pos_sigma_m"):
+            col = raw.get(name)
+            if col is not None:
+                i = _first_true(col < 0)
+                if i is not None:
+                    problems.append((i, f"{name} is {float(col[i])!r}; a standard deviation is not negative"))
+        flag = raw.get("flag")
+        if flag is not None:
+            i = _first_true((flag != np.round(flag)) | (flag < 0) | (flag > MAX_FLAG))
+            if i is not None:
+                problems.append((i, f"flag is {float(flag[i])!r}; flags are whole numbers 0..{MAX_FLAG}"))
         horizontal = np.hypot(dx_m, dy_m)
         i = _first_true(horizontal > MAX_STEP_M)
         if i is not None:
             problems.append(
                 (
                     i,
-                    f"step length {horizontal[i]:.3f} m exceeds the {MAX_STEP_M} m limit; fix the step",
+                    f"step length {horizontal[i]:.3f} m exceeds the {MAX_STEP_M} m limit (a running "
+                    "stride is at most about 4 m); fix the step",
                 )
             )
         dz_m = raw.get("dz_m")
@@ -170,9 +201,12 @@ class Walk:
     start_x_m: float = 0.0
     start_y_m: float = 0.0
     start_heading_rad: float = 0.0
+    heading_sigma_rad: np.ndarray | None = None
+    pos_sigma_m: np.ndarray | None = None
+    flag: np.ndarray | None = None
 
     def __post_init__(self):
-        cols = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
+        cols = {"dx_m": self.dx_m, "dy_m": self.dy_m, **self.optional_columns()}
         n = None
         for name, values in cols.items():
             if values is None:
@@ -188,8 +222,12 @@ class Walk:
             if not math.isfinite(value):
                 raise WalkFormatError(f"start pose {name} is {value!r}; it must be a finite number")
             object.__setattr__(self, name, value)
-        raw = {"dx_m": self.dx_m, "dy_m": self.dy_m, "t_s": self.t_s, "dz_m": self.dz_m}
+        raw = {"dx_m": self.dx_m, "dy_m": self.dy_m, **self.optional_columns()}
         check_steps(raw, self.dx_m, self.dy_m, step_locator)
+
+    def optional_columns(self) -> dict[str, np.ndarray]:
+        """The optional columns present (:data:`OPTIONAL_COLUMNS` order), by name."""
+        return {k: getattr(self, k) for k in OPTIONAL_COLUMNS if getattr(self, k) is not None}
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -216,7 +254,7 @@ class Walk:
 
     def with_start(self, x_m: float = 0.0, y_m: float = 0.0, heading_rad: float = 0.0) -> Walk:
         """The same steps placed at another start pose."""
-        return Walk(self.dx_m, self.dy_m, self.t_s, self.dz_m, x_m, y_m, heading_rad)
+        return dataclasses.replace(self, start_x_m=x_m, start_y_m=y_m, start_heading_rad=heading_rad)
 
     # -- derived quantities ---------------------------------------------------------------------
     @property
@@ -258,8 +296,7 @@ class Walk:
             isinstance(other, Walk)
             and same(self.dx_m, other.dx_m)
             and same(self.dy_m, other.dy_m)
-            and same(self.t_s, other.t_s)
-            and same(self.dz_m, other.dz_m)
+            and all(same(getattr(self, k), getattr(other, k)) for k in OPTIONAL_COLUMNS)
             and (self.start_x_m, self.start_y_m, self.start_heading_rad)
             == (other.start_x_m, other.start_y_m, other.start_heading_rad)
         )

@@ -96,9 +96,9 @@ def parse_walk(
     if fmt is None:
         fmt = "json" if text.lstrip()[:1] in ("{", "[") else "csv"
     if fmt == "csv":
-        dx, dy, t, dz, start = *_parse_csv(text, prefix, columns), {}
+        dx, dy, optional, start = *_parse_csv(text, prefix, columns), {}
     elif fmt == "json":
-        dx, dy, t, dz, start = _parse_json(text, prefix)
+        dx, dy, optional, start = _parse_json(text, prefix)
     else:
         raise ValueError(f"unknown walk format {fmt!r}; use 'csv' or 'json'")
     for key, value in (("x_m", start_x_m), ("y_m", start_y_m), ("heading_rad", start_heading_rad)):
@@ -108,11 +108,10 @@ def parse_walk(
         return Walk(
             dx,
             dy,
-            t,
-            dz,
-            start.get("x_m", 0.0),
-            start.get("y_m", 0.0),
-            start.get("heading_rad", 0.0),
+            start_x_m=start.get("x_m", 0.0),
+            start_y_m=start.get("y_m", 0.0),
+            start_heading_rad=start.get("heading_rad", 0.0),
+            **optional,
         )
     except WalkFormatError as exc:  # only the start pose can still fail here
         raise WalkFormatError(f"{prefix}{exc}") from None
@@ -164,8 +163,8 @@ def load_walk_columns(paths: Sequence[str | os.PathLike], columns: Sequence[str]
         rows = ", ".join(f"{label} {n:,}" for label, n in lengths)
         raise WalkFormatError(f"the files have different numbers of rows ({rows}); one row per step in each")
     prefix = ", ".join(label for label, _ in lengths) + ": "
-    dx, dy, t, dz = _walk_columns(tables, headerless_locator, prefix)
-    return Walk(dx, dy, t, dz)
+    dx, dy, optional = _walk_columns(tables, headerless_locator, prefix)
+    return Walk(dx, dy, **optional)  # type: ignore[arg-type]  # only the optional columns' names
 
 
 def check_columns(columns: Sequence[str]) -> list[str]:
@@ -250,8 +249,8 @@ def _content_lines(text: str, prefix: str, headerless: bool) -> list[str]:
 
 def _parse_csv(
     text: str, prefix: str, columns: Sequence[str] | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """dx_m, dy_m, t_s, dz_m (None when the column is absent) of a CSV walk; ``columns`` names the
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """dx_m, dy_m and the optional columns present (by name) of a CSV walk; ``columns`` names the
     columns of a file without a header row."""
     lines = _content_lines(text, prefix, headerless=columns is not None)
     if columns is not None:
@@ -283,14 +282,14 @@ def _read_table(body: list[str], names: list[str], prefix: str, locate: Locator)
 
 def _walk_columns(
     cols: dict[str, np.ndarray], locate: Locator, prefix: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     if "length_m" in cols:
         with np.errstate(invalid="ignore"):
             dx, dy = polar_to_cartesian(cols["length_m"], cols["heading_rad"])
     else:
         dx, dy = cols["dx_m"], cols["dy_m"]
     check_steps(cols, dx, dy, locate, prefix)
-    return dx, dy, cols.get("t_s"), cols.get("dz_m")
+    return dx, dy, {k: cols[k] for k in OPTIONAL_COLUMNS if k in cols}
 
 
 def _raise_first_row_error(
@@ -428,31 +427,33 @@ def _parse_json(text: str, prefix: str):
                 )
             if arr is not None:
                 arr[i] = _json_number(step[key], where, key, prefix, i)
-    raw = {"dx_m": dx, "dy_m": dy, "t_s": optional["t_s"], "dz_m": optional["dz_m"]}
-    check_steps(raw, dx, dy, json_locator, prefix)
-    return dx, dy, optional["t_s"], optional["dz_m"], start
+    present = {k: v for k, v in optional.items() if v is not None}
+    check_steps({"dx_m": dx, "dy_m": dy, **present}, dx, dy, json_locator, prefix)
+    return dx, dy, present, start
 
 
 # -- writing ------------------------------------------------------------------------------------------
 
 
 def walk_to_csv(walk: Walk) -> str:
-    """CSV text with columns ``t_s,dx_m,dy_m,dz_m`` (optional ones only when present); exact round trip.
-
-    The start pose is not part of the CSV form (pass it to :func:`parse_walk` again).
+    """CSV text with columns ``t_s,dx_m,dy_m,dz_m,heading_sigma_rad,pos_sigma_m,flag`` (optional ones
+    only when present); exact round trip. The start pose is not part of the CSV form (pass it to
+    :func:`parse_walk` again).
     """
-    given = [("t_s", walk.t_s), ("dx_m", walk.dx_m), ("dy_m", walk.dy_m), ("dz_m", walk.dz_m)]
+    given = [("t_s", walk.t_s), ("dx_m", walk.dx_m), ("dy_m", walk.dy_m)]
+    given += [(k, c) for k, c in walk.optional_columns().items() if k != "t_s"]
     cols = [(name, c) for name, c in given if c is not None]
     header = ",".join(name for name, _ in cols)
-    # repr of a Python float is the shortest text that parses back to the same float
-    rows = zip(*(c.tolist() for _, c in cols), strict=True)
+    # repr of a Python float is the shortest text that parses back to the same float; flags as ints
+    texts = [c.astype(np.int64).tolist() if name == "flag" else c.tolist() for name, c in cols]
+    rows = zip(*texts, strict=True)
     return header + "\n" + "\n".join(",".join(map(repr, row)) for row in rows) + "\n"
 
 
 def walk_to_json_dict(walk: Walk) -> dict:
     """The JSON form (format, version, start, steps with dx_m, dy_m and optional t_s, dz_m)."""
-    cols = [(k, getattr(walk, k)) for k in ("dx_m", "dy_m", "t_s", "dz_m")]
-    cols = [(k, c.tolist()) for k, c in cols if c is not None]
+    cols = [(k, getattr(walk, k)) for k in ("dx_m", "dy_m", *OPTIONAL_COLUMNS)]
+    cols = [(k, c.astype(np.int64).tolist() if k == "flag" else c.tolist()) for k, c in cols if c is not None]
     keys = [k for k, _ in cols]
     steps = [dict(zip(keys, values, strict=True)) for values in zip(*(c for _, c in cols), strict=True)]
     return {

@@ -4,7 +4,8 @@ Posted by a ``POST /v1/walks`` with ``format=imu``: the recording was parsed at 
 a 422 there); this job runs the ZUPT-aided INS and stride segmentation (paper Sec. 5.1.1,
 ``app/engine/imu/zupt.py``) and stores the steps, after which the walk is ``ready`` like any other.
 ``job.inputs`` holds the walk id and the parser's column and unit choices, ``job.params`` the ZUPT
-parameters (:class:`app.engine.imu.params.ZuptParams`; the upload stores none: the defaults).
+parameters (:class:`app.engine.imu.params.ZuptParams`: the upload's ``imu_params``, the defaults for
+the fields not given). The result names the strides the gait-cycle check flagged.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from app.engine.imu import imu_io, zupt
 from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
 
 #: the parser options an upload may set, stored in the job's inputs
-PARSE_OPTIONS = ("time_col", "accel_cols", "gyro_cols", "accel_units", "gyro_units")
+PARSE_OPTIONS = ("time_col", "accel_cols", "gyro_cols", "accel_units", "gyro_units", "rate_hz")
 
 
 def convert(
@@ -54,7 +55,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         imu_csv = row.imu_csv or ""
     report_progress(0.0, f"ZUPT on the IMU recording of walk {walk_id}")
     try:
-        _, walk = convert(imu_csv, job.inputs, zupt.ZuptParams.from_dict(job.params), is_cancelled)
+        steps, walk = convert(imu_csv, job.inputs, zupt.ZuptParams.from_dict(job.params), is_cancelled)
     except (imu_io.ImuFormatError, walk_io.WalkFormatError) as exc:
         _mark_failed(session_factory, walk_id)
         raise JobFailed(f"walk {walk_id}: the IMU recording gives no usable walk: {exc}") from None
@@ -69,7 +70,12 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         row.length_m = walk.length_m
         row.walk_json = json.dumps(walk_files.walk_to_json_dict(walk), separators=(",", ":"))
         row.status = "ready"
-        return {"walk_id": walk_id, "n_steps": int(walk.n_steps), "length_m": float(walk.length_m)}
+        return {
+            "walk_id": walk_id,
+            "n_steps": int(walk.n_steps),
+            "length_m": float(walk.length_m),
+            "flagged_strides": steps.flag_counts(),
+        }
 
     return write
 

@@ -9,9 +9,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, defer
 
 from app.db.models import Job, JobStatus, Walk
+from app.engine import jsondoc, walk_files
 from app.engine import walk as walk_io
-from app.engine import walk_files
 from app.engine.imu import imu_io, zupt
+from app.engine.imu.params import ZuptParams
+from app.engine.params import ParamsError
 from app.services import cpu, queue, scope
 from app.services.common import get_or_404, paginate
 from app.services.errors import ConflictError, InvalidInputError
@@ -86,7 +88,7 @@ def create_walk(
 
 def _check_imu(data: bytes, options: dict) -> None:
     recording = imu_io.parse_imu_csv(data, **options)
-    zupt._check_units(recording)  # g read as m/s^2, deg/s as rad/s: refuse at upload, not in the job
+    zupt.check_units(recording)  # g read as m/s^2, deg/s as rad/s: refuse at upload, not in the job
 
 
 def create_imu_walk(
@@ -97,10 +99,13 @@ def create_imu_walk(
     name: str | None,
     options: dict,
     max_attempts: int,
+    imu_params: str | None = None,
 ) -> Walk:
     """Check a raw IMU recording (a bad one is a 422 naming the line, nothing stored), store it as a
-    ``pending`` walk and queue its ``imu_to_walk`` job (ZUPT, app/engine/imu/zupt.py); commits."""
+    ``pending`` walk and queue its ``imu_to_walk`` job (ZUPT, app/engine/imu/zupt.py) with the ZUPT
+    parameters ``imu_params`` (a JSON object of :class:`ZuptParams` fields; None: the defaults); commits."""
     get_site(session, site_id, field="site_id")
+    params = parse_imu_params(imu_params)
     filename = (filename or "").replace("\x00", "")[:255]
     try:
         cpu.run(_check_imu, data, options)
@@ -125,7 +130,7 @@ def create_imu_walk(
         "imu_to_walk",
         site_id=site_id,
         inputs={"walk_id": row.id, **options},
-        params={},
+        params=params,
         max_attempts=max_attempts,
     )
     row.job_id = job.id
@@ -133,9 +138,31 @@ def create_imu_walk(
     return row
 
 
+def parse_imu_params(text: str | None) -> dict:
+    """The ZUPT parameters of an IMU upload as stored in its job (only the fields given); a bad
+    JSON text or field is a 422 naming ``imu_params`` or ``imu_params.<field>``."""
+    if text is None or not text.strip():
+        return {}
+    try:
+        data = jsondoc.loads(text)
+    except ValueError as exc:  # JSONDecodeError and JsonTooDeepError
+        raise InvalidInputError(f"imu_params is not valid JSON: {exc}", field="imu_params") from None
+    try:
+        ZuptParams.from_dict(data)
+    except ParamsError as exc:
+        field = f"imu_params.{exc.field}" if exc.field else "imu_params"
+        raise InvalidInputError(f"{field}: {exc.message}", field=field) from None
+    return dict(data)
+
+
 def _imu_field(message: str) -> str:
     """The form field an IMU parse error is about: a unit or column choice, else the file."""
-    for word, field in (("accelerometer unit", "accel_units"), ("gyroscope unit", "gyro_units")):
+    for word, field in (
+        ("accelerometer unit", "accel_units"),
+        ("gyroscope unit", "gyro_units"),
+        ("rate_hz", "rate_hz"),
+        ("missing column", "time_col" if "rate_hz" in message else "file"),
+    ):
         if word in message:
             return field
     for word, field in (("accelerometer columns", "accel_cols"), ("gyroscope columns", "gyro_cols")):
@@ -189,7 +216,7 @@ def list_walks(
 
 
 def walk_steps(session: Session, walk_id: int, limit: int, offset: int) -> dict:
-    """One page of a walk's steps (dx_m, dy_m and t_s, dz_m when present) and its start pose."""
+    """One page of a walk's steps (dx_m, dy_m and the optional columns present) and its start pose."""
     row = get_walk(session, walk_id)
     require_ready(session, row)
     doc = json.loads(row.walk_json)

@@ -7,6 +7,7 @@ Builders take plain data (rows, layers, artifacts) and return HTML strings; rout
 from __future__ import annotations
 
 import math
+import typing
 from collections.abc import Sequence
 from urllib.parse import urlencode
 
@@ -16,6 +17,7 @@ from annotated_types import Ge, Gt, Le, Lt
 from app.db.models import ACTIVE_STATUSES, JobStatus
 from app.engine.alignment_params import AlignParams
 from app.engine.footslam.params import FootSlamParams
+from app.engine.imu.params import ZuptParams
 from app.engine.params import field_infos
 from app.engine.turbo.model import TurboParams
 from app.web import colours
@@ -238,9 +240,39 @@ def upload_walk_form(site_id: int) -> str:
         '<option value="g">g</option></select></label>'
         '<label>gyroscope columns <input name="gyro_cols" value="gx,gy,gz" required></label>'
         '<label>gyroscope unit <select name="gyro_units"><option value="rad/s" selected>rad/s</option>'
-        '<option value="deg/s">deg/s</option></select></label></details>'
+        '<option value="deg/s">deg/s</option></select></label>'
+        '<label>sample rate, Hz (a file without a time column) <input name="rate_hz" type="number" '
+        'min="0.1" max="100000" step="any"></label></details>'
+        "<details><summary>IMU recording: zero-velocity detector and filter (empty: the default)</summary>"
+        + "".join(zupt_input(field) for field in field_infos(ZuptParams))
+        + "</details>"
         '<button type="submit">upload walk</button></form>'
     )
+
+
+def zupt_input(field: str) -> str:
+    """One ZUPT parameter of the IMU upload form, named ``zupt.<field>``: a choice for a literal, else
+    a number input left empty (the default, shown as its placeholder) with the field's bounds. The
+    page's script sends the ones filled in as the ``imu_params`` JSON object."""
+    info = field_infos(ZuptParams)[field]
+    desc = esc(info.description or field)
+    annotation = info.annotation
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is typing.Literal:
+        opts = "".join(
+            f'<option value="{a}"{" selected" if a == info.default else ""}>{a}</option>' for a in args
+        )
+        return f'<label title="{desc}">{field} <select name="zupt.{field}">{opts}</select></label>'
+    metadata = list(info.metadata)
+    for a in args:  # X | None: the bounds are on X
+        metadata += list(getattr(a, "__metadata__", ()))
+    attrs = [f'name="zupt.{field}"', 'type="number"', 'step="any"']
+    attrs.append(f'placeholder="{"estimated" if info.default is None else f"{info.default:g}"}"')
+    for m in metadata:
+        for kind, attr, html in ((Ge, "ge", "min"), (Gt, "gt", "min"), (Le, "le", "max"), (Lt, "lt", "max")):
+            if isinstance(m, kind):
+                attrs.append(f'{html}="{getattr(m, attr):g}"')
+    return f'<label title="{desc}">{field} <input {" ".join(attrs)}></label>'
 
 
 def upload_map_form(site_id: int | None, sites=()) -> str:

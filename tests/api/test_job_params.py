@@ -110,7 +110,7 @@ def test_parameter_classes_keep_python_construction_and_numeric_types():
         with pytest.raises(ValueError, match=next(iter(bad))):
             FootSlamParams(**bad)
     with pytest.raises(ValueError):
-        ZuptParams(window_samples=0)
+        ZuptParams(window_s=0)
     with pytest.raises(ParamsError) as info:
         TurboParams.from_dict({"footslam": {"k0": 1}})
     assert info.value.field == "footslam.k0" and "unknown FootSLAM parameter 'k0'" in info.value.message

@@ -768,11 +768,29 @@ def test_upload_walk_form_offers_the_apis_imu_fields_and_its_defaults_work(clien
     op = client.app.openapi()["paths"]["/v1/walks"]["post"]
     ref = op["requestBody"]["content"]["multipart/form-data"]["schema"]["$ref"].rsplit("/", 1)[1]
     props = client.app.openapi()["components"]["schemas"][ref]["properties"]
-    imu = {"time_col", "accel_cols", "accel_units", "gyro_cols", "gyro_units"}
+    imu = {"time_col", "accel_cols", "accel_units", "gyro_cols", "gyro_units", "rate_hz"}
+    zupt = {k for k in fields if k.startswith("zupt.")}
+    fields = {k: f for k, f in fields.items() if k not in zupt}
     assert set(fields) == {"name", "format", "columns"} | imu
+    # every ZUPT parameter is offered (a number input whose placeholder is its default, or a choice)
+    page = client.get(f"/sites/{site_id}").text
+    zschema = client.app.openapi()["components"]["schemas"]["ZuptParams"]["properties"]
+    offered = {}
+    for tag in re.findall(r"<input ([^>]*)>", page):
+        attrs = dict(re.findall(r'(\w+)="([^"]*)"', tag))
+        if attrs.get("name", "").startswith("zupt."):
+            offered[attrs["name"][5:]] = attrs["placeholder"]
+    offered.update((k, "") for k in re.findall(r'<select name="zupt\.(\w+)">', page))
+    assert set(offered) == set(zschema) and len(offered) >= 30
+    for key, placeholder in offered.items():
+        default = zschema[key].get("default")
+        if placeholder:
+            assert placeholder == ("estimated" if default is None else f"{default:g}"), key
+        else:
+            assert zschema[key].get("enum") or "enum" in str(zschema[key]), key
     for name, f in fields.items():
         assert name in props
-        if name not in ("name", "columns"):  # no default: the file's own name, its own header row
+        if name not in ("name", "columns", "rate_hz"):  # no default: the file's name, its header row, rate
             assert f["default"] == props[name]["default"], name
         if f["options"] is not None:
             assert f["options"] == props[name]["enum"], name

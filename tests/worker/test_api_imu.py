@@ -3,6 +3,8 @@ job runs ZUPT and stores the steps; checked against the engine's process_recordi
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -129,3 +131,39 @@ def test_a_cancelled_conversion_stops_in_the_parse_and_stores_no_steps(client, s
     assert len(looks) == 1  # the first look, in the parse, stopped it
     assert client.get(f"/v1/walks/{walk['id']}").json()["n_steps"] == 0
     assert client.get(f"/v1/walks/{walk['id']}/steps").status_code == 409
+
+
+def test_imu_params_and_rate_reach_the_job_and_bad_ones_are_422(client, worker, site_id, rng):
+    """Every ZUPT constant travels in imu_params (stored as the job's params and used by it); a file
+    without a time column converts with rate_hz; a bad field is a 422 naming imu_params.<field>."""
+    sim = imu_signal.simulate_walk_imu(rng, 6)
+    cols = np.column_stack((sim.accel_mps2, sim.gyro_radps))
+    no_time = "a1,a2,a3,w1,w2,w3\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in cols) + "\n"
+    params = {"window_s": 0.03, "sigma_accel_mps2": 0.02, "threshold": 3e4, "zupt_sigma_mps": 0.02}
+    r = _upload(client, site_id, no_time, time_col="t_s", rate_hz="200", imu_params=json.dumps(params))
+    assert r.status_code == 201, r.text
+    walk = r.json()
+    assert worker.run_once() == walk["job_id"]
+    job = client.get(f"/v1/jobs/{walk['job_id']}").json()
+    assert job["status"] == "succeeded" and job["params"] == params
+    assert job["result"]["flagged_strides"] == {"redetected": 0, "split": 0, "long": 0}
+    rec = imu_io.recording_from_arrays(np.arange(len(cols)) / 200.0, cols[:, :3], cols[:, 3:])
+    steps, _ = zupt.process_recording(rec, zupt.ZuptParams.from_dict(params))
+    body = client.get(f"/v1/walks/{walk['id']}/steps").json()
+    np.testing.assert_array_equal([s["dx_m"] for s in body["steps"]], steps.d_m[:, 0])
+    np.testing.assert_array_equal([s["heading_sigma_rad"] for s in body["steps"]], steps.heading_sigma_rad)
+    default_steps, _ = zupt.process_recording(rec)
+    assert not np.array_equal(default_steps.d_m, steps.d_m)  # the parameters were used
+
+    for bad, field in (
+        ({"window_s": 0}, "imu_params.window_s"),
+        ({"no_such": 1}, "imu_params.no_such"),
+        ("[1, 2", "imu_params"),
+    ):
+        text = bad if isinstance(bad, str) else json.dumps(bad)
+        r = _upload(client, site_id, no_time, rate_hz="200", imu_params=text)
+        assert r.status_code == 422, r.text
+        assert field in r.text
+    r = _upload(client, site_id, no_time)  # no time column and no rate: says what to give
+    assert r.status_code == 422 and "rate_hz" in r.json()["detail"]
+    assert client.get("/v1/walks", params={"site_id": site_id}).json()["total"] == 1

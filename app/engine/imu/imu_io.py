@@ -24,7 +24,8 @@ DEFAULT_TIME_COL = "t_s"
 DEFAULT_ACCEL_COLS = ("ax", "ay", "az")
 DEFAULT_GYRO_COLS = ("gx", "gy", "gz")
 MIN_SAMPLES = 20  # fewer cannot hold the static interval the attitude initialisation needs
-GAP_FACTOR = 3.0  # an interval longer than this many nominal sample periods is reported as a gap
+GAP_FACTOR = 3.0  # an interval longer than this many nominal sample periods may be a gap (_find_gaps)
+MAX_RATE_HZ = 100_000.0
 
 
 class ImuFormatError(ValueError):
@@ -136,18 +137,35 @@ def _clean_times(t_s: np.ndarray, lines: np.ndarray, on_bad_time: str) -> tuple[
     return np.flatnonzero(keep), [int(x) for x in lines[~keep]]
 
 
+#: samples after a long interval over which a jittery clock catches up (a true gap does not)
+CATCH_UP_SAMPLES = 8
+
+
 def _find_gaps(t_s: np.ndarray, lines: np.ndarray, gap_factor: float) -> list[Gap]:
+    """The intervals longer than ``gap_factor`` nominal periods after which the stamps stay late.
+
+    Jitter is not a gap: a late stamp followed by early ones leaves the samples on their clock, so
+    the span from the sample before it to :data:`CATCH_UP_SAMPLES` samples later is still about
+    that many periods. A gap of G seconds makes that span G plus the periods.
+    """
     dt_s = np.diff(t_s)
     if dt_s.size == 0:
         return []
-    big = np.flatnonzero(dt_s > gap_factor * np.median(dt_s))
-    return [Gap(int(lines[i + 1]), float(t_s[i]), float(dt_s[i])) for i in big]
+    period_s = float(np.median(dt_s))
+    big = np.flatnonzero(dt_s > gap_factor * period_s)
+    if big.size == 0:
+        return []
+    m = np.minimum(CATCH_UP_SAMPLES, t_s.size - 2 - big)  # samples after the long interval
+    late_s = (t_s[big + 1 + m] - t_s[big]) - m * period_s  # the interval's share of the span
+    real = big[late_s > gap_factor * period_s]
+    return [Gap(int(lines[i + 1]), float(t_s[i]), float(dt_s[i])) for i in real]
 
 
 def parse_imu_csv(
     data: str | bytes,
     *,
-    time_col: str = DEFAULT_TIME_COL,
+    time_col: str | None = DEFAULT_TIME_COL,
+    rate_hz: float | None = None,
     accel_cols: str | tuple[str, ...] | list[str] = DEFAULT_ACCEL_COLS,
     gyro_cols: str | tuple[str, ...] | list[str] = DEFAULT_GYRO_COLS,
     accel_units: str = "m/s^2",
@@ -160,6 +178,8 @@ def parse_imu_csv(
     """Parse an IMU CSV (text or bytes) into an `ImuRecording` in SI units.
 
     `accel_units` is "m/s^2" or "g", `gyro_units` "rad/s" or "deg/s"; timestamps are seconds.
+    With `rate_hz` the times are the sample index over the rate (a file without a time column; a
+    time column, if any, is then not read).
     Rows whose time does not increase are dropped (`on_bad_time="drop"`, listed in
     `dropped_lines`) or rejected (`"reject"`). Raises `ImuFormatError` (a `ValueError`) for missing
     columns, non-numeric, NaN or infinite values, short rows and too few samples, naming the line.
@@ -189,11 +209,17 @@ def parse_imu_csv(
         raise ImuFormatError("the recording is empty: expected a header row")
     header_line = reader.line_num
     header = [h.strip() for h in header]
-    wanted = [time_col, *acc_names, *gyr_names]
+    if rate_hz is not None and not (math.isfinite(rate_hz) and 0.1 <= rate_hz <= MAX_RATE_HZ):
+        raise ImuFormatError(f"rate_hz must be between 0.1 and {MAX_RATE_HZ:g} Hz, got {rate_hz!r}")
+    if rate_hz is None and not time_col:
+        raise ImuFormatError("give the time column or, for a file without one, the sample rate (rate_hz)")
+    wanted: list[str] = [*([] if rate_hz is not None or not time_col else [time_col]), *acc_names, *gyr_names]
     missing = [name for name in wanted if name not in header]
     if missing:
+        hint = " (a file without a time column needs its sample rate: rate_hz)" if time_col in missing else ""
         raise ImuFormatError(
             f"line {header_line}: missing column(s) {', '.join(missing)} (header has {', '.join(header)})"
+            + hint
         )
     idx = [header.index(name) for name in wanted]
     fast = _fast_body(data, header_line, idx, cancelled)
@@ -206,6 +232,9 @@ def parse_imu_csv(
             raise ImuFormatError(f"line {reader.line_num}: not a valid CSV row ({exc})") from None
     if values.shape[0] < min_samples:
         raise ImuFormatError(f"too few samples: {values.shape[0]} data row(s), need at least {min_samples}")
+    if rate_hz is not None:
+        values = np.column_stack((np.arange(values.shape[0]) / float(rate_hz), values))
+        wanted = ["(sample index)", *wanted]
     finite = np.isfinite(values)
     if not finite.all():
         i, j = np.argwhere(~finite)[0]

@@ -178,6 +178,7 @@ def _ins_kernel(
         pos[0, i] = 0.0
         vel[0, i] = 0.0
         pos_var[0, i] = P[i, i]
+    pos_var[0, 3] = P[8, 8]
     _euler_of(C, ang)
     euler[0, 0], euler[0, 1], euler[0, 2] = ang[0], ang[1], ang[2]
     for k in range(1, n):
@@ -223,24 +224,62 @@ def _ins_kernel(
             pos[k, i] = p[i]
             vel[k, i] = v[i]
             pos_var[k, i] = P[i, i]
+        pos_var[k, 3] = P[8, 8]
         _euler_of(C, ang)
         euler[k, 0], euler[k, 1], euler[k, 2] = ang[0], ang[1], ang[2]
+
+
+#: "auto" timing integrates over the nominal period when the stamps jitter by more than this
+#: fraction of it (rms of the ordinary intervals about their mean)
+AUTO_NOMINAL_JITTER = 0.02
 
 
 def _dt_array(t_s: np.ndarray, timing: str) -> np.ndarray:
     """Interval before each sample (dt[0] unused), from the stamps or, for "nominal", the mean of
     the ordinary intervals (gaps over 3 median periods keep their length): jittery host stamps
     on a steadily clocked IMU then cost nothing. The mean, not the median: the median of jittery
-    intervals is off by a fraction of the jitter, a scale error of the whole trajectory."""
+    intervals is off by a fraction of the jitter, a scale error of the whole trajectory. "auto" is
+    "nominal" when the ordinary intervals jitter by more than :data:`AUTO_NOMINAL_JITTER`."""
     dt_s = np.empty_like(t_s)
     dt_s[0] = 0.0
     dt_s[1:] = np.diff(t_s)
+    if timing == "auto" and t_s.size > 2:
+        ordinary = dt_s[1:][dt_s[1:] <= GAP_FACTOR * np.median(dt_s[1:])]
+        timing = "nominal" if ordinary.std() > AUTO_NOMINAL_JITTER * ordinary.mean() else "timestamps"
     if timing == "nominal" and t_s.size > 1:
         ordinary = dt_s[1:] <= GAP_FACTOR * np.median(dt_s[1:])
         dt_s[1:][ordinary] = dt_s[1:][ordinary].mean()
-    elif timing not in ("timestamps", "nominal"):
+    elif timing not in ("timestamps", "nominal", "auto"):
         raise ValueError(f"timing must be 'timestamps' or 'nominal', got {timing!r}")
     return dt_s
+
+
+def substeps(t_s: np.ndarray, integration_rate_hz: float) -> int:
+    """Integration substeps per sample interval so that the mechanisation runs at least at
+    ``integration_rate_hz``."""
+    if t_s.size < 4:
+        return 1
+    rate_hz = 1.0 / float(np.median(np.diff(t_s)))
+    return max(1, math.ceil(integration_rate_hz / rate_hz - 1e-9))
+
+
+def _substeps(dt_s, acc, gyr, zv_u8, m: int):
+    """The samples refined ``m``-fold by cubic-spline interpolation of the specific force and the
+    angular rate (a higher-order integration of the strapdown equations: a running foot at 50 Hz
+    turns by 0.2 rad per sample); ZUPTs stay on the original samples."""
+    from scipy.interpolate import make_interp_spline
+
+    t_eff = np.cumsum(dt_s)  # dt_s[0] is 0: the times the kernel integrates over
+    spline = make_interp_spline(t_eff, np.column_stack((acc, gyr)), k=3)
+    frac = np.arange(m) / m
+    t_f = np.concatenate(((t_eff[:-1, None] + np.diff(t_eff)[:, None] * frac).ravel(), t_eff[-1:]))
+    x = spline(t_f)
+    dt_f = np.empty_like(t_f)
+    dt_f[0] = 0.0
+    dt_f[1:] = np.diff(t_f)
+    zv_f = np.zeros(t_f.size, dtype=np.uint8)
+    zv_f[::m] = zv_u8
+    return dt_f, np.ascontiguousarray(x[:, :3]), np.ascontiguousarray(x[:, 3:]), zv_f
 
 
 def run_ins(
@@ -253,19 +292,26 @@ def run_ins(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Run the ZUPT-aided INS from the first sample with initial attitude `c0` (sensor->nav).
 
-    Returns position (m), velocity (m/s), Euler angles (rad) and position variance (m^2), each
-    (N, 3). `zv` selects the samples that receive a zero-velocity pseudo-measurement.
+    Returns position (m), velocity (m/s) and Euler angles (rad), each (N, 3), and the variances
+    (N, 4) of the position error (m^2, x y z) and of the heading error phi_z (rad^2). `zv` selects
+    the samples that receive a zero-velocity pseudo-measurement. Below ``integration_rate_hz`` the
+    mechanisation runs on cubic-spline substeps (:func:`_substeps`); the outputs are at the samples.
     """
     p = params or ZuptParams()
     t_s = np.ascontiguousarray(t_s, dtype=np.float64)
-    n = t_s.size
     acc = np.ascontiguousarray(accel_mps2, dtype=np.float64)
     gyr = np.ascontiguousarray(gyro_radps, dtype=np.float64)
     zv_u8 = np.ascontiguousarray(zv, dtype=np.uint8)
+    dt_s = _dt_array(t_s, p.timing)
+    m = substeps(t_s, p.integration_rate_hz)
+    if m > 1:
+        dt_s, acc, gyr, zv_u8 = _substeps(dt_s, acc, gyr, zv_u8, m)
+    n = dt_s.size
     p0 = np.array([p.init_pos_sigma_m] * 3 + [p.init_vel_sigma_mps] * 3 + [p.init_att_sigma_rad] * 3) ** 2
-    pos, vel, eul, pvar = (np.empty((n, 3)) for _ in range(4))
+    pos, vel, eul = (np.empty((n, 3)) for _ in range(3))
+    pvar = np.empty((n, 4))
     _ins_kernel(
-        _dt_array(t_s, p.timing),
+        dt_s,
         acc,
         gyr,
         zv_u8,
@@ -280,4 +326,6 @@ def run_ins(
         eul,
         pvar,
     )
+    if m > 1:
+        return pos[::m].copy(), vel[::m].copy(), eul[::m].copy(), pvar[::m].copy()
     return pos, vel, eul, pvar

@@ -12,7 +12,7 @@ from pydantic.dataclasses import dataclass
 
 from app.engine import params as pt
 from app.engine.imu.imu_io import STANDARD_GRAVITY_MPS2
-from app.engine.params import Int, Real
+from app.engine.params import Real
 
 _PYSHOE_DT_S = 1.0 / 200.0  # PyShoe's process noise is tuned per 200 Hz sample
 #: Gravity on the Earth's surface lies within this range, m/s^2.
@@ -23,48 +23,115 @@ GRAVITY_RANGE_MPS2 = (9.7, 9.9)
 class ZuptParams:
     """All tunables of the pipeline, in explicit units; the defaults and where they come from.
 
-    Detector (SHOE, the GLRT of Skog et al., IEEE T-BME 2010): the statistic of a window of W
-    samples is T = (1/W) sum_k [ |a_k - g a_bar/|a_bar||^2 / sigma_a^2 + |w_k|^2 / sigma_w^2 ], zero
-    velocity when T < threshold. sigma_a = 0.01 m/s^2 and sigma_w = 0.1 deg/s are Skog's
-    (OpenShoe's) noise figures; W = 5 samples (25 ms at 200 Hz) is PyShoe's. Threshold 1e5
-    (dimensionless, for these sigmas): of 3e4 .. 2e6 it gave the lowest mean ratio of our error to
-    PyShoe's published per-trial errors on its eight Vicon trials (bench/RESULTS.md, zupt_bench.py).
-    PyShoe's own thresholds (`G_shoe_opt`) refer to its sigmas, sigma_a = 0.00098 m/s^2 and
-    sigma_w = 0.005 deg/s: use PYSHOE_VICON_DETECTOR with them.
+    Detector (:mod:`app.engine.imu.detector`): the SHOE statistic of Skog et al. (IEEE T-BME 2010)
+    over a window in seconds, normalised by the sensor's own noise (estimated from the recording's
+    quietest windows unless given), against a threshold chosen per stance from the valleys of its
+    logarithm, or a fixed ``threshold``. The adaptive constants (``*_dec``: decades of log10 T) were
+    tuned on half of the PyShoe Vicon trials and validated on the other half (bench/RESULTS.md,
+    zupt_bench.py). PyShoe's own thresholds (``G_shoe_opt``) refer to its sigmas and 5-sample
+    block windows: use PYSHOE_VICON_DETECTOR with them.
     Filter: PyShoe's tuning (process noise, ZUPT std, initial covariance), see the descriptions.
     """
 
     LABEL: ClassVar[str] = "ZUPT"
 
     # --- zero-velocity detector (SHOE / GLRT) ---
-    window_samples: Annotated[
-        Int, Ge(1), Le(1000), Field(description="SHOE window length, samples (5: 25 ms at 200 Hz, PyShoe's)")
-    ] = 5
+    window_s: Annotated[
+        Real, Gt(0), Le(2), Field(description="SHOE window length, s (at least one sample)")
+    ] = 0.05
     sigma_accel_mps2: Annotated[
-        Real, Gt(0), Le(10), Field(description="SHOE: accelerometer noise sigma_a, m/s^2")
-    ] = 0.01
+        Annotated[Real, Gt(0), Le(10)] | None,
+        Field(description="SHOE: accelerometer noise sigma_a, m/s^2; null: estimated from the recording"),
+    ] = None
     sigma_gyro_radps: Annotated[
-        Real, Gt(0), Le(1), Field(description="SHOE: gyroscope noise sigma_w, rad/s")
-    ] = math.radians(0.1)
+        Annotated[Real, Gt(0), Le(1)] | None,
+        Field(description="SHOE: gyroscope noise sigma_w, rad/s; null: estimated from the recording"),
+    ] = None
     detector_gravity_mps2: Annotated[
-        Real,
-        Ge(GRAVITY_RANGE_MPS2[0]),
-        Le(GRAVITY_RANGE_MPS2[1]),
-        Field(description="SHOE: gravity g of the statistic, m/s^2"),
-    ] = STANDARD_GRAVITY_MPS2
-    threshold: Annotated[
-        Real,
-        Gt(0),
-        Le(1e12),
+        Annotated[Real, Ge(GRAVITY_RANGE_MPS2[0] * 0.5), Le(GRAVITY_RANGE_MPS2[1] * 2)] | None,
         Field(
-            description="SHOE zero-velocity threshold (dimensionless, for these sigmas): statistic below "
-            "it = foot at rest"
+            description="SHOE: gravity g of the statistic, m/s^2 (the sensor's own reading of 1 g); null: "
+            "estimated from the recording"
         ),
-    ] = 1.0e5
+    ] = None
+    threshold: Annotated[
+        Annotated[Real, Gt(0), Le(1e12)] | None,
+        Field(
+            description="fixed SHOE zero-velocity threshold (dimensionless, for the sigmas in force): "
+            "statistic below it = foot at rest; null: chosen per stance from the data"
+        ),
+    ] = None
     detector_mode: Annotated[
         Literal["sliding", "block"],
         Field(description="SHOE windows centred on each sample, or PyShoe's non-overlapping blocks"),
     ] = "sliding"
+    noise_window_s: Annotated[
+        Real, Gt(0), Le(10), Field(description="noise estimate: window length, s (at least 3 samples)")
+    ] = 0.1
+    noise_quantile_pct: Annotated[
+        Real,
+        Gt(0),
+        Le(100),
+        Field(description="noise estimate: the quietest this many percent of the windows are at rest, %"),
+    ] = 1.0
+    valley_prominence_dec: Annotated[
+        Real,
+        Gt(0),
+        Le(10),
+        Field(description="adaptive: a stance is a valley of log10 T at least this prominent, decades"),
+    ] = 1.5
+    valley_margin_dec: Annotated[
+        Real,
+        Ge(0),
+        Le(10),
+        Field(description="adaptive: samples within this much of a valley's minimum are at rest, decades"),
+    ] = 0.75
+    min_cycle_s: Annotated[
+        Real, Ge(0), Le(10), Field(description="adaptive: valleys (stances) are at least this far apart, s")
+    ] = 0.3
+    stance_cap_dec: Annotated[
+        Real, Le(20), Field(description="adaptive: a stance never reaches above log10 T = this, decades")
+    ] = 5.0
+    rest_floor_dec: Annotated[
+        Real, Le(20), Field(description="adaptive: below log10 T = this the foot is always at rest, decades")
+    ] = 3.0
+    peak_window_s: Annotated[
+        Real, Gt(0), Le(600), Field(description="adaptive: window of the local swing-peak level, s")
+    ] = 10.0
+    peak_quantile: Annotated[
+        Real,
+        Gt(50),
+        Le(100),
+        Field(description="adaptive: the swing-peak level is this percentile of log10 T"),
+    ] = 98.0
+    cap_below_peak_dec: Annotated[
+        Real,
+        Ge(0),
+        Le(20),
+        Field(description="adaptive: a stance stays this far below the local swing peaks, decades"),
+    ] = 1.5
+    floor_below_peak_dec: Annotated[
+        Real,
+        Ge(0),
+        Le(20),
+        Field(description="adaptive: the always-at-rest level stays this far below the swing peaks, decades"),
+    ] = 3.5
+    # --- gait-cycle check ---
+    max_stride_m: Annotated[
+        Real,
+        Gt(0),
+        Le(10),
+        Field(description="gait check: a longer stride is re-detected, else split, else flagged, m"),
+    ] = 4.0
+    max_stride_duration_factor: Annotated[
+        Real,
+        Gt(1),
+        Le(100),
+        Field(
+            description="gait check: a stride lasting this many times its neighbours' median is re-detected "
+            "(a missed stance joins two strides)"
+        ),
+    ] = 1.8
     # --- ZUPT-aided error-state EKF ---
     gravity_mps2: Annotated[
         Real,
@@ -100,13 +167,23 @@ class ZuptParams:
     init_att_sigma_rad: Annotated[
         Real, Ge(0), Le(math.pi), Field(description="EKF: initial attitude std, rad")
     ] = math.radians(0.1)
+    integration_rate_hz: Annotated[
+        Real,
+        Gt(0),
+        Le(10_000),
+        Field(
+            description="EKF: a recording sampled slower is integrated on cubic-spline substeps at this rate "
+            "at least, Hz"
+        ),
+    ] = 200.0
     timing: Annotated[
-        Literal["timestamps", "nominal"],
+        Literal["auto", "timestamps", "nominal"],
         Field(
             description="integrate over each pair of timestamps, or over their mean interval (for jittery "
-            "stamps of a steadily clocked IMU)"
+            "stamps of a steadily clocked IMU); auto: nominal when the stamps jitter by over 2 % of the "
+            "period"
         ),
-    ] = "timestamps"
+    ] = "auto"
     # --- initialisation and segmentation ---
     min_static_s: Annotated[
         Real, Ge(0), Le(60), Field(description="the initial static interval must last at least this long, s")
@@ -136,7 +213,7 @@ class ZuptParams:
 # (`INS(imu, sigma_a=0.00098, sigma_w=8.7266463e-5)`, g = 9.8029, W = 5, block windows): its
 # published `G_shoe_opt` thresholds and `zv_shoe_opt` labels refer to this statistic.
 PYSHOE_VICON_DETECTOR = {
-    "window_samples": 5,
+    "window_s": 0.025,
     "sigma_accel_mps2": 0.00098,
     "sigma_gyro_radps": 8.7266463e-5,
     "detector_gravity_mps2": 9.8029,

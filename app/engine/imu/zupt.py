@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.engine.cancel import CancelCheck, check
+from app.engine.imu import detector
+from app.engine.imu.detector import shoe_statistic
 from app.engine.imu.imu_io import STANDARD_GRAVITY_MPS2, ImuFormatError, ImuRecording
 from app.engine.imu.ins import initial_attitude_rad, rotation_from_euler, run_ins
 from app.engine.imu.params import PYSHOE_VICON_DETECTOR, ZuptParams
@@ -33,10 +35,14 @@ from app.engine.walk_files import walk_to_csv
 __all__ = [
     "PYSHOE_VICON_DETECTOR",
     "NoStaticIntervalError",
+    "FLAG_LONG",
+    "FLAG_REDETECTED",
+    "FLAG_SPLIT",
     "Steps",
     "Trajectory",
     "ZuptParams",
     "align_start_pose",
+    "check_units",
     "armse_m",
     "detect_zero_velocity",
     "first_static_interval",
@@ -64,96 +70,57 @@ class Trajectory:
     euler_rad: np.ndarray  # (M, 3) roll, pitch, yaw (Z-Y-X) of the sensor in the navigation frame
     zv: np.ndarray  # (M,) bool, the detector's zero-velocity decision used for the ZUPTs
     start_index: int = 0  # index into the recording of the trajectory's first sample
+    noise: detector.NoiseEstimate | None = None  # the detector's sensor noise and gravity
+
+
+#: bits of the per-stride ``flag``: a stance was re-detected inside it (the gait-cycle check found
+#: it too long), it was split at a velocity minimum, it is still implausibly long and kept as it is
+FLAG_REDETECTED = 1
+FLAG_SPLIT = 2
+FLAG_LONG = 4
+FLAG_NAMES = {FLAG_REDETECTED: "redetected", FLAG_SPLIT: "split", FLAG_LONG: "long"}
 
 
 @dataclass
 class Steps:
-    """One row per stride (stance to stance) in the navigation frame; `t_s` at the stride's end."""
+    """One row per stride (stance to stance) in the navigation frame; `t_s` at the stride's end.
+
+    ``heading_sigma_rad`` is the EKF's standard deviation of the heading change over the stride (the
+    square root of its yaw-variance increment), ``pos_sigma_m`` that of the stride's horizontal
+    displacement per axis; ``flag`` holds the FLAG_* bits of the gait-cycle check.
+    """
 
     t_s: np.ndarray  # (K,) time of the heel strike that ends the stride
     d_m: np.ndarray  # (K, 3) displacement of the foot between consecutive stance ends
     stance_intervals: list[tuple[int, int]] = field(default_factory=list)  # trajectory indices
+    heading_sigma_rad: np.ndarray | None = None  # (K,)
+    pos_sigma_m: np.ndarray | None = None  # (K,)
+    flag: np.ndarray | None = None  # (K,) int
 
     def __len__(self) -> int:
         return int(self.t_s.size)
 
+    def flag_counts(self) -> dict[str, int]:
+        """How many strides carry each flag (by name)."""
+        flags = self.flag if self.flag is not None else np.zeros(0, dtype=np.int64)
+        return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()}
+
 
 # --------------------------------------------------------------------------------------------
-# Zero-velocity detection
+# Zero-velocity detection (the statistic and the adaptive threshold: app.engine.imu.detector)
 # --------------------------------------------------------------------------------------------
-
-
-def _shoe_windows(
-    accel_w: np.ndarray, gyro_w: np.ndarray, gravity_mps2: float, sa2: float, sw2: float
-) -> np.ndarray:
-    """SHOE statistic of each window, for windows given as (n_windows, W, 3) arrays."""
-    mean_a = accel_w.mean(axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):  # a zero mean gives NaN: "moving"
-        unit = mean_a / np.linalg.norm(mean_a, axis=2, keepdims=True)
-    acc_term = np.sum((accel_w - gravity_mps2 * unit) ** 2, axis=(1, 2)) / sa2
-    gyr_term = np.sum(gyro_w**2, axis=(1, 2)) / sw2
-    return (acc_term + gyr_term) / accel_w.shape[1]
-
-
-def shoe_statistic(
-    accel_mps2: np.ndarray,
-    gyro_radps: np.ndarray,
-    *,
-    window_samples: int = 5,
-    sigma_accel_mps2: float = 0.01,
-    sigma_gyro_radps: float = math.radians(0.1),
-    gravity_mps2: float = STANDARD_GRAVITY_MPS2,
-    mode: str = "sliding",
-) -> np.ndarray:
-    """The SHOE / GLRT zero-velocity statistic of Skog et al. (2010) for every sample.
-
-    "sliding": the window of W samples centred on each sample (clipped at the ends).
-    "block": PyShoe's convention, non-overlapping windows [kW, kW+W) each giving one value to its
-    samples; the samples after the last full window get 0 (as in PyShoe, i.e. "at rest").
-    """
-    acc = np.asarray(accel_mps2, dtype=np.float64)
-    gyr = np.asarray(gyro_radps, dtype=np.float64)
-    n, w = acc.shape[0], int(window_samples)
-    if w < 1 or n < w:
-        raise ValueError(f"need at least window_samples={w} samples, got {n}")
-    sa2, sw2 = sigma_accel_mps2**2, sigma_gyro_radps**2
-    if mode == "block":
-        n_win = n // w
-        t = _shoe_windows(
-            acc[: n_win * w].reshape(n_win, w, 3),
-            gyr[: n_win * w].reshape(n_win, w, 3),
-            gravity_mps2,
-            sa2,
-            sw2,
-        )
-        out = np.zeros(n)
-        out[: n_win * w] = np.repeat(t, w)
-        return out
-    if mode != "sliding":
-        raise ValueError(f"mode must be 'sliding' or 'block', got {mode!r}")
-    view_a = np.lib.stride_tricks.sliding_window_view(acc, w, axis=0).transpose(0, 2, 1)
-    view_g = np.lib.stride_tricks.sliding_window_view(gyr, w, axis=0).transpose(0, 2, 1)
-    t = _shoe_windows(view_a, view_g, gravity_mps2, sa2, sw2)  # window [j, j+w) -> sample j+w//2
-    first = w // 2
-    idx = np.clip(np.arange(n) - first, 0, t.size - 1)
-    return t[idx]
 
 
 def detect_zero_velocity(
-    accel_mps2: np.ndarray, gyro_radps: np.ndarray, params: ZuptParams | None = None, **overrides
+    accel_mps2: np.ndarray,
+    gyro_radps: np.ndarray,
+    params: ZuptParams | None = None,
+    rate_hz: float = 200.0,
+    **overrides,
 ) -> np.ndarray:
-    """Boolean zero-velocity decision per sample: SHOE statistic below the threshold."""
+    """Boolean zero-velocity decision per sample (:func:`app.engine.imu.detector.detect`)."""
     p = dataclasses.replace(params or ZuptParams(), **overrides)
-    t = shoe_statistic(
-        accel_mps2,
-        gyro_radps,
-        window_samples=p.window_samples,
-        sigma_accel_mps2=p.sigma_accel_mps2,
-        sigma_gyro_radps=p.sigma_gyro_radps,
-        gravity_mps2=p.detector_gravity_mps2,
-        mode=p.detector_mode,
-    )
-    return t < p.threshold
+    return detector.detect(accel_mps2, gyro_radps, rate_hz, p).zv
 
 
 def _runs(mask: np.ndarray) -> np.ndarray:
@@ -191,8 +158,37 @@ def stance_intervals(zv: np.ndarray, min_swing_samples: int) -> np.ndarray:
     return np.stack((runs[keep_start, 0], runs[keep_stop, 1]), axis=1)
 
 
+def _split_anchors(
+    ends: np.ndarray, starts_next: np.ndarray, pos_m: np.ndarray, speed: np.ndarray, max_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The anchor samples (stance ends) with the velocity minima of over-long swings inserted, until
+    no stride is longer than ``max_m``; and per stride whether it came from a split."""
+    out = [int(ends[0])]
+    split = []
+    for i in range(ends.size - 1):
+        pieces = [(int(ends[i]), int(ends[i + 1]), int(starts_next[i]))]
+        done = []
+        while pieces:
+            a, b, swing_end = pieces.pop()
+            if np.linalg.norm(pos_m[b, :2] - pos_m[a, :2]) <= max_m or swing_end - a < 3:
+                done.append(b)
+                continue
+            k = a + 1 + int(np.argmin(speed[a + 1 : swing_end - 1]))
+            pieces.append((k, b, b if b < swing_end else swing_end))
+            pieces.append((a, k, k))
+        done.sort()
+        out.extend(done)
+        split.extend([len(done) > 1] * len(done))
+    return np.asarray(out), np.asarray(split, dtype=bool)
+
+
 def segment_strides(
-    t_s: np.ndarray, pos_m: np.ndarray, zv: np.ndarray, params: ZuptParams | None = None
+    t_s: np.ndarray,
+    pos_m: np.ndarray,
+    zv: np.ndarray,
+    params: ZuptParams | None = None,
+    var: np.ndarray | None = None,
+    vel_mps: np.ndarray | None = None,
 ) -> Steps:
     """One step per stance-to-stance interval: the foot's displacement between stance ends.
 
@@ -200,6 +196,9 @@ def segment_strides(
     ZUPT-settled positions) and is stamped with the heel strike, the first sample of stance i+1.
     Strides shorter than `min_stride_m` are carried into the next stride, so the sum of the
     steps is unchanged and equals the displacement from the first to the last stance end.
+    ``var`` (N, 4), the EKF's position and heading variances, gives the per-stride sigmas; with
+    ``vel_mps`` a stride longer than ``max_stride_m`` is split at its swing's velocity minimum
+    (FLAG_SPLIT), stamped there.
     """
     p = params or ZuptParams()
     t_s = np.asarray(t_s, dtype=np.float64)
@@ -207,39 +206,125 @@ def segment_strides(
     stances = stance_intervals(zv, int(round(p.min_swing_s / period_s)))
     if stances.shape[0] < 2:
         return Steps(np.zeros(0), np.zeros((0, 3)), [(int(s[0]), int(s[1])) for s in stances])
-    anchors = pos_m[stances[:, 1] - 1]
-    d_m = np.diff(anchors, axis=0)
-    t_end = t_s[stances[1:, 0]]
-    keep_t: list[float] = []
-    keep_d: list[np.ndarray] = []
+    ends = stances[:, 1] - 1
+    stamp_at = stances[1:, 0]  # heel strike ending each stride
+    split = np.zeros(ends.size - 1, dtype=bool)
+    if vel_mps is not None:
+        speed = np.linalg.norm(np.asarray(vel_mps)[:, :2], axis=1)
+        anchors, split = _split_anchors(ends, stances[1:, 0], pos_m, speed, p.max_stride_m)
+        stamp_map = {int(e): int(h) for e, h in zip(ends[1:], stances[1:, 0], strict=True)}
+        stamp_at = np.asarray([stamp_map.get(int(a), int(a)) for a in anchors[1:]])
+        ends = anchors
+    d_m = np.diff(pos_m[ends], axis=0)
+    t_end = t_s[stamp_at]
+    if var is None:
+        var = np.zeros((t_s.size, 4))
+    var_h = np.diff(var[ends, 3])
+    var_p = np.diff(0.5 * (var[ends, 0] + var[ends, 1]))
+    keep: list[tuple[float, np.ndarray, float, float, int]] = []
     carry = np.zeros(3)
-    for t, d in zip(t_end, d_m, strict=True):
-        carry = carry + d
+    carry_h = carry_p = 0.0
+    carry_f = 0
+    for t, d, vh, vp, sp in zip(t_end, d_m, var_h, var_p, split, strict=True):
+        carry, carry_h, carry_p = carry + d, carry_h + vh, carry_p + vp
+        carry_f |= FLAG_SPLIT if sp else 0
         if np.linalg.norm(carry) >= p.min_stride_m:
-            keep_t.append(float(t))
-            keep_d.append(carry)
+            keep.append((float(t), carry, carry_h, carry_p, carry_f))
             carry = np.zeros(3)
+            carry_h = carry_p = 0.0
+            carry_f = 0
     if np.any(carry != 0.0):  # a short last stride: fold it into the previous one, or keep it
-        if keep_d:
-            keep_d[-1] = keep_d[-1] + carry
+        if keep:
+            t0, d0, h0, p0, f0 = keep[-1]
+            keep[-1] = (t0, d0 + carry, h0 + carry_h, p0 + carry_p, f0 | carry_f)
         else:
-            keep_t.append(float(t_end[-1]))
-            keep_d.append(carry)
+            keep.append((float(t_end[-1]), carry, carry_h, carry_p, carry_f))
+    if vel_mps is not None:
+        keep = _cut_to_limit(keep, p.max_stride_m, float(t_s[stances[0, 1] - 1]))
     return Steps(
-        np.asarray(keep_t), np.asarray(keep_d).reshape(-1, 3), [(int(s[0]), int(s[1])) for s in stances]
+        np.asarray([k[0] for k in keep]),
+        np.asarray([k[1] for k in keep]).reshape(-1, 3),
+        [(int(s[0]), int(s[1])) for s in stances],
+        np.sqrt(np.maximum([k[2] for k in keep], 0.0)),
+        np.sqrt(np.maximum([k[3] for k in keep], 0.0)),
+        np.asarray([k[4] for k in keep], dtype=np.int64),
     )
 
 
-def _check_units(recording: ImuRecording) -> None:
+def _cut_to_limit(keep: list, max_m: float, t0_s: float) -> list:
+    """A stride still over ``max_m`` (no velocity minimum left to split at, e.g. drift in a swing
+    too short to cut) becomes equal parts under the limit, evenly spaced in time, flagged
+    FLAG_SPLIT | FLAG_LONG; their variances share the stride's."""
+    out = []
+    t_prev = t0_s
+    for t, d, vh, vp, f in keep:
+        n = int(math.ceil(max(float(np.linalg.norm(d[:2])), abs(float(d[2]))) / max_m * (1 + 1e-9)))
+        if n <= 1:
+            out.append((t, d, vh, vp, f))
+        else:
+            for j in range(1, n + 1):
+                out.append((t_prev + (t - t_prev) * j / n, d / n, vh / n, vp / n, f | FLAG_SPLIT | FLAG_LONG))
+        t_prev = t
+    return out
+
+
+def _neighbour_median(x: np.ndarray, half: int = 5) -> np.ndarray:
+    """The median of each element's neighbours within ``half`` on either side (itself left out)."""
+    n = x.size
+    out = np.empty(n)
+    for i in range(n):
+        nb = np.concatenate((x[max(0, i - half) : i], x[i + 1 : i + 1 + half]))
+        out[i] = np.median(nb) if nb.size else np.inf
+    return out
+
+
+def implausible_strides(
+    t_s: np.ndarray, zv: np.ndarray, pos_m: np.ndarray, params: ZuptParams
+) -> list[tuple[int, int]]:
+    """The swings (trajectory index ranges between two stances) that the gait-cycle check refuses:
+    longer than ``max_stride_m``, or whose swing lasts ``max_stride_duration_factor`` times the
+    median of the neighbouring swings (a missed stance joins two swings; a pause only lengthens a
+    stance)."""
+    period_s = float(np.median(np.diff(t_s))) if t_s.size > 1 else 1.0
+    stances = stance_intervals(zv, int(round(params.min_swing_s / period_s)))
+    if stances.shape[0] < 2:
+        return []
+    swing = np.stack((stances[:-1, 1], stances[1:, 0]), axis=1)
+    swing_s = t_s[stances[1:, 0]] - t_s[stances[:-1, 1] - 1]
+    length_m = np.linalg.norm((pos_m[stances[1:, 1] - 1] - pos_m[stances[:-1, 1] - 1])[:, :2], axis=1)
+    bad = (length_m > params.max_stride_m) | (
+        swing_s > params.max_stride_duration_factor * _neighbour_median(swing_s)
+    )
+    return [(int(a), int(b)) for a, b in swing[bad]]
+
+
+def _redetect(log_t: np.ndarray, zv: np.ndarray, swings: list[tuple[int, int]], half_window: int) -> int:
+    """Mark a stance at the quietest sample of each refused swing (away from its ends): the
+    most likely place of the stance that was missed. Returns how many were added."""
+    added = 0
+    for a, b in swings:
+        lo, hi = a + 2 * half_window, b - 2 * half_window
+        if hi - lo < 1:
+            continue
+        k = lo + int(np.argmin(log_t[lo:hi]))
+        zv[max(0, k - half_window) : k + half_window + 1] = True
+        added += 1
+    return added
+
+
+def check_units(recording: ImuRecording, noise: detector.NoiseEstimate | None = None) -> None:
     """Catch the usual unit mistakes (g read as m/s^2, deg/s read as rad/s) before filtering.
 
-    A walking foot's median |specific force| is close to 1 g; its angular rate stays below about
-    35 rad/s (2000 deg/s, the usual gyro range), so a 99th percentile above 40 means deg/s.
+    Where the foot rests (the quietest windows) the specific force is 1 g whatever the gait; a
+    foot's angular rate stays below about 35 rad/s (2000 deg/s, the usual gyro range), so a 99th
+    percentile above 40 means deg/s.
     """
-    acc_norm = float(np.median(np.linalg.norm(recording.accel_mps2, axis=1)))
-    if not 0.5 * STANDARD_GRAVITY_MPS2 <= acc_norm <= 2.0 * STANDARD_GRAVITY_MPS2:
+    if noise is None:
+        noise = detector.estimate_noise(recording.accel_mps2, recording.gyro_radps, recording.sample_rate_hz)
+    g = noise.gravity_mps2
+    if not 0.5 * STANDARD_GRAVITY_MPS2 <= g <= 2.0 * STANDARD_GRAVITY_MPS2:
         raise ImuFormatError(
-            f"the median accelerometer magnitude is {acc_norm:.3g} m/s^2, not about 9.8: "
+            f"the accelerometer magnitude where the sensor is quietest is {g:.3g} m/s^2, not about 9.8: "
             "check the accelerometer unit (m/s^2 or g) and columns"
         )
     gyr_norm = float(np.percentile(np.linalg.norm(recording.gyro_radps, axis=1), 99.0))
@@ -251,7 +336,7 @@ def _check_units(recording: ImuRecording) -> None:
 
 
 #: the stages of :func:`process_recording`, in order, as its ``progress`` callback names them
-STAGES = ("zero-velocity detection", "ZUPT filter", "stride segmentation")
+STAGES = ("zero-velocity detection", "ZUPT filter", "gait-cycle check and stride segmentation")
 
 
 def process_recording(
@@ -260,36 +345,69 @@ def process_recording(
     progress=None,
     cancelled: CancelCheck = None,
 ) -> tuple[Steps, Trajectory]:
-    """Recording -> (steps, full-rate trajectory): detect, initialise, filter, segment.
+    """Recording -> (steps, full-rate trajectory): detect, initialise, filter, check, segment.
 
     Roll and pitch come from the mean specific force of the first static interval (yaw 0); the
-    filter starts at that interval's first sample, which is the navigation origin. ``progress(i,
-    stage)`` is called before each of the :data:`STAGES` (i = 0, 1, 2) and with (3, "done") at the end.
-    ``cancelled`` is asked between the stages (each about half a second for the largest upload;
-    raises :class:`app.engine.cancel.Cancelled`).
+    filter starts at that interval's first sample, which is the navigation origin. The gait-cycle
+    check (:func:`implausible_strides`) re-detects a stance in each refused swing and filters once
+    more; strides still over ``max_stride_m`` are split at a velocity minimum, and strides still
+    too long in time are kept with FLAG_LONG: a recording is never refused for its strides.
+    ``progress(i, stage)`` is called before each of the :data:`STAGES` (i = 0, 1, 2) and with
+    (3, "done") at the end. ``cancelled`` is asked between the stages (raises
+    :class:`app.engine.cancel.Cancelled`).
     """
     p = params or ZuptParams()
     report = progress or (lambda i, stage: None)
-    _check_units(recording)
+    rate_hz = recording.sample_rate_hz
     check(cancelled)
     report(0, STAGES[0])
-    zv_all = detect_zero_velocity(recording.accel_mps2, recording.gyro_radps, p)
+    det = detector.detect(recording.accel_mps2, recording.gyro_radps, rate_hz, p)
+    check_units(recording)
     check(cancelled)
     period_s = recording.sample_period_s
-    start, stop = first_static_interval(zv_all, max(1, int(round(p.min_static_s / period_s))))
+    start, stop = first_static_interval(det.zv, max(1, int(round(p.min_static_s / period_s))))
     roll, pitch = initial_attitude_rad(recording.accel_mps2[start:stop].mean(axis=0))
     c0 = rotation_from_euler(roll, pitch, 0.0)
     sl = slice(start, None)
     t_s = recording.t_s[sl]
-    zv = zv_all[sl]
+    zv = det.zv[sl].copy()
+    acc, gyr = recording.accel_mps2[sl], recording.gyro_radps[sl]
     report(1, STAGES[1])
-    pos, vel, eul, _ = run_ins(t_s, recording.accel_mps2[sl], recording.gyro_radps[sl], zv, c0, p)
+    pos, vel, eul, var = run_ins(t_s, acc, gyr, zv, c0, p)
     check(cancelled)
-    traj = Trajectory(t_s=t_s, pos_m=pos, vel_mps=vel, euler_rad=eul, zv=zv, start_index=start)
     report(2, STAGES[2])
-    steps = segment_strides(t_s, pos, zv, p)
+    refused = implausible_strides(t_s, zv, pos, p)
+    redetected = np.zeros(t_s.size, dtype=bool)
+    if refused:
+        before = zv.copy()
+        if _redetect(det.log10_statistic[sl], zv, refused, max(1, det.window_samples // 2)):
+            redetected = zv & ~before
+            pos, vel, eul, var = run_ins(t_s, acc, gyr, zv, c0, p)
+            check(cancelled)
+    traj = Trajectory(
+        t_s=t_s, pos_m=pos, vel_mps=vel, euler_rad=eul, zv=zv, start_index=start, noise=det.noise
+    )
+    steps = segment_strides(t_s, pos, zv, p, var=var, vel_mps=vel)
+    _flag_strides(steps, t_s, zv, pos, redetected, p)
     report(3, "done")
     return steps, traj
+
+
+def _flag_strides(
+    steps: Steps, t_s: np.ndarray, zv: np.ndarray, pos: np.ndarray, redetected: np.ndarray, p: ZuptParams
+) -> None:
+    """Set FLAG_REDETECTED on the strides that end at or contain a re-detected stance, and FLAG_LONG
+    on those that the gait-cycle check still refuses for their duration."""
+    if not len(steps) or steps.flag is None:
+        return
+    edges = np.concatenate(([t_s[0] - 1.0], steps.t_s))
+    for times, bit in (
+        (t_s[redetected], FLAG_REDETECTED),
+        (t_s[[b for _, b in implausible_strides(t_s, zv, pos, p)]], FLAG_LONG),
+    ):
+        if times.size:
+            i = np.clip(np.searchsorted(edges, times, side="left") - 1, 0, len(steps) - 1)
+            steps.flag[np.unique(i)] |= bit
 
 
 # --------------------------------------------------------------------------------------------
@@ -298,8 +416,17 @@ def process_recording(
 
 
 def steps_to_walk(steps: Steps) -> Walk:
-    """The strides as a FootSLAM `Walk` (raises `WalkFormatError` if none or one is over 3 m)."""
-    return Walk(steps.d_m[:, 0], steps.d_m[:, 1], steps.t_s, steps.d_m[:, 2])
+    """The strides as a FootSLAM `Walk` with their sigmas and flags (raises `WalkFormatError` if
+    there are none)."""
+    return Walk(
+        steps.d_m[:, 0],
+        steps.d_m[:, 1],
+        steps.t_s,
+        steps.d_m[:, 2],
+        heading_sigma_rad=steps.heading_sigma_rad,
+        pos_sigma_m=steps.pos_sigma_m,
+        flag=steps.flag,
+    )
 
 
 def walk_csv(steps: Steps) -> str:

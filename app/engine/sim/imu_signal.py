@@ -74,16 +74,19 @@ def simulate_walk_imu(
     accel_bias_mps2: tuple[float, float, float] = (0.004, -0.003, 0.006),
     gyro_bias_radps: tuple[float, float, float] = (1e-4, -5e-5, 5e-5),
     gravity_mps2: float = STANDARD_GRAVITY_MPS2,
+    stride_range_m: tuple[float, float] = (0.8, 1.5),
 ) -> SyntheticWalk:
-    """Simulate a foot: rest, then strides of random length, turn and rise, each a swing (smooth
-    translation with a lift and a heel-off / toe-up pitch) and a flat stance.
+    """Simulate a foot: rest, then strides of random length (uniform in ``stride_range_m``), turn and
+    rise, each a swing (smooth translation with a lift and a heel-off / toe-up pitch) and a flat stance.
+    :func:`simulate_run_imu` gives running gait (short stance, long fast swing).
 
     The sensor is mounted with a fixed rotation (by default nearly upside down, as in PyShoe); the
     IMU measures f = C^T (a + [0, 0, g]) and the body rate, plus white noise and constant biases.
     """
     dt_s = 1.0 / rate_hz
     n_sw, n_st, n_0 = (int(round(x * rate_hz)) for x in (swing_s, stance_s, initial_rest_s))
-    lengths_m = rng.uniform(0.8, 1.5, n_strides)
+    swing_s = n_sw * dt_s  # the swing as sampled: its derivatives must match its samples at any rate
+    lengths_m = rng.uniform(*stride_range_m, n_strides)
     turns_rad = rng.uniform(-0.5, 0.5, n_strides)
     rises_m = np.where(rng.random(n_strides) < 0.2, rng.choice([-0.17, 0.17], n_strides), 0.0)
     yaw0 = 0.0
@@ -143,3 +146,17 @@ def simulate_walk_imu(
     return SyntheticWalk(
         np.arange(n) * dt_s, accel, gyro, cat["p"], c_ws, cat["stance"], np.asarray(strides).reshape(-1, 3)
     )
+
+
+def simulate_run_imu(rng: np.random.Generator, n_strides: int = 10, **kwargs) -> SyntheticWalk:
+    """Running gait: strides of 2-3.5 m, a 0.2 s stance (the foot is on the ground for a fifth of the
+    cycle; both feet are in the air between the two feet's stances), a 0.45 s swing with a 0.25 m
+    lift and a large pitch swing. Keywords override these as in :func:`simulate_walk_imu`."""
+    run = {
+        "stride_range_m": (2.0, 3.5),
+        "stance_s": 0.2,
+        "swing_s": 0.45,
+        "lift_m": 0.25,
+        "pitch_amp_rad": 1.0,
+    }
+    return simulate_walk_imu(rng, n_strides, **{**run, **kwargs})

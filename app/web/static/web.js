@@ -97,6 +97,19 @@ const ACTIONS = {
     body.append("site_id", form.dataset.siteId);
     if (!body.get("name")) body.delete("name");
     if (!body.get("columns")) body.delete("columns");
+    if (!body.get("rate_hz")) body.delete("rate_hz");
+    // the ZUPT settings filled in travel as one JSON object (imu_params); empty ones keep the default
+    const zupt = {};
+    for (const el of form.querySelectorAll("[name^='zupt.']")) {
+      body.delete(el.name);
+      const key = el.name.slice("zupt.".length);
+      if (el.tagName === "SELECT") {
+        if (el.value !== el.querySelector("option[selected]")?.value) zupt[key] = el.value;
+      } else if (el.value !== "") {
+        zupt[key] = Number(el.value);
+      }
+    }
+    if (body.get("format") === "imu" && Object.keys(zupt).length) body.append("imu_params", JSON.stringify(zupt));
     const walk = await api("/v1/walks", { method: "POST", body });
     location.assign(`/sites/${walk.site_id}?uploaded=${walk.id}#walk-${walk.id}`);
   },
