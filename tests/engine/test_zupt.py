@@ -106,8 +106,9 @@ def test_rotation_and_initial_attitude_agree_with_scipy():
 # ---------------------------------------------------------------------------------------------
 
 
-def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
-    """The same filter with dense 9x9 matrices, scipy's matrix exponential and np.linalg.inv."""
+def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams, record=None):
+    """The same filter with dense 9x9 matrices, scipy's matrix exponential and np.linalg.inv;
+    ``record`` (a dict) receives per sample the predicted and updated covariances, F and the update."""
     n = t_s.size
     c = c0.copy()
     cov = np.diag([p.init_pos_sigma_m**2] * 3 + [p.init_vel_sigma_mps**2] * 3 + [p.init_att_sigma_rad**2] * 3)
@@ -137,6 +138,10 @@ def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
             + [p.gyro_noise_density_radps_rthz**2 * dt] * 3
         )
         cov = f @ cov @ f.T + q
+        dx = np.zeros(9)
+        if record is not None:
+            record.setdefault("pp", {})[k] = cov.copy()
+            record.setdefault("f", {})[k] = f
         if zv[k]:
             gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + r)
             dx = gain @ (np.zeros(3) - vel)
@@ -145,6 +150,9 @@ def _reference_ins(t_s, acc, gyr, zv, c0, p: zupt.ZuptParams):
             cov = (np.eye(9) - gain @ h) @ cov
             fn = c @ acc[k]
         fn_prev = fn
+        if record is not None:
+            record.setdefault("pf", {})[k] = cov.copy()
+            record.setdefault("dx", {})[k] = dx
         out_p[k], out_v[k], out_var[k] = pos, vel, np.diag(cov)[[0, 1, 2, 8]]
         out_e[k] = Rotation.from_matrix(c).as_euler("ZYX")[::-1]
     return out_p, out_v, out_e, out_var
@@ -157,7 +165,7 @@ def test_kernel_matches_dense_reference_on_a_synthetic_walk():
     t[1:] += rng.uniform(-0.002, 0.002, t.size - 1)  # jittered stamps: dt varies per sample
     zv = zupt.detect_zero_velocity(w.accel_mps2, w.gyro_radps, rate_hz=100.0)
     assert 0.2 < zv.mean() < 0.8
-    p = zupt.ZuptParams(timing="timestamps")
+    p = zupt.ZuptParams(timing="timestamps", smoother=False, integration_rate_hz=1.0)  # no substeps
     roll, pitch = ins.initial_attitude_rad(w.accel_mps2[:20].mean(axis=0))
     c0 = ins.rotation_from_euler(roll, pitch, 0.0)
     got = ins.run_ins(t, w.accel_mps2, w.gyro_radps, zv, c0, p)
@@ -166,6 +174,60 @@ def test_kernel_matches_dense_reference_on_a_synthetic_walk():
         scale = max(1.0, float(np.abs(r).max()))
         np.testing.assert_allclose(g, r, rtol=0, atol=1e-9 * scale, err_msg=name)
     assert np.abs(ref[0]).max() > 1.0  # the walk moved: the comparison is not of zeros
+
+
+def test_smoother_matches_a_dense_rts_pass_between_stance_ends():
+    """The kernel's smoothing equals a textbook Rauch-Tung-Striebel pass (np.linalg.solve) over each
+    stretch between stance ends, on the dense reference filter's own covariances: x_s(j) = x_f(j) +
+    P_f(j) F^T P_p(j+1)^-1 (x_s(j+1) - x_p(j+1)), from smooth_into_stance_s into the next stance
+    (taken as filtered there) back to the stance end before."""
+    rng = np.random.default_rng(31)
+    w = imu_signal.simulate_walk_imu(rng, 3, rate_hz=100.0, initial_rest_s=0.5)
+    zv = zupt.detect_zero_velocity(w.accel_mps2, w.gyro_radps, rate_hz=100.0)
+    roll, pitch = ins.initial_attitude_rad(w.accel_mps2[:20].mean(axis=0))
+    c0 = ins.rotation_from_euler(roll, pitch, 0.0)
+    p = zupt.ZuptParams(timing="timestamps", integration_rate_hz=1.0)
+    record: dict = {}
+    pos_f, vel_f, _, _ = _reference_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv, c0, p, record)
+    pos_s, vel_s = pos_f.copy(), vel_f.copy()
+    ends = np.flatnonzero(zv & ~np.append(zv[1:], False))
+    starts = np.flatnonzero(zv & ~np.concatenate(([False], zv[:-1])))
+    into = int(round(p.smooth_into_stance_s * 100.0))  # the pass starts this far into the stance
+    start = 0
+    for end, stance in zip(ends, starts, strict=True):
+        e = np.zeros(9)
+        for j in range(min(end, stance + into) - 1, start, -1):
+            gain_t = np.linalg.solve(record["pp"][j + 1], record["f"][j + 1] @ record["pf"][j])
+            e = gain_t.T @ (e + record["dx"][j + 1])
+            pos_s[j] += e[:3]
+            vel_s[j] += e[3:6]
+        start = end
+    got_pos, got_vel, _, _ = ins.run_ins(w.t_s, w.accel_mps2, w.gyro_radps, zv, c0, p)
+    np.testing.assert_allclose(got_pos, pos_s, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(got_vel, vel_s, rtol=0, atol=1e-8)
+    assert np.abs(pos_s - pos_f).max() > 1e-4  # the smoothing moved the swings
+
+
+def test_smoothing_brings_the_swings_closer_to_the_truth():
+    """Within each swing, measured from the stance end before it (the heading drift of the whole walk
+    is the filter's and stays), the smoothed track is closer to the truth; the strides are unchanged."""
+    rng = np.random.default_rng(32)
+    w = imu_signal.simulate_walk_imu(rng, 12, accel_noise_mps2=0.2, gyro_noise_radps=1e-3)
+    rec = recording_from_arrays(w.t_s, w.accel_mps2, w.gyro_radps)
+    yaw0 = Rotation.from_matrix(w.c_world_sensor[0]).as_euler("ZYX")[0]
+    true_pos = (w.pos_m - w.pos_m[0]) @ Rotation.from_euler("z", -yaw0).as_matrix().T
+    swing_error_m, strides = {}, {}
+    for smoother in (False, True):
+        steps, traj = zupt.process_recording(rec, zupt.ZuptParams(smoother=smoother))
+        err = traj.pos_m - true_pos[traj.start_index :]
+        ends = np.flatnonzero(traj.zv & ~np.append(traj.zv[1:], False))
+        last_end = np.searchsorted(ends, np.arange(traj.zv.size), side="right") - 1
+        swing = (last_end >= 0) & ~traj.zv
+        rel = err[swing] - err[ends[last_end[swing]]]
+        swing_error_m[smoother] = float(np.mean(np.linalg.norm(rel, axis=1)))
+        strides[smoother] = steps.d_m
+    assert swing_error_m[True] < 0.75 * swing_error_m[False]  # measured 2.8 mm against 4.5 mm
+    np.testing.assert_allclose(strides[True], strides[False], atol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -420,7 +482,7 @@ def test_detector_reproduces_pyshoe_labels(vicon_trials, name):
 @pytest.mark.parametrize("name", TRIALS)
 def test_trajectory_stays_close_to_vicon(vicon_trials, name):
     """At PyShoe's optimal SHOE threshold our ARMSE is within 30% of the published one (measured
-    ratios 0.82 .. 1.16); with the default (adaptive) detector within a factor 2.5 (0.91 .. 2.25)."""
+    ratios 0.82 .. 1.16); with the default (adaptive) detector within a factor 2.5 (0.67 .. 2.05)."""
     trial = vicon_trials[name]
     published_m = float(trial["trial_error"].ravel()[0])
     err_m, n_steps = _vicon_error(trial, _pyshoe_params(trial))
@@ -462,9 +524,9 @@ def _decimate(trial, factor: int, average: bool):
 def test_every_vicon_trial_converts_at_every_rate_with_the_defaults():
     """All 20 trials (walking, running, slow) at 200, 100 and 50 Hz with default settings: every one
     converts, and the ratios of our 2-D ARMSE to the published SHOE error hold the measured means
-    (bench/zupt_bench.py gives the per-trial table): 200 Hz mean 1.13, every running trial <= 1.5
-    (at most 1.19); 100 Hz block-averaged 1.32, every 2nd sample 1.57 (PyShoe's own optimal labels
-    give 1.59 there: the loss is aliasing, not detection)."""
+    (bench/zupt_bench.py gives the per-trial table): 200 Hz mean 0.99, every running trial <= 1.5
+    (at most 1.42); 100 Hz block-averaged 1.00, every 2nd sample 1.45 (the loss is aliasing, not
+    detection: see bench/RESULTS.md)."""
     ratios: dict[tuple[int, bool], dict[str, float]] = {}
     for path in sorted(VICON_DIR.glob("*.mat")):
         trial = loadmat(path)
@@ -478,10 +540,11 @@ def test_every_vicon_trial_converts_at_every_rate_with_the_defaults():
             ratios.setdefault((factor, average), {})[path.stem] = zupt.armse_m(est, ref) / published_m
     assert len(ratios[(1, False)]) == 20
     at_200 = ratios[(1, False)]
-    assert np.mean(list(at_200.values())) <= 1.15
+    assert np.mean(list(at_200.values())) <= 1.0
     assert max(at_200[name] for name in RUNNING) <= 1.5
-    assert np.mean(list(ratios[(2, True)].values())) <= 1.35
-    assert np.mean(list(ratios[(2, False)].values())) <= 1.6
+    assert np.mean(list(ratios[(2, True)].values())) <= 1.05
+    assert np.mean(list(ratios[(2, False)].values())) <= 1.5
+    assert np.mean(list(ratios[(4, True)].values())) <= 1.1
 
 
 # ---------------------------------------------------------------------------------------------

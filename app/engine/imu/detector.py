@@ -93,6 +93,30 @@ def _shoe_windows(
     return (acc_term + gyr_term) / accel_w.shape[1]
 
 
+@njit(cache=True)
+def _shoe_sliding(acc, gyr, w, gravity, sa2, sw2, out):  # pragma: no cover - compiled
+    """The statistic of every window [j, j + w) into out[j]: the same sums as :func:`_shoe_windows`,
+    one window at a time (no (n, w, 3) temporaries)."""
+    for j in range(out.shape[0]):
+        m0 = m1 = m2 = 0.0
+        g2 = 0.0
+        for k in range(j, j + w):
+            m0 += acc[k, 0]
+            m1 += acc[k, 1]
+            m2 += acc[k, 2]
+            g2 += gyr[k, 0] * gyr[k, 0] + gyr[k, 1] * gyr[k, 1] + gyr[k, 2] * gyr[k, 2]
+        norm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        if norm == 0.0:
+            out[j] = np.nan  # no direction for gravity: "moving"
+            continue
+        u0, u1, u2 = gravity * m0 / norm, gravity * m1 / norm, gravity * m2 / norm
+        a2 = 0.0
+        for k in range(j, j + w):
+            d0, d1, d2 = acc[k, 0] - u0, acc[k, 1] - u1, acc[k, 2] - u2
+            a2 += d0 * d0 + d1 * d1 + d2 * d2
+        out[j] = (a2 / sa2 + g2 / sw2) / w
+
+
 def shoe_statistic(
     accel_mps2: np.ndarray,
     gyro_radps: np.ndarray,
@@ -129,9 +153,8 @@ def shoe_statistic(
         return out
     if mode != "sliding":
         raise ValueError(f"mode must be 'sliding' or 'block', got {mode!r}")
-    view_a = np.lib.stride_tricks.sliding_window_view(acc, w, axis=0).transpose(0, 2, 1)
-    view_g = np.lib.stride_tricks.sliding_window_view(gyr, w, axis=0).transpose(0, 2, 1)
-    t = _shoe_windows(view_a, view_g, gravity_mps2, sa2, sw2)  # window [j, j+w) -> sample j+w//2
+    t = np.empty(n - w + 1)  # window [j, j+w) -> sample j+w//2
+    _shoe_sliding(np.ascontiguousarray(acc), np.ascontiguousarray(gyr), w, float(gravity_mps2), sa2, sw2, t)
     first = w // 2
     idx = np.clip(np.arange(n) - first, 0, t.size - 1)
     return t[idx]
@@ -172,20 +195,21 @@ def estimate_noise(
 
 
 def _local_peak_level(log_t: np.ndarray, rate_hz: float, p: ZuptParams) -> np.ndarray:
-    """The ``peak_quantile`` percentile of log T in a window of ``peak_window_s`` around each sample
-    (computed every half second on at most 1024 samples per window, linearly interpolated)."""
+    """The ``peak_quantile`` percentile of log T in a window of ``peak_window_s`` around each sample,
+    computed every half second on the window thinned to at most 256 samples (every step-th sample)
+    and linearly interpolated in between."""
     n = log_t.size
     span = max(2, int(round(p.peak_window_s * rate_hz)))
     if n <= span:
         return np.full(n, float(np.percentile(log_t, p.peak_quantile)))
-    hop = max(1, int(round(0.5 * rate_hz)))
-    starts = np.arange(0, n - span + 1, hop)
-    if starts[-1] != n - span:
-        starts = np.append(starts, n - span)
-    step = max(1, span // 1024)
-    windows = np.lib.stride_tricks.sliding_window_view(log_t, span)[starts, ::step]
+    step = max(1, span // 256)
+    thin = log_t[::step]
+    width = max(2, span // step)
+    hop = max(1, int(round(0.5 * rate_hz / step)))
+    starts = np.arange(0, thin.size - width + 1, hop)
+    windows = np.lib.stride_tricks.sliding_window_view(thin, width)[starts]
     levels = np.percentile(windows, p.peak_quantile, axis=1)
-    return np.interp(np.arange(n), starts + span // 2, levels)
+    return np.interp(np.arange(n), (starts + width // 2) * step, levels)
 
 
 @njit(cache=True)
@@ -233,12 +257,31 @@ def adaptive_zero_velocity(
 
 
 def detect(
-    accel_mps2: np.ndarray, gyro_radps: np.ndarray, rate_hz: float, params: ZuptParams | None = None
+    accel_mps2: np.ndarray,
+    gyro_radps: np.ndarray,
+    rate_hz: float,
+    params: ZuptParams | None = None,
+    estimate: NoiseEstimate | None = None,
 ) -> Detection:
     """Zero-velocity decision per sample: the noise-normalised SHOE statistic against a fixed
-    ``threshold`` (decades above nothing: log10 T < log10 threshold) or, by default, the adaptive one."""
+    ``threshold`` (decades above nothing: log10 T < log10 threshold) or, by default, the adaptive one.
+    ``estimate``: the recording's :func:`estimate_noise` with default settings, if already made
+    (the parameters given still take precedence)."""
     p = params or ZuptParams()
-    noise = estimate_noise(accel_mps2, gyro_radps, rate_hz, p)
+    if (
+        estimate is None
+        or p.noise_window_s != ZuptParams.noise_window_s
+        or (p.noise_quantile_pct != ZuptParams.noise_quantile_pct)
+    ):
+        estimate = estimate_noise(accel_mps2, gyro_radps, rate_hz, p)
+    noise = NoiseEstimate(
+        sigma_accel_mps2=p.sigma_accel_mps2 if p.sigma_accel_mps2 is not None else estimate.sigma_accel_mps2,
+        sigma_gyro_radps=p.sigma_gyro_radps if p.sigma_gyro_radps is not None else estimate.sigma_gyro_radps,
+        gravity_mps2=p.detector_gravity_mps2
+        if p.detector_gravity_mps2 is not None
+        else estimate.gravity_mps2,
+        estimated=p.sigma_accel_mps2 is None or p.sigma_gyro_radps is None or p.detector_gravity_mps2 is None,
+    )
     w = window_samples(p.window_s, rate_hz)
     t = shoe_statistic(
         accel_mps2,

@@ -147,15 +147,87 @@ def _euler_of(C: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _cholesky_solve9(A: np.ndarray, L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = A^-1 b for a symmetric positive (semi-)definite 9x9 A by Cholesky (a tiny diagonal
+    load keeps a singular direction, e.g. an unobservable one never excited, solvable)."""
+    for i in range(9):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = math.sqrt(max(s, 0.0) + 1e-30)
+            else:
+                L[i, j] = s / L[j, j]
+    for i in range(9):  # L y = b
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+    for i in range(8, -1, -1):  # L^T x = y
+        s = out[i]
+        for k in range(i + 1, 9):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _smooth_segment(n_seg, pp_buf, pf_buf, fn_buf, dt_buf, dx_buf, pos, vel, k0):  # pragma: no cover
+    """Rauch-Tung-Striebel pass backwards over one segment (samples k0 .. k0 + n_seg - 1, ending at a
+    stance end where the smoothed error is taken as 0), in error-state form with feedback:
+    e_j = P_f(j) F_{j+1}^T P_p(j+1)^-1 (e_{j+1} + dx_{j+1}), dx the update applied at a sample."""
+    e = np.zeros(9)
+    v = np.empty(9)
+    w = np.empty(9)
+    u = np.empty(9)
+    L = np.empty((9, 9))
+    for j in range(n_seg - 2, 0, -1):  # the segment's first sample (the previous stance end) stays
+        for i in range(9):
+            v[i] = e[i] + dx_buf[j + 1, i]
+        _cholesky_solve9(pp_buf[j + 1], L, v, w)
+        dt = dt_buf[j + 1]
+        f0, f1, f2 = fn_buf[j + 1, 0], fn_buf[j + 1, 1], fn_buf[j + 1, 2]
+        s01, s02, s12 = dt * f2, -dt * f1, dt * f0  # S = -dt [f x], as in _predict_cov
+        for i in range(9):
+            u[i] = w[i]
+        for i in range(3):
+            u[3 + i] += dt * w[i]
+        # (S^T w3)[c] = sum_r S[r, c] w[3 + r] with S = [[0, s01, s02], [-s01, 0, s12], [-s02, -s12, 0]]
+        u[6] += -s01 * w[4] - s02 * w[5]
+        u[7] += s01 * w[3] - s12 * w[5]
+        u[8] += s02 * w[3] + s12 * w[4]
+        for i in range(9):
+            acc_ = 0.0
+            for c in range(9):
+                acc_ += pf_buf[j, i, c] * u[c]
+            e[i] = acc_
+        k = k0 + j
+        for i in range(3):
+            pos[k, i] += e[i]
+            vel[k, i] += e[3 + i]
+
+
+@njit(cache=True)
 def _ins_kernel(
-    dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag, pos, vel, euler, pos_var
+    dt_s, acc, gyr, zv, c0, gravity, q_acc, q_gyr, r_var, p0_diag, pos, vel, euler, pos_var, anchor, cap
 ):  # pragma: no cover - compiled
     """Strapdown mechanisation + 9-state error EKF with ZUPTs over all samples.
 
     Attitude by the exact rotation of the mean rate over each interval, velocity by the
     trapezoidal mean of the navigation-frame specific force plus gravity, position by the
     trapezoidal mean velocity. Error state [dp, dv, phi] with C_true = (I + [phi x]) C.
+    With ``cap`` > 0 the positions and velocities are smoothed (:func:`_smooth_segment`) over each
+    segment that ends at an anchor sample k (a stance end, ``anchor[k]`` > 0) and is at most ``cap``
+    samples long, backwards from sample ``anchor[k] - 1`` (early in that stance: its first ZUPTs
+    hold what the swing before it needs).
     """
+    pp_buf = np.empty((max(cap, 1), 9, 9))
+    pf_buf = np.empty((max(cap, 1), 9, 9))
+    fn_buf = np.zeros((max(cap, 1), 3))
+    dt_buf = np.zeros(max(cap, 1))
+    dx_buf = np.zeros((max(cap, 1), 9))
+    seg0 = 0
+    seg_ok = cap > 0
     n = dt_s.shape[0]
     C = c0.copy()
     E = np.empty((3, 3))
@@ -173,6 +245,9 @@ def _ins_kernel(
     ang = np.empty(3)
     for i in range(9):
         P[i, i] = p0_diag[i]
+    if seg_ok:
+        pf_buf[0, :, :] = P
+        pp_buf[0, :, :] = P
     for i in range(3):
         fn_prev[i] = C[i, 0] * acc[0, 0] + C[i, 1] * acc[0, 1] + C[i, 2] * acc[0, 2]
         pos[0, i] = 0.0
@@ -209,8 +284,22 @@ def _ins_kernel(
             p[i] += 0.5 * (v[i] + v_new[i]) * dt
             v[i] = v_new[i]
         _predict_cov(P, M, dt, fn, q_acc * dt, q_gyr * dt)
+        j = k - seg0
+        store = seg_ok and j < cap
+        if store:
+            pp_buf[j, :, :] = P
+            dt_buf[j] = dt
+            for i in range(3):
+                fn_buf[j, i] = fn[i]
+            for i in range(9):
+                dx_buf[j, i] = 0.0
+        elif seg_ok:
+            seg_ok = False  # a segment longer than the buffer: left unsmoothed
         if zv[k]:
             _zupt_update(P, K, G, v, r_var, dx)
+            if store:
+                for i in range(9):
+                    dx_buf[j, i] = dx[i]
             for i in range(3):
                 p[i] += dx[i]
                 v[i] += dx[3 + i]
@@ -227,6 +316,16 @@ def _ins_kernel(
         pos_var[k, 3] = P[8, 8]
         _euler_of(C, ang)
         euler[k, 0], euler[k, 1], euler[k, 2] = ang[0], ang[1], ang[2]
+        if store:
+            pf_buf[j, :, :] = P
+        if anchor[k]:
+            jb = anchor[k] - 1 - seg0  # the backward pass starts here (e = 0), in the next stance
+            if seg_ok and jb >= 2:
+                _smooth_segment(jb + 1, pp_buf, pf_buf, fn_buf, dt_buf, dx_buf, pos, vel, seg0)
+            seg0 = k
+            seg_ok = cap > 0
+            if seg_ok:
+                pf_buf[0, :, :] = P
 
 
 #: "auto" timing integrates over the nominal period when the stamps jitter by more than this
@@ -252,6 +351,29 @@ def _dt_array(t_s: np.ndarray, timing: str) -> np.ndarray:
     elif timing not in ("timestamps", "nominal", "auto"):
         raise ValueError(f"timing must be 'timestamps' or 'nominal', got {timing!r}")
     return dt_s
+
+
+#: the largest smoothing buffer, samples (two 9x9 covariances a sample: 83 MB)
+MAX_SMOOTH_SAMPLES = 1 << 16
+
+
+def _anchors(zv_u8: np.ndarray, m: int, max_samples: float, into_stance: int) -> tuple[np.ndarray, int]:
+    """The stance ends (last zero-velocity sample of each stance, on the substep grid of ``m``), each
+    holding 1 + the sample ``into_stance`` samples after its stance's start where smoothing begins,
+    and the smoothing buffer: the longest segment between them, at most ``max_samples`` and
+    :data:`MAX_SMOOTH_SAMPLES`, else 0 (no smoothing)."""
+    zv = zv_u8[::m].astype(bool) if m > 1 else zv_u8.astype(bool)
+    edge = np.diff(np.concatenate(([0], zv.astype(np.int8), [0])))
+    starts, ends = np.flatnonzero(edge == 1), np.flatnonzero(edge == -1) - 1
+    n = (zv.size - 1) * m + 1 if m > 1 else zv.size
+    anchor = np.zeros(n, dtype=np.int64)
+    anchor[ends * m] = np.minimum(ends, starts + into_stance) * m + 1
+    ends = ends * m
+    if ends.size == 0:
+        return anchor, 0
+    longest = int(np.max(np.diff(np.concatenate(([0], ends))))) + 1
+    limit = min(int(max_samples), MAX_SMOOTH_SAMPLES)
+    return anchor, min(longest, limit) if limit >= 2 else 0
 
 
 def substeps(t_s: np.ndarray, integration_rate_hz: float) -> int:
@@ -307,6 +429,12 @@ def run_ins(
     if m > 1:
         dt_s, acc, gyr, zv_u8 = _substeps(dt_s, acc, gyr, zv_u8, m)
     n = dt_s.size
+    period_s = float(np.median(dt_s[1:])) * m if n > 2 else 1.0
+    anchor, cap = _anchors(
+        zv_u8, m, p.smooth_max_s / period_s * m, int(round(p.smooth_into_stance_s / period_s))
+    )
+    if not p.smoother:
+        cap = 0
     p0 = np.array([p.init_pos_sigma_m] * 3 + [p.init_vel_sigma_mps] * 3 + [p.init_att_sigma_rad] * 3) ** 2
     pos, vel, eul = (np.empty((n, 3)) for _ in range(3))
     pvar = np.empty((n, 4))
@@ -325,6 +453,8 @@ def run_ins(
         vel,
         eul,
         pvar,
+        anchor,
+        cap,
     )
     if m > 1:
         return pos[::m].copy(), vel[::m].copy(), eul[::m].copy(), pvar[::m].copy()

@@ -79,19 +79,19 @@ class ZuptParams:
         Gt(0),
         Le(10),
         Field(description="adaptive: a stance is a valley of log10 T at least this prominent, decades"),
-    ] = 1.5
+    ] = 1.75
     valley_margin_dec: Annotated[
         Real,
         Ge(0),
         Le(10),
         Field(description="adaptive: samples within this much of a valley's minimum are at rest, decades"),
-    ] = 0.75
+    ] = 0.5
     min_cycle_s: Annotated[
         Real, Ge(0), Le(10), Field(description="adaptive: valleys (stances) are at least this far apart, s")
     ] = 0.3
     stance_cap_dec: Annotated[
         Real, Le(20), Field(description="adaptive: a stance never reaches above log10 T = this, decades")
-    ] = 5.0
+    ] = 5.5
     rest_floor_dec: Annotated[
         Real, Le(20), Field(description="adaptive: below log10 T = this the foot is always at rest, decades")
     ] = 3.0
@@ -167,6 +167,28 @@ class ZuptParams:
     init_att_sigma_rad: Annotated[
         Real, Ge(0), Le(math.pi), Field(description="EKF: initial attitude std, rad")
     ] = math.radians(0.1)
+    smoother: Annotated[
+        pt.Bool,
+        Field(
+            description="EKF: Rauch-Tung-Striebel smoothing of the full-rate trajectory between stance ends "
+            "(the strides, from stance end to stance end, are the filter's)"
+        ),
+    ] = True
+    smooth_max_s: Annotated[
+        Real,
+        Ge(0),
+        Le(600),
+        Field(description="EKF: stretches between stance ends longer than this are not smoothed, s"),
+    ] = 30.0
+    smooth_into_stance_s: Annotated[
+        Real,
+        Ge(0),
+        Le(60),
+        Field(
+            description="EKF: the smoothing of a swing starts this far into the next stance (its first "
+            "ZUPTs carry what the swing needs), s"
+        ),
+    ] = 0.1
     integration_rate_hz: Annotated[
         Real,
         Gt(0),

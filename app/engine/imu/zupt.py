@@ -165,7 +165,12 @@ def _split_anchors(
     no stride is longer than ``max_m``; and per stride whether it came from a split."""
     out = [int(ends[0])]
     split = []
+    too_long = np.linalg.norm(np.diff(pos_m[ends, :2], axis=0), axis=1) > max_m
     for i in range(ends.size - 1):
+        if not too_long[i]:
+            out.append(int(ends[i + 1]))
+            split.append(False)
+            continue
         pieces = [(int(ends[i]), int(ends[i + 1]), int(starts_next[i]))]
         done = []
         while pieces:
@@ -221,24 +226,11 @@ def segment_strides(
         var = np.zeros((t_s.size, 4))
     var_h = np.diff(var[ends, 3])
     var_p = np.diff(0.5 * (var[ends, 0] + var[ends, 1]))
-    keep: list[tuple[float, np.ndarray, float, float, int]] = []
-    carry = np.zeros(3)
-    carry_h = carry_p = 0.0
-    carry_f = 0
-    for t, d, vh, vp, sp in zip(t_end, d_m, var_h, var_p, split, strict=True):
-        carry, carry_h, carry_p = carry + d, carry_h + vh, carry_p + vp
-        carry_f |= FLAG_SPLIT if sp else 0
-        if np.linalg.norm(carry) >= p.min_stride_m:
-            keep.append((float(t), carry, carry_h, carry_p, carry_f))
-            carry = np.zeros(3)
-            carry_h = carry_p = 0.0
-            carry_f = 0
-    if np.any(carry != 0.0):  # a short last stride: fold it into the previous one, or keep it
-        if keep:
-            t0, d0, h0, p0, f0 = keep[-1]
-            keep[-1] = (t0, d0 + carry, h0 + carry_h, p0 + carry_p, f0 | carry_f)
-        else:
-            keep.append((float(t_end[-1]), carry, carry_h, carry_p, carry_f))
+    if np.all(np.linalg.norm(d_m, axis=1) >= p.min_stride_m):  # nothing to merge (the usual case)
+        flags = (split * FLAG_SPLIT).tolist()
+        keep = list(zip(t_end.tolist(), d_m, var_h.tolist(), var_p.tolist(), flags, strict=True))
+    else:
+        keep = _merge_short(t_end, d_m, var_h, var_p, split, p.min_stride_m)
     if vel_mps is not None:
         keep = _cut_to_limit(keep, p.max_stride_m, float(t_s[stances[0, 1] - 1]))
     return Steps(
@@ -249,6 +241,29 @@ def segment_strides(
         np.sqrt(np.maximum([k[3] for k in keep], 0.0)),
         np.asarray([k[4] for k in keep], dtype=np.int64),
     )
+
+
+def _merge_short(t_end, d_m, var_h, var_p, split, min_m: float) -> list:
+    """Strides shorter than ``min_m`` carried into the next one (the last into the one before)."""
+    keep: list[tuple[float, np.ndarray, float, float, int]] = []
+    carry = np.zeros(3)
+    carry_h = carry_p = 0.0
+    carry_f = 0
+    for t, d, vh, vp, sp in zip(t_end, d_m, var_h, var_p, split, strict=True):
+        carry, carry_h, carry_p = carry + d, carry_h + vh, carry_p + vp
+        carry_f |= FLAG_SPLIT if sp else 0
+        if np.linalg.norm(carry) >= min_m:
+            keep.append((float(t), carry, carry_h, carry_p, carry_f))
+            carry = np.zeros(3)
+            carry_h = carry_p = 0.0
+            carry_f = 0
+    if np.any(carry != 0.0):  # a short last stride: fold it into the previous one, or keep it
+        if keep:
+            t0, d0, h0, p0, f0 = keep[-1]
+            keep[-1] = (t0, d0 + carry, h0 + carry_h, p0 + carry_p, f0 | carry_f)
+        else:
+            keep.append((float(t_end[-1]), carry, carry_h, carry_p, carry_f))
+    return keep
 
 
 def _cut_to_limit(keep: list, max_m: float, t0_s: float) -> list:
@@ -271,11 +286,12 @@ def _cut_to_limit(keep: list, max_m: float, t0_s: float) -> list:
 def _neighbour_median(x: np.ndarray, half: int = 5) -> np.ndarray:
     """The median of each element's neighbours within ``half`` on either side (itself left out)."""
     n = x.size
-    out = np.empty(n)
-    for i in range(n):
-        nb = np.concatenate((x[max(0, i - half) : i], x[i + 1 : i + 1 + half]))
-        out[i] = np.median(nb) if nb.size else np.inf
-    return out
+    if n < 2:
+        return np.full(n, np.inf)
+    padded = np.concatenate((np.full(half, np.nan), np.asarray(x, dtype=np.float64), np.full(half, np.nan)))
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    neighbours = np.delete(windows, half, axis=1)
+    return np.nanmedian(neighbours, axis=1)
 
 
 def implausible_strides(
@@ -361,8 +377,9 @@ def process_recording(
     rate_hz = recording.sample_rate_hz
     check(cancelled)
     report(0, STAGES[0])
-    det = detector.detect(recording.accel_mps2, recording.gyro_radps, rate_hz, p)
-    check_units(recording)
+    noise = detector.estimate_noise(recording.accel_mps2, recording.gyro_radps, rate_hz)
+    check_units(recording, noise)
+    det = detector.detect(recording.accel_mps2, recording.gyro_radps, rate_hz, p, noise)
     check(cancelled)
     period_s = recording.sample_period_s
     start, stop = first_static_interval(det.zv, max(1, int(round(p.min_static_s / period_s))))
