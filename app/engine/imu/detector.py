@@ -55,6 +55,10 @@ MIN_SIGMA_ACCEL_MPS2, MAX_SIGMA_ACCEL_MPS2 = 1e-4, 0.5
 MIN_SIGMA_GYRO_RADPS, MAX_SIGMA_GYRO_RADPS = 1e-5, math.radians(1.0)
 
 
+#: the noise estimate takes the median of at least this many windows (a short, slow recording)
+MIN_NOISE_WINDOWS = 8
+
+
 @dataclass(frozen=True)
 class NoiseEstimate:
     """The sensor's noise and gravity as seen in its quietest windows (or as given)."""
@@ -163,35 +167,38 @@ def shoe_statistic(
 def estimate_noise(
     accel_mps2: np.ndarray, gyro_radps: np.ndarray, rate_hz: float, params: ZuptParams | None = None
 ) -> NoiseEstimate:
-    """sigma_a, sigma_w and g of the sensor from its quietest windows, where not given.
+    """sigma_a, sigma_w and g of the sensor from its quietest windows (:func:`detect` lets the
+    parameters given override them).
 
-    The recording is cut into windows of ``noise_window_s``; each gets its accelerometer variance
-    (mean over the axes) and its mean squared angular rate (the SHOE gyro term keeps the bias). The
-    windows ranked quietest on both (the lowest ``noise_quantile_pct`` percent of the sum of the two
-    ranks) give the medians: sigma_a^2, sigma_w^2 and g = the median |mean specific force|.
+    The recording is cut into windows of ``noise_window_s``, each into two halves. The first halves
+    rank the windows (accelerometer variance and mean squared angular rate, ranks added: quiet on
+    both); the second halves of the quietest ``noise_quantile_pct`` percent (at least
+    :data:`MIN_NOISE_WINDOWS`) give the medians of the
+    unbiased accelerometer variance (mean over the axes), of the mean squared rate (the SHOE gyro
+    term keeps the bias) and of |mean specific force| (g). Ranking and measuring on different
+    samples keeps the choice of the quietest windows from biasing the estimate low.
     """
     p = params or ZuptParams()
     acc = np.asarray(accel_mps2, dtype=np.float64)
     gyr = np.asarray(gyro_radps, dtype=np.float64)
-    w = max(3, int(round(p.noise_window_s * rate_hz)))
+    w = max(6, 2 * int(round(p.noise_window_s * rate_hz / 2)))
     n = acc.shape[0] // w
     if n == 0:
-        w, n = acc.shape[0], 1
-    a = acc[: n * w].reshape(n, w, 3)
-    g = gyr[: n * w].reshape(n, w, 3)
-    var_a = a.var(axis=1).mean(axis=1)
-    ms_g = (g**2).mean(axis=(1, 2))
-    rank = np.argsort(np.argsort(var_a)) + np.argsort(np.argsort(ms_g))
-    still = np.argsort(rank, kind="stable")[: max(1, int(n * p.noise_quantile_pct / 100.0))]
-    sa = min(max(math.sqrt(float(np.median(var_a[still]))), MIN_SIGMA_ACCEL_MPS2), MAX_SIGMA_ACCEL_MPS2)
-    sw = min(max(math.sqrt(float(np.median(ms_g[still]))), MIN_SIGMA_GYRO_RADPS), MAX_SIGMA_GYRO_RADPS)
-    grav = float(np.median(np.linalg.norm(a[still].mean(axis=1), axis=1)))
-    return NoiseEstimate(
-        sigma_accel_mps2=p.sigma_accel_mps2 if p.sigma_accel_mps2 is not None else sa,
-        sigma_gyro_radps=p.sigma_gyro_radps if p.sigma_gyro_radps is not None else sw,
-        gravity_mps2=p.detector_gravity_mps2 if p.detector_gravity_mps2 is not None else grav,
-        estimated=p.sigma_accel_mps2 is None or p.sigma_gyro_radps is None or p.detector_gravity_mps2 is None,
-    )
+        w, n = 2 * (acc.shape[0] // 2), 1
+    h = w // 2
+    a = acc[: n * w].reshape(n, 2, h, 3)
+    g = gyr[: n * w].reshape(n, 2, h, 3)
+    var_a = a.var(axis=2, ddof=1).mean(axis=2)  # (n, 2): each half
+    ms_g = (g**2).mean(axis=(2, 3))
+    rank = np.argsort(np.argsort(var_a[:, 0])) + np.argsort(np.argsort(ms_g[:, 0]))
+    k = max(int(n * p.noise_quantile_pct / 100.0), min(n, MIN_NOISE_WINDOWS))
+    still = np.argsort(rank, kind="stable")[:k]
+    sa = math.sqrt(float(np.median(var_a[still, 1])))
+    sw = math.sqrt(float(np.median(ms_g[still, 1])))
+    sa = min(max(sa, MIN_SIGMA_ACCEL_MPS2), MAX_SIGMA_ACCEL_MPS2)
+    sw = min(max(sw, MIN_SIGMA_GYRO_RADPS), MAX_SIGMA_GYRO_RADPS)
+    grav = float(np.median(np.linalg.norm(a[still, 1].mean(axis=1), axis=1)))
+    return NoiseEstimate(sa, sw, grav, estimated=True)
 
 
 def _local_peak_level(log_t: np.ndarray, rate_hz: float, p: ZuptParams) -> np.ndarray:

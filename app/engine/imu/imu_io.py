@@ -137,27 +137,39 @@ def _clean_times(t_s: np.ndarray, lines: np.ndarray, on_bad_time: str) -> tuple[
     return np.flatnonzero(keep), [int(x) for x in lines[~keep]]
 
 
-#: samples after a long interval over which a jittery clock catches up (a true gap does not)
-CATCH_UP_SAMPLES = 8
+#: samples on either side of a long interval whose clock offsets tell a gap from jitter
+GAP_CONTEXT_SAMPLES = 16
 
 
 def _find_gaps(t_s: np.ndarray, lines: np.ndarray, gap_factor: float) -> list[Gap]:
-    """The intervals longer than ``gap_factor`` nominal periods after which the stamps stay late.
+    """The intervals longer than ``gap_factor`` nominal periods T after which the clock stays late.
 
-    Jitter is not a gap: a late stamp followed by early ones leaves the samples on their clock, so
-    the span from the sample before it to :data:`CATCH_UP_SAMPLES` samples later is still about
-    that many periods. A gap of G seconds makes that span G plus the periods.
+    Jitter is not a gap: the offset of each stamp from its place on the nominal clock (t_k - k T)
+    wanders around one level, so a late stamp is followed by early-looking intervals. A gap of G
+    seconds moves that level by G - T for good: the median offset of the
+    :data:`GAP_CONTEXT_SAMPLES` stamps after the interval exceeds that of the ones before by more
+    than (gap_factor - 1) T. The two stamps of the interval itself are left out of both medians
+    (a long interval is, by its choice, a late stamp after an early one).
     """
     dt_s = np.diff(t_s)
     if dt_s.size == 0:
         return []
-    period_s = float(np.median(dt_s))
+    lag = min(64, dt_s.size)  # the clock's period: robust to jitter (averaged over the lag) and gaps
+    period_s = float(np.median((t_s[lag:] - t_s[:-lag]) / lag))
     big = np.flatnonzero(dt_s > gap_factor * period_s)
     if big.size == 0:
         return []
-    m = np.minimum(CATCH_UP_SAMPLES, t_s.size - 2 - big)  # samples after the long interval
-    late_s = (t_s[big + 1 + m] - t_s[big]) - m * period_s  # the interval's share of the span
-    real = big[late_s > gap_factor * period_s]
+    offset_s = t_s - np.arange(t_s.size) * period_s
+    m = GAP_CONTEXT_SAMPLES
+
+    def level(a: int, b: int, fallback: int) -> float:
+        return float(np.median(offset_s[a:b])) if b > a else float(offset_s[fallback])
+
+    real = [
+        i
+        for i in big
+        if level(i + 2, i + 2 + m, i + 1) - level(max(0, i - m), i, i) > (gap_factor - 1.0) * period_s
+    ]
     return [Gap(int(lines[i + 1]), float(t_s[i]), float(dt_s[i])) for i in real]
 
 
