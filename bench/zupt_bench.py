@@ -4,9 +4,11 @@ Speed: one hour of synthetic 200 Hz foot-mounted IMU data (720,000 samples) thro
 detector, the numba EKF kernel, the whole pipeline and the CSV parser; the JIT is warmed first and
 the first (compiling or cache-loading) call is reported separately. Target: the filter under 10 s.
 
-Accuracy (when ../shared/data/imu/pyshoe-vicon exists): per trial, the detector's agreement with
-the dataset's `zv_shoe_opt` at `G_shoe_opt`, and PyShoe's 2-D ARMSE of the trajectory against
-Vicon after aligning the start pose, with its ratio to the published `trial_error[0]`.
+Accuracy (when ../shared/data/imu/pyshoe-vicon exists): all 20 trials with the default settings at
+200 Hz and decimated to 100 and 50 Hz (every n-th sample, and block means), PyShoe's 2-D ARMSE of
+the trajectory against Vicon after aligning the start pose as a ratio to the published
+`trial_error[0]`, split into the tuning (even) and validation (odd) trials; and, as the bound a
+detector cannot beat, the same EKF on PyShoe's own optimal labels.
 
     .venv/bin/python bench/zupt_bench.py [--hours 1.0] [--repeats 3] [--no-vicon]
 """
@@ -14,7 +16,6 @@ Vicon after aligning the start pose, with its ratio to the published `trial_erro
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import io
 import sys
 import time
@@ -91,6 +92,50 @@ def speed(hours: float, repeats: int) -> None:
     print(f"CSV parse ({len(text) / 1e6:.0f} MB):     {parse_s:7.3f} s  {n / parse_s / 1e6:6.2f} M samples/s")
 
 
+RUNNING = {
+    "2017-12-15-18-03-05",
+    "2017-11-27-11-13-41",
+    "2017-11-27-11-18-11",
+    "2017-11-27-11-11-53",
+    "2017-11-27-11-22-22",
+    "2017-12-15-18-02-28",
+    "2017-11-27-11-25-12",
+}
+#: (label, decimation factor, block mean): every 2nd / 4th sample as the data README says, or the
+#: mean of each block (what a sensor with its own anti-alias filter records at the lower rate)
+RATES = (("200", 1, False), ("100", 2, False), ("100avg", 2, True), ("50", 4, False), ("50avg", 4, True))
+
+
+def _decimate(d, factor: int, average: bool):
+    ts, imu, gt = d["ts"].ravel(), d["imu"], d["gt"] * [1.0, -1.0, 1.0]  # Vicon y flipped: right-handed
+    if not average:
+        return ts[::factor], imu[::factor], gt[::factor]
+    n = ts.size // factor * factor
+    return tuple(
+        x[:n].reshape(n // factor, factor, -1).mean(axis=1).squeeze() for x in (ts[:, None], imu, gt)
+    )
+
+
+def _armse(ts, imu, gt, params=None, labels=None) -> tuple[float, int, int]:
+    rec = recording_from_arrays(ts, imu[:, :3], imu[:, 3:])
+    if labels is None:
+        steps, traj = zupt.process_recording(rec, params)
+        pos, start, n_steps, flagged = (
+            traj.pos_m,
+            traj.start_index,
+            len(steps),
+            int(np.count_nonzero(steps.flag)),
+        )
+    else:  # the given zero-velocity labels, our EKF (with its smoother)
+        start, stop = zupt.first_static_interval(labels, 3)
+        roll, pitch = ins.initial_attitude_rad(imu[start:stop, :3].mean(axis=0))
+        c0 = ins.rotation_from_euler(roll, pitch, 0.0)
+        pos, *_ = ins.run_ins(ts[start:], imu[start:, :3], imu[start:, 3:], labels[start:], c0, params)
+        n_steps = flagged = 0
+    est, ref = zupt.align_start_pose(pos, gt[start:])
+    return zupt.armse_m(est, ref), n_steps, flagged
+
+
 def vicon() -> None:
     from scipy.io import loadmat
 
@@ -98,49 +143,36 @@ def vicon() -> None:
     if not files:
         print(f"(no PyShoe Vicon data at {VICON_DIR})")
         return
-    print("\nPyShoe Vicon trials (ARMSE: PyShoe's 2-D metric, Vicon y flipped to right-handed)")
     print(
-        f"{'trial':21s} {'agree':>7s} {'agree':>7s} {'ARMSE':>7s} {'mean':>7s} {'ratio':>6s} "
-        f"{'ARMSE':>7s} {'ratio':>6s} {'pub':>6s} {'steps':>5s}"
+        "\nPyShoe Vicon trials, default settings: ratio of our 2-D ARMSE (PyShoe's metric) to the "
+        "published SHOE error; tuning set = even rows, validation = odd rows; (strides, flagged)"
     )
-    print(
-        f"{'':21s} {'block':>7s} {'slide':>7s} {'@Gopt':>7s} {'horiz':>7s} {'':>6s} "
-        f"{'dflt':>7s} {'dflt':>6s} {'':>6s} {'':>5s}"
-    )
-    ratios, ratios_default = [], []
-    for f in files:
+    print(f"{'#':>2s} {'trial':21s} {'kind':4s} {'pub m':>6s} " + " ".join(f"{r[0]:>13s}" for r in RATES))
+    table: dict[str, list[float]] = {r[0]: [] for r in RATES}
+    pyshoe_labels: dict[str, list[float]] = {"200": [], "100": []}
+    for i, f in enumerate(files):
         d = loadmat(f)
-        imu = d["imu"]
-        labels = d["zv_shoe_opt"].ravel().astype(bool)
-        p = dataclasses.replace(
-            zupt.ZuptParams(), **zupt.PYSHOE_VICON_DETECTOR, threshold=float(d["G_shoe_opt"].item())
-        )
-        agree_b = np.mean(zupt.detect_zero_velocity(imu[:, :3], imu[:, 3:], p) == labels)
-        agree_s = np.mean(
-            zupt.detect_zero_velocity(imu[:, :3], imu[:, 3:], p, detector_mode="sliding") == labels
-        )
-        rec = recording_from_arrays(d["ts"].ravel(), imu[:, :3], imu[:, 3:])
         published = float(d["trial_error"].ravel()[0])
-        row = []
-        for params in (p, zupt.ZuptParams()):
-            steps, traj = zupt.process_recording(rec, params)
-            est, ref = zupt.align_start_pose(traj.pos_m, d["gt"][traj.start_index :] * [1.0, -1.0, 1.0])
-            horiz = float(np.mean(np.hypot(*(est[:, :2] - ref[:, :2]).T)))
-            row.append((zupt.armse_m(est, ref), horiz, len(steps)))
-        (e_opt, h_opt, n_steps), (e_def, _, _) = row
-        ratios.append(e_opt / published)
-        ratios_default.append(e_def / published)
+        kind = "run" if f.stem in RUNNING else ("slow" if f.stem.startswith("2018") else "walk")
+        cells = []
+        for label, factor, average in RATES:
+            err, n_steps, flagged = _armse(*_decimate(d, factor, average))
+            table[label].append(err / published)
+            cells.append(f"{err / published:5.2f} ({n_steps:2d},{flagged:2d})")
+        labels = d["zv_shoe_opt"].ravel().astype(bool)
+        for label, factor in (("200", 1), ("100", 2)):
+            ts, imu, gt = _decimate(d, factor, False)
+            pyshoe_labels[label].append(_armse(ts, imu, gt, labels=labels[::factor])[0] / published)
+        print(f"{i:2d} {f.stem:21s} {kind:4s} {published:6.3f} " + " ".join(cells))
+    for label, ratios in table.items():
+        r = np.asarray(ratios)
+        running = [x for x, f in zip(r, files, strict=True) if f.stem in RUNNING]
         print(
-            f"{f.stem:21s} {agree_b:7.4f} {agree_s:7.4f} {e_opt:7.4f} {h_opt:7.4f} "
-            f"{e_opt / published:6.2f} {e_def:7.4f} {e_def / published:6.2f} {published:6.3f} "
-            f"{n_steps:5d}"
+            f"{label:>7s} Hz: mean {r.mean():.3f} (tuning {r[0::2].mean():.3f}, validation "
+            f"{r[1::2].mean():.3f}), max {r.max():.2f}, running max {max(running):.2f}"
         )
-    print(
-        f"ratio to published at G_shoe_opt: mean {np.mean(ratios):.2f}, "
-        f"range {min(ratios):.2f}..{max(ratios):.2f}; with the default detector: mean "
-        f"{np.mean(ratios_default):.2f}, range {min(ratios_default):.2f}.."
-        f"{max(ratios_default):.2f}"
-    )
+    for label, ratios in pyshoe_labels.items():
+        print(f"PyShoe's own optimal labels zv_shoe_opt in our EKF at {label} Hz: mean {np.mean(ratios):.3f}")
 
 
 def main() -> int:

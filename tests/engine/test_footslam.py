@@ -402,3 +402,40 @@ def test_accuracy_on_a_simulated_office_walk_at_10000_particles():
     by = y0 + math.sin(h0) * cx + math.cos(h0) * cy
     mass = res.accumulated_map.counts.sum(axis=1)
     assert (sim.floor_plan.contains(bx, by) * mass).sum() / mass.sum() > 0.9
+
+
+# -- per-step noise from an IMU walk's own sigmas -------------------------------------------------------
+def test_walk_sigmas_shape_the_per_step_noise_and_equal_ones_change_nothing():
+    """heading_sigma_rad / pos_sigma_m of an IMU walk scale each step's noise relative to their median
+    (the parameters keep the level); a walk whose sigmas are all equal runs exactly like one without."""
+    from app.engine.footslam.filter import FLAGGED_NOISE_FACTOR, step_noise
+
+    meas, _ = _loop_walk(laps=1, seed=3)
+    n = len(meas)
+    plain = Walk(meas[:, 0], meas[:, 1])
+    flat = Walk(meas[:, 0], meas[:, 1], heading_sigma_rad=np.full(n, 1e-3), pos_sigma_m=np.full(n, 4e-3))
+    p = _params(n_particles=300)
+    a, b = FootSlam(plain, p, seed=5), FootSlam(flat, p, seed=5)
+    for _ in range(n):
+        a.step()
+        b.step()
+    np.testing.assert_array_equal(a.result().best_path, b.result().best_path)
+
+    sig = np.full(n, 1e-3)
+    sig[4], sig[7] = 3e-3, 1e-5  # three times the median, and far below the 0.25 floor
+    flag = np.zeros(n)
+    flag[9] = 1
+    walk = Walk(meas[:, 0], meas[:, 1], heading_sigma_rad=sig, pos_sigma_m=sig * 2, flag=flag)
+    heading, step = step_noise(walk, p, n)
+    assert heading[0] == p.heading_rw_sigma_rad and step[0] == p.step_noise_sigma_m
+    assert heading[4] == pytest.approx(3 * p.heading_rw_sigma_rad) and step[4] == pytest.approx(
+        3 * p.step_noise_sigma_m
+    )
+    assert heading[7] == pytest.approx(0.25 * p.heading_rw_sigma_rad)
+    assert heading[9] == pytest.approx(FLAGGED_NOISE_FACTOR * p.heading_rw_sigma_rad)
+    off = step_noise(walk, FootSlamParams(use_walk_sigmas=False), n)
+    assert np.all(off[0] == FootSlamParams().heading_rw_sigma_rad)
+    c = FootSlam(walk, p, seed=5)
+    for _ in range(n):
+        c.step()
+    assert not np.array_equal(c.result().best_path, a.result().best_path)  # the shaped noise is used

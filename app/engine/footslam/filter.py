@@ -117,6 +117,38 @@ class FootSlamResult:
 
 
 # -- the filter ---------------------------------------------------------------------------------------------
+#: the per-step noise from a walk's own sigmas stays within these factors of the parameters
+WALK_SIGMA_RANGE = (0.25, 4.0)
+#: a stride the IMU pipeline flagged (re-detected stance, split, still long) gets this much more
+FLAGGED_NOISE_FACTOR = 2.0
+
+
+def step_noise(walk_or_steps, params: FootSlamParams, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step heading random-walk and step-noise sigmas (rad, m): the parameters, shaped by the
+    walk's ``heading_sigma_rad`` and ``pos_sigma_m`` when it has them and ``use_walk_sigmas`` is on.
+
+    The EKF's sigmas say which strides are less certain (long running strides, re-detected stances)
+    but not the level of the odometry error FootSLAM must allow for (the INS's noise model is not the
+    walker's), so each step gets the parameter times its sigma over the walk's median sigma, within
+    :data:`WALK_SIGMA_RANGE`, and flagged strides :data:`FLAGGED_NOISE_FACTOR` times that.
+    """
+    heading = np.full(n_steps, params.heading_rw_sigma_rad)
+    step = np.full(n_steps, params.step_noise_sigma_m)
+    if not params.use_walk_sigmas:
+        return heading, step
+    flag = getattr(walk_or_steps, "flag", None)
+    boost = np.where(np.asarray(flag) > 0, FLAGGED_NOISE_FACTOR, 1.0) if flag is not None else 1.0
+    for out, name in ((heading, "heading_sigma_rad"), (step, "pos_sigma_m")):
+        sigma = getattr(walk_or_steps, name, None)
+        if sigma is None:
+            continue
+        sigma = np.asarray(sigma, np.float64)
+        median = float(np.median(sigma))
+        rel = sigma / median if median > 0 else np.ones(n_steps)
+        out *= np.clip(rel, *WALK_SIGMA_RANGE) * boost
+    return heading, step
+
+
 def _walk_steps(walk_or_steps) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
     """Measured steps (n, 2) in the filter frame, measured pose headings (n+1,), start pose."""
     if hasattr(walk_or_steps, "dx_m") and hasattr(walk_or_steps, "dy_m"):
@@ -166,6 +198,7 @@ class FootSlam:
             raise TypeError("params must be a FootSlamParams")
         self._steps, self._headings, start = _walk_steps(walk_or_steps)
         self.n_steps = len(self._steps)
+        self._heading_sigma, self._step_sigma = step_noise(walk_or_steps, params, self.n_steps)
         bad = [s for s in params.snapshot_steps if s > self.n_steps]
         if bad:
             raise ValueError(f"snapshot_steps {bad[0]} is beyond the walk's {self.n_steps} steps")
@@ -388,7 +421,7 @@ class FootSlam:
             with numba.parallel_chunksize(2):  # dynamic: a descheduled thread holds 2 chunks only
                 step_kernel(
                     self._bounds, self._resume, self._status, self._cross, dx, dy, words,
-                    p.heading_rw_sigma_rad, p.step_noise_sigma_m, self._radius, self._alpha, self._log_ref,
+                    self._heading_sigma[k], self._step_sigma[k], self._radius, self._alpha, self._log_ref,
                     self._x, self._y, self._th, self._hc, self._hs, self._sc, self._q, self._r,
                     self._logw, self._tok,
                     self._root_keys, self._root_vals, self._root_n,

@@ -101,6 +101,13 @@ class FootSlamParams:
         Le(MAX_STEP_M),
         Field(description="standard deviation of the additive white noise on each step, per axis, m"),
     ] = 0.02
+    use_walk_sigmas: Annotated[
+        pt.Bool,
+        Field(
+            description="shape each step's heading and step noise by the walk's heading_sigma_rad and "
+            "pos_sigma_m (IMU walks) relative to their medians; the two sigmas above keep the level"
+        ),
+    ] = True
     crossing_reference_prob: Annotated[
         Real,
         Gt(0),

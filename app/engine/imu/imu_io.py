@@ -167,7 +167,7 @@ def _find_gaps(t_s: np.ndarray, lines: np.ndarray, gap_factor: float) -> list[Ga
 
     real = [
         i
-        for i in big
+        for i in big.tolist()
         if level(i + 2, i + 2 + m, i + 1) - level(max(0, i - m), i, i) > (gap_factor - 1.0) * period_s
     ]
     return [Gap(int(lines[i + 1]), float(t_s[i]), float(dt_s[i])) for i in real]
