@@ -17,7 +17,7 @@ Three choices make one threshold mean the same for every sensor and rate:
   every valley of log T that stands out of its gait cycle (a prominence of ``valley_prominence_dec``
   decades, cycles at least ``min_cycle_s`` apart) is a stance, and the samples around it within
   ``valley_margin_dec`` of its minimum are at rest. Two levels from the local swing peaks (the
-  ``peak_quantile`` percentile of log T over ``peak_window_s``) bound it: a valley never reaches
+  ``peak_percentile`` percentile of log T over ``peak_window_s``) bound it: a valley never reaches
   above ``min(stance_cap_dec, peak - cap_below_peak_dec)``, and everything below
   ``min(rest_floor_dec, peak - floor_below_peak_dec)`` is at rest (standing still, long stances).
   In slow motion, whose swings hardly rise above rest, both levels fall with the peaks. The bimodal
@@ -202,20 +202,20 @@ def estimate_noise(
 
 
 def _local_peak_level(log_t: np.ndarray, rate_hz: float, p: ZuptParams) -> np.ndarray:
-    """The ``peak_quantile`` percentile of log T in a window of ``peak_window_s`` around each sample,
+    """The ``peak_percentile`` percentile of log T in a window of ``peak_window_s`` around each sample,
     computed every half second on the window thinned to at most 256 samples (every step-th sample)
     and linearly interpolated in between."""
     n = log_t.size
     span = max(2, int(round(p.peak_window_s * rate_hz)))
     if n <= span:
-        return np.full(n, float(np.percentile(log_t, p.peak_quantile)))
+        return np.full(n, float(np.percentile(log_t, p.peak_percentile)))
     step = max(1, span // 256)
     thin = log_t[::step]
     width = max(2, span // step)
     hop = max(1, int(round(0.5 * rate_hz / step)))
     starts = np.arange(0, thin.size - width + 1, hop)
     windows = np.lib.stride_tricks.sliding_window_view(thin, width)[starts]
-    levels = np.percentile(windows, p.peak_quantile, axis=1)
+    levels = np.percentile(windows, p.peak_percentile, axis=1)
     return np.interp(np.arange(n), (starts + width // 2) * step, levels)
 
 

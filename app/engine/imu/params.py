@@ -98,7 +98,7 @@ class ZuptParams:
     peak_window_s: Annotated[
         Real, Gt(0), Le(600), Field(description="adaptive: window of the local swing-peak level, s")
     ] = 10.0
-    peak_quantile: Annotated[
+    peak_percentile: Annotated[
         Real,
         Gt(50),
         Le(100),
