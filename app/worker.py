@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.db.models import Job
+from app.engine.cancel import Cancelled
 from app.jobs import REGISTRY
 from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
 from app.services import queue, scope, workers
@@ -156,7 +157,7 @@ class Worker:
                 raise JobFailed(f"this worker has no handler for job kind {job.kind!r}")
             writer = kind.handler(self.session_factory, job, lease.report, is_cancelled)
             outcome = "interrupted" if is_cancelled() else "succeeded"
-        except JobInterrupted:
+        except (JobInterrupted, Cancelled):  # a handler's own look, or the engine's (app/engine/cancel.py)
             outcome = "interrupted"
         except JobFailed as exc:
             outcome, detail = "failed", str(exc)

@@ -11,12 +11,10 @@ from sqlalchemy.orm import Session
 from app.engine import alignment
 from app.engine import alignment_params as ap
 from app.engine.alignment_params import AlignParams
-from app.engine.cancel import Cancelled
 from app.engine.transition_map import MapMismatchError
 from app.jobs.base import (
     DbId,
     JobFailed,
-    JobInterrupted,
     JobKind,
     JobLimits,
     JobSnapshot,
@@ -90,8 +88,6 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         )
     except (ValueError, MapMismatchError) as exc:
         raise JobFailed(str(exc)) from None
-    except Cancelled:
-        raise JobInterrupted() from None
     report_progress(0.9, "storing the aligned map")
     aligned = alignment.apply_alignment(p, res)
     doc = res.to_json_dict()

@@ -2,7 +2,9 @@
 
 A handler ``handler(session_factory, job, report_progress, is_cancelled)`` reads its inputs with its own
 short sessions, runs the engine (calling ``report_progress(fraction, message)`` as it goes and checking
-``is_cancelled()`` between steps, raising :class:`JobInterrupted` when it is true) and returns a
+``is_cancelled()`` between steps, raising :class:`JobInterrupted` when it is true; an engine call given
+``cancelled=is_cancelled`` raises :class:`app.engine.cancel.Cancelled`, which the worker treats the
+same) and returns a
 *writer*: ``write(session) -> result dict`` that stages its outputs (maps, artifacts) in the session
 the worker uses to mark the job succeeded, so results and status commit together.
 

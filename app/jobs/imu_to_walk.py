@@ -17,9 +17,8 @@ from sqlalchemy.orm import Session
 from app.db.models import Walk
 from app.engine import walk as walk_io
 from app.engine import walk_files
-from app.engine.cancel import Cancelled
 from app.engine.imu import imu_io, zupt
-from app.jobs.base import JobFailed, JobInterrupted, JobKind, JobSnapshot
+from app.jobs.base import JobFailed, JobKind, JobSnapshot
 
 #: the parser options an upload may set, stored in the job's inputs
 PARSE_OPTIONS = ("time_col", "accel_cols", "gyro_cols", "accel_units", "gyro_units", "rate_hz")
@@ -59,8 +58,6 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     except (imu_io.ImuFormatError, walk_io.WalkFormatError) as exc:
         _mark_failed(session_factory, walk_id)
         raise JobFailed(f"walk {walk_id}: the IMU recording gives no usable walk: {exc}") from None
-    except Cancelled:
-        raise JobInterrupted() from None
 
     def write(session: Session) -> dict:
         row = session.get(Walk, walk_id)

@@ -29,7 +29,6 @@ from sqlalchemy.orm import Session
 from app.db.models import Job, JobStatus, Walk
 from app.engine import transition_map as tm
 from app.engine import turbo
-from app.engine.cancel import Cancelled
 from app.engine.turbo import rounds
 from app.jobs.base import (
     DbId,
@@ -210,10 +209,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     if record is None:
         return _fan_out(job, walk_ids, rounds.round_runs(n, params, seed, None), None, max_attempts, total)
     report_progress(n * (r + 1) / total, f"round {r}: aligning and merging {n} maps")
-    try:
-        state, outcomes = rounds.merge(params, state, results, is_cancelled)
-    except Cancelled:
-        raise JobInterrupted() from None
+    state, outcomes = rounds.merge(params, state, results, is_cancelled)  # Cancelled: the worker's
     if is_cancelled():
         raise JobInterrupted()
     consumed = list(record["children"])

@@ -14,9 +14,8 @@ from sqlalchemy.orm import Session
 
 from app.engine import transition_map as tm
 from app.engine import turbo
-from app.engine.cancel import Cancelled
 from app.engine.turbo import rounds
-from app.jobs.base import JobInterrupted, JobKind, JobSnapshot
+from app.jobs.base import JobKind, JobSnapshot
 from app.jobs.turbo_feetslam import CHILD_KIND, PRIOR_ARTIFACT, RUN_ARTIFACT, transform_of
 from app.services import queue
 from app.services import walks as walk_service
@@ -44,10 +43,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     def progress(status) -> None:
         report_progress(0.98 * status.step / status.n_steps, f"{label}: step {status.step}/{status.n_steps}")
 
-    try:
-        res = rounds.run(walk, run, params, progress, cancelled=is_cancelled)
-    except Cancelled:
-        raise JobInterrupted() from None
+    res = rounds.run(walk, run, params, progress, cancelled=is_cancelled)  # Cancelled: the worker's
 
     def write(session: Session) -> dict:
         add_artifact(

@@ -117,16 +117,18 @@ def test_malformed_recordings_are_422_and_store_nothing(
 
 def test_a_cancelled_conversion_stops_in_the_parse_and_stores_no_steps(client, session_factory, site_id, rng):
     """The imu_to_walk handler asks ``is_cancelled`` while it parses: asked to stop, it stops there
-    (JobInterrupted) without ZUPT and without a writer; the walk stays without steps."""
+    (the engine's Cancelled, which the worker counts as interrupted) without ZUPT and without a
+    writer; the walk stays without steps."""
+    from app.engine.cancel import Cancelled
     from app.jobs import imu_to_walk
-    from app.jobs.base import JobInterrupted, JobSnapshot
+    from app.jobs.base import JobSnapshot
 
     walk = _upload(client, site_id, _imu_csv(rng, n_strides=12)).json()
     with session_factory() as s:
         job = s.get(Job, walk["job_id"])
         snap = JobSnapshot(job.id, job.kind, job.site_id, job.inputs, job.params, 1)
     looks = []
-    with pytest.raises(JobInterrupted):
+    with pytest.raises(Cancelled):
         imu_to_walk.handler(session_factory, snap, lambda *_: None, lambda: looks.append(1) or True)
     assert len(looks) == 1  # the first look, in the parse, stopped it
     assert client.get(f"/v1/walks/{walk['id']}").json()["n_steps"] == 0
