@@ -13,6 +13,7 @@ it as JSON. A walk may be headerless files named by ``--columns`` (app/cli/walkf
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import tempfile
@@ -205,6 +206,8 @@ def summary(res, params, args, written: list[dict], wall_time_s: float) -> dict:
         "odometry": {"scale_error_frac": float(res.best_scale_error_frac)}
         if params.scale_sigma_frac > 0
         else None,
+        # with self_calibrate: the walk's heading noise, drift and scale error as the particles learnt them
+        "calibration": res.calibration if params.self_calibrate else None,
         "wall_time_s": wall_time_s,
     }
     return doc
@@ -222,5 +225,12 @@ def summary_lines(doc: dict) -> list[str]:
     if doc["odometry"] is not None:
         s = doc["odometry"]["scale_error_frac"]
         lines.append(f"odometry: best particle's stride scale error {100 * s:+.2f} % (steps x {1 + s:.4f})")
+    if doc.get("calibration"):
+        c = doc["calibration"]
+        lines.append(
+            f"learnt odometry errors: heading noise {math.degrees(c['heading_rw_sigma_rad']):.3f} deg/step, "
+            f"drift {math.degrees(c['heading_drift_rad_per_step']):+.4f} deg/step, stride scale "
+            f"{100 * c['scale_error_frac']:+.2f} %"
+        )
     lines.append(f"wall time: {doc['wall_time_s']:.1f} s")
     return lines

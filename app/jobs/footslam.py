@@ -180,6 +180,10 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             "best_particle": int(res.best_particle),
             "resamples": int(len(res.resample_steps)),
             "final_ess": float(res.ess[-1]) if len(res.ess) else None,
+            "log_evidence_nats": float(res.log_evidence_nats),
+            "best_scale_error_frac": float(res.best_scale_error_frac),
+            # self_calibrate: the walk's odometry errors as the particles learnt them (else null)
+            "calibration": res.calibration if params.self_calibrate else None,
         }
 
     return write

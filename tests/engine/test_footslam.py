@@ -439,3 +439,21 @@ def test_walk_sigmas_shape_the_per_step_noise_and_equal_ones_change_nothing():
     for _ in range(n):
         c.step()
     assert not np.array_equal(c.result().best_path, a.result().best_path)  # the shaped noise is used
+
+
+def test_self_calibration_learns_the_heading_noise_and_drift_of_the_walk():
+    """With self_calibrate, particles carry their own heading-noise factor and drift (Liu-West): on a
+    4-lap loop walked with 0.8 deg/step of heading noise the learnt noise is near 0.8 deg (prior
+    median 0.3); with a constant drift of 0.5 deg/step added the learnt drift is near it."""
+    noisy, truth = _loop_walk(laps=4, seed=2, heading_drift_deg=0.8)
+    res = run_footslam(noisy, FootSlamParams(n_particles=2000, self_calibrate=True), seed=1)
+    assert math.degrees(res.calibration["heading_rw_sigma_rad"]) > 0.6  # measured 0.88
+    ang = np.cumsum(np.full(len(noisy), math.radians(0.5)))
+    c, s = np.cos(ang), np.sin(ang)
+    drifted = np.stack([c * noisy[:, 0] - s * noisy[:, 1], s * noisy[:, 0] + c * noisy[:, 1]], axis=1)
+    p = FootSlamParams(n_particles=2000, self_calibrate=True, heading_drift_prior_sigma_rad=math.radians(0.5))
+    res = run_footslam(drifted, p, seed=1)
+    assert 0.25 < math.degrees(res.calibration["heading_drift_rad_per_step"]) < 0.75  # measured 0.38
+    assert np.hypot(*(res.best_path[:, :2] - truth).T).mean() < 1.0  # measured 0.45 m
+    off = run_footslam(drifted, FootSlamParams(n_particles=2000), seed=1)
+    assert off.calibration["heading_drift_rad_per_step"] == 0.0  # off: nothing carried

@@ -113,6 +113,8 @@ class FootSlamResult:
     log_evidence_nats: float = 0.0
     #: the best particle's stride scale-factor error s (its steps are (1 + s) R z)
     best_scale_error_frac: float = 0.0
+    #: the odometry errors learnt by the particles (:meth:`FootSlam.calibration`), weighted means
+    calibration: dict[str, float] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -210,10 +212,11 @@ class FootSlam:
         self._setup_prior(prior_map, prior_weight)
 
         # particle state (struct of arrays): float rows x, y, heading offset and its cos and sin, scale
-        # error; integer rows q, r (the current hexagon). Resampling gathers the rows in place.
-        self._sf = np.empty((6, n))
+        # error, heading-noise factor and heading drift per step (the calibrated odometry errors);
+        # integer rows q, r (the current hexagon). Resampling gathers the rows in place.
+        self._sf = np.empty((8, n))
         self._si = np.empty((2, n), np.int64)
-        self._x, self._y, self._th, self._hc, self._hs, self._sc = self._sf
+        self._x, self._y, self._th, self._hc, self._hs, self._sc, self._hw, self._hd = self._sf
         self._q, self._r = self._si
         self._x[:] = start[0]
         self._y[:] = start[1]
@@ -229,6 +232,12 @@ class FootSlam:
         self._hc[:] = np.cos(self._th)
         self._hs[:] = np.sin(self._th)
         self._sc[:] = params.scale_sigma_frac * self._rng.standard_normal(n)
+        self._hw[:] = 1.0
+        self._hd[:] = 0.0
+        if params.self_calibrate:
+            f = math.log(params.heading_rw_prior_factor)
+            self._hw[:] = np.exp(self._rng.uniform(-f, f, n))
+            self._hd[:] = params.heading_drift_prior_sigma_rad * self._rng.standard_normal(n)
         self._logw = np.zeros(n)
         self._W = np.full(n, 1.0 / n)
         self._log_evidence = self._log_mean = 0.0
@@ -422,7 +431,8 @@ class FootSlam:
                 step_kernel(
                     self._bounds, self._resume, self._status, self._cross, dx, dy, words,
                     self._heading_sigma[k], self._step_sigma[k], self._radius, self._alpha, self._log_ref,
-                    self._x, self._y, self._th, self._hc, self._hs, self._sc, self._q, self._r,
+                    self._x, self._y, self._th, self._hc, self._hs, self._sc, self._hw, self._hd,
+                    self._q, self._r,
                     self._logw, self._tok,
                     self._root_keys, self._root_vals, self._root_n,
                     self._node_child, self._node_owner, self._node_free, self._node_top,
@@ -481,6 +491,8 @@ class FootSlam:
             anc, self._root_keys, self._root_vals, self._root_n, self._tok, self._next_token,
             self._cur, self._sf, self._si,
         )  # fmt: skip
+        if self.params.self_calibrate:
+            self._jitter_calibration()
         self._log_evidence += self._log_mean  # the epoch's factor, before the weights are reset
         self._log_mean = 0.0
         self._logw[:] = 0.0
@@ -490,6 +502,31 @@ class FootSlam:
         if anc[self._best] != self._best:
             self._best = int(np.argmax(np.bincount(anc, minlength=len(anc))))
         self._resampled.append(self.steps_done)
+
+    def _jitter_calibration(self) -> None:
+        """Liu and West (2001) kernel shrinkage of the per-particle error parameters after resampling:
+        theta <- a theta + (1 - a) mean + sqrt(1 - a^2) sd eps, which keeps their mean and spread
+        while the copies of one ancestor part (log heading-noise factor, drift, scale error)."""
+        a = self.params.calibration_shrinkage
+        n = self.params.n_particles
+        for row, log in ((self._hw, True), (self._hd, False), (self._sc, False)):
+            v = np.log(row) if log else row
+            mean, sd = float(v.mean()), float(v.std())
+            v = a * v + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * self._rng.standard_normal(n)
+            row[:] = np.exp(v) if log else v
+
+    def calibration(self, weights: np.ndarray | None = None) -> dict[str, float]:
+        """The walk's odometry errors as the particles learnt them (weighted means): heading noise
+        (rad per step: the parameter times each particle's factor), heading drift of the walk (rad per
+        step, the opposite of the particles' correction) and stride scale error e (measured strides
+        are (1 + e) times the true ones; the particles scale them by 1 + s, so e = 1 / (1 + s) - 1).
+        The scale is weakly observable: a map is consistent at any scale."""
+        W = self._W if weights is None else np.asarray(weights, np.float64)
+        return {
+            "heading_rw_sigma_rad": float(np.sum(W * self._hw) * self.params.heading_rw_sigma_rad),
+            "heading_drift_rad_per_step": -float(np.sum(W * self._hd)),
+            "scale_error_frac": float(1.0 / (1.0 + np.sum(W * self._sc)) - 1.0),
+        }
 
     def _observe(self, k: int) -> None:
         """Entropy series point and snapshot at step k, if due."""
@@ -593,6 +630,7 @@ class FootSlam:
             resample_steps=np.array(self._resampled, np.int64),
             log_evidence_nats=self.log_evidence_nats,
             best_scale_error_frac=float(self._sc[best]),
+            calibration=self.calibration(),
             timings_s=dict(self._timings),
         )
 

@@ -38,14 +38,15 @@ from app.engine.normal import normal_from_word
 @njit(cache=True, parallel=True)
 def step_kernel(
     bounds, resume, status, cross, dx, dy, words, sig_h, sig_n, radius, alpha, log_ref,
-    x, y, th, hc, hs, sc, q, r, logw, tok, root_keys, root_vals, root_n,
+    x, y, th, hc, hs, sc, hw, hd, q, r, logw, tok, root_keys, root_vals, root_n,
     node_child, node_owner, node_free, node_top, leaf_counts, leaf_owner, leaf_key, leaf_free, leaf_top,
     prior_keys, prior_rows, prior_counts, prior_tot, off_q, off_r,
     pose_xyt, pose_parent, pose_free, pose_top, cur, stats,
 ):  # fmt: skip
     """One filter step for every particle, in parallel over fixed chunks of particles.
 
-    Per particle: heading random walk, its own step (1 + s) R(theta) z + noise, the exact edge
+    Per particle: heading random walk (its own drift hd per step and noise sig_h * hw), its own step
+    (1 + s) R(theta) z + noise, the exact edge
     crossings from its current hexagon, the eq. 18 weight from its counts before the step, then the
     symmetric count updates and the append of its new pose. Chunk c handles particles
     bounds[c]..bounds[c+1]-1 from resume[c]; it stops before a particle it cannot finish and says
@@ -77,7 +78,7 @@ def step_kernel(
             stop = 0
             m = resume[c]
             while m < bounds[c + 1]:
-                t = th[m] + sig_h * normal_from_word(words[0, m])
+                t = th[m] + hd[m] + sig_h * hw[m] * normal_from_word(words[0, m])
                 cs = math.cos(t)
                 sn = math.sin(t)
                 f = 1.0 + sc[m]

@@ -101,6 +101,33 @@ class FootSlamParams:
         Le(MAX_STEP_M),
         Field(description="standard deviation of the additive white noise on each step, per axis, m"),
     ] = 0.02
+    self_calibrate: Annotated[
+        pt.Bool,
+        Field(
+            description="learn the odometry errors: each particle carries its own heading-noise factor "
+            "(log-uniform within heading_rw_prior_factor of heading_rw_sigma_rad), heading drift and "
+            "stride scale error, kept by resampling and spread by Liu-West shrinkage (experimental: off "
+            "until measured on the calibration bench)"
+        ),
+    ] = False
+    heading_rw_prior_factor: Annotated[
+        Real,
+        Ge(1),
+        Le(10),
+        Field(description="self-calibration: the heading noise prior spans sigma/f .. sigma*f, factor"),
+    ] = 3.0
+    heading_drift_prior_sigma_rad: Annotated[
+        Real,
+        Ge(0),
+        Le(0.05),
+        Field(description="self-calibration: standard deviation of the heading drift prior, rad per step"),
+    ] = math.radians(0.01)
+    calibration_shrinkage: Annotated[
+        Real,
+        Gt(0),
+        Le(1),
+        Field(description="self-calibration: Liu-West shrinkage a after each resampling (1: no jitter)"),
+    ] = 0.98
     use_walk_sigmas: Annotated[
         pt.Bool,
         Field(
