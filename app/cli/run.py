@@ -179,14 +179,20 @@ def _run(args, walk, params, prior, weight) -> int:
     if args.entropy_out:
         _write_atomic(args.entropy_out, series_csv(res.entropy_series))
         written.append({"path": args.entropy_out, "what": "entropy series"})
-    doc = summary(res, params, args, written, clock.seconds())
+    from app.engine import forks
+
+    fork = forks.check_fork(res.best_map)
+    doc = summary(res, params, args, written, clock.seconds(), fork)
+    for text in doc["warnings"]:
+        print(f"warning: {text}", file=sys.stderr)
     report.emit(args, doc, summary_lines(doc))
     return 0
 
 
-def summary(res, params, args, written: list[dict], wall_time_s: float) -> dict:
+def summary(res, params, args, written: list[dict], wall_time_s: float, fork) -> dict:
     """The run's figures: what was written, both maps' entropies (bits), the ESS (particles) and the
-    resamplings, the best particle's estimated stride scale error, the wall time."""
+    resamplings, the best particle's estimated stride scale error, the learnt odometry errors, the
+    fork check (:mod:`app.engine.forks`) and its warning, the wall time."""
     ess = res.ess
     doc = {
         "command": "run",
@@ -208,6 +214,8 @@ def summary(res, params, args, written: list[dict], wall_time_s: float) -> dict:
         else None,
         # with self_calibrate: the walk's heading noise, drift and scale error as the particles learnt them
         "calibration": res.calibration if params.self_calibrate else None,
+        "fork_check": fork.to_json_dict(),
+        "warnings": [w for w in [fork.warning()] if w],
         "wall_time_s": wall_time_s,
     }
     return doc

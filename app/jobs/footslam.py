@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
+from app.engine import forks
 from app.engine.footslam import FootSlam, FootSlamParams
 from app.engine.footslam import params as fs_params
 from app.jobs.base import (
@@ -121,6 +122,8 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     res = fs.result()
     if is_cancelled():
         raise JobInterrupted()
+    report_progress(0.99, "checking the best map for a fork (a turned copy of a corridor)")
+    fork = forks.check_fork(res.best_map, cancelled=is_cancelled)
 
     def write(session: Session) -> dict:
         made = {}
@@ -184,6 +187,8 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             "best_scale_error_frac": float(res.best_scale_error_frac),
             # self_calibrate: the walk's odometry errors as the particles learnt them (else null)
             "calibration": res.calibration if params.self_calibrate else None,
+            "fork_check": fork.to_json_dict(),
+            "warnings": [w for w in [fork.warning()] if w],
         }
 
     return write

@@ -610,11 +610,24 @@ def snapshots_section(snaps: Sequence[tuple[int, object]], best_map_id: int | No
 
 
 def footslam_summary(result: dict) -> str:
-    return (
+    """Steps, best particle, resamplings; the learnt odometry errors (self-calibration) and the
+    warnings (a map fork, app/engine/forks.py)."""
+    out = (
         '<p class="summary">'
         f"{int(result.get('steps_done', 0)):,} of {int(result.get('n_steps', 0)):,} steps; "
         f"best particle {result.get('best_particle')}; {int(result.get('resamples', 0))} resampling(s).</p>"
     )
+    cal = result.get("calibration")
+    if cal:
+        out += (
+            '<p class="calibration">learnt odometry errors: heading noise '
+            f"{math.degrees(cal['heading_rw_sigma_rad']):.3f} deg/step, drift "
+            f"{math.degrees(cal['heading_drift_rad_per_step']):+.4f} deg/step, stride scale "
+            f"{100 * cal['scale_error_frac']:+.2f} %</p>"
+        )
+    for text in result.get("warnings") or []:
+        out += f'<p class="warning" role="alert">warning: {esc(text)}</p>'
+    return out
 
 
 def _profile_axis(profile: dict) -> tuple[str, np.ndarray, str]:

@@ -317,6 +317,33 @@ def test_footslam_job_page_before_and_after_the_run(client, worker, site_id, rng
     )
 
 
+def test_footslam_job_warns_of_a_map_fork_and_shows_the_learnt_odometry(client, worker, site_id):
+    """A walk whose second half is turned by 35 deg (a heading error the filter cannot undo with 40
+    particles) makes a map holding a turned copy of its corridors: the job result says so (fork_check,
+    warnings) and so does its page; with self_calibrate the page shows the learnt odometry errors."""
+    from tests.engine.test_forks import _paths
+
+    _, forked = _paths(0)
+    d = np.diff(forked, axis=0)
+    csv = "dx_m,dy_m\n" + "\n".join(f"{a!r},{b!r}" for a, b in d.tolist()) + "\n"
+    r = client.post("/v1/walks", data={"site_id": site_id}, files={"file": ("forked.csv", csv)})
+    assert r.status_code == 201, r.text
+    params = {**SMALL, "heading_rw_sigma_rad": 0.001, "self_calibrate": True}
+    job = client.post("/v1/jobs", json={"kind": "footslam", "walk_id": r.json()["id"], "params": params})
+    assert worker.run_once() == job.json()["id"]
+    res = client.get(f"/v1/jobs/{job.json()['id']}").json()["result"]
+    assert res["fork_check"]["forked"] and res["fork_check"]["overlap_frac"] > 0.25
+    assert len(res["warnings"]) == 1 and "duplicated corridor" in res["warnings"][0]
+    assert set(res["calibration"]) == {
+        "heading_rw_sigma_rad",
+        "heading_drift_rad_per_step",
+        "scale_error_frac",
+    }
+    page = client.get(f"/jobs/{job.json()['id']}").text
+    assert '<p class="warning" role="alert">warning: the map may hold a duplicated corridor' in page
+    assert '<p class="calibration">learnt odometry errors: heading noise' in page
+
+
 def test_hexagon_plot_counts_the_accumulated_maps_hexagons_and_says_so(client, worker, site_id, rng):
     """The FootSLAM page's hexagon series is the number of hexagons of the accumulated map (eq. 9) at
     each step: at a snapshot step it is that snapshot map's count, at the end the accumulated map's."""
