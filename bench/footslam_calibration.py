@@ -27,14 +27,19 @@ import sys
 import time
 
 #: level name -> the INS errors (deg/step, deg/step, fraction, m) that differ from the defaults
-DEFAULT_INS = {"heading_rw_deg": 0.3, "drift_deg": 0.0, "scale_frac": 0.02, "step_noise_m": 0.02}
+DEFAULT_INS = {
+    "heading_rw_deg_per_step": 0.3,
+    "drift_deg_per_step": 0.0,
+    "scale_error_frac": 0.02,
+    "step_noise_m": 0.02,
+}
 LEVELS = {
-    "rw0.1": {"heading_rw_deg": 0.1},
+    "rw0.1": {"heading_rw_deg_per_step": 0.1},
     "rw0.3": {},
-    "rw0.5": {"heading_rw_deg": 0.5},
-    "rw0.8": {"heading_rw_deg": 0.8},
-    "drift0.01": {"drift_deg": 0.01},
-    "scale0.05": {"scale_frac": 0.05},
+    "rw0.5": {"heading_rw_deg_per_step": 0.5},
+    "rw0.8": {"heading_rw_deg_per_step": 0.8},
+    "drift0.01": {"drift_deg_per_step": 0.01},
+    "scale0.05": {"scale_error_frac": 0.05},
 }
 
 
@@ -51,8 +56,8 @@ def run_seed(level: dict, seed: int, params) -> dict:
     n_steps = int(rng.integers(1000, 1401))
     sign = 1.0 if rng.random() < 0.5 else -1.0
     e = {**DEFAULT_INS, **level}
-    ins = WalkerIns(math.radians(e["heading_rw_deg"]), math.radians(e["drift_deg"]),
-                    sign * e["scale_frac"], e["step_noise_m"])  # fmt: skip
+    ins = WalkerIns(math.radians(e["heading_rw_deg_per_step"]), math.radians(e["drift_deg_per_step"]),
+                    sign * e["scale_error_frac"], e["step_noise_m"])  # fmt: skip
     kind = family_of(seed)
     sim = simulate_building(kind, seed, n_steps, ins)
     truth = sim.truth_in_walk_frame().positions_m()

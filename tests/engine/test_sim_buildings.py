@@ -20,7 +20,7 @@ from app.engine.sim import (
     simulate_building,
 )
 from app.engine.sim.building_walks import INS_RANGES, STRIDE_MEAN_RANGE_M
-from app.engine.sim.buildings import SPLIT_RANGES, family_of, split_of
+from app.engine.sim.buildings import SPLIT_RANGES, STRIDE_LIMIT_M, family_of, split_of
 
 SPLITS = ("tuning", "validation")
 
@@ -129,10 +129,11 @@ def test_gait_strides_and_pauses():
         g = sim.gait
         assert STRIDE_MEAN_RANGE_M[0] <= g.stride_mean_m <= STRIDE_MEAN_RANGE_M[1]
         assert true_len.min() > 0.0  # pauses are no steps, never zero-length ones
+        assert true_len.max() <= STRIDE_LIMIT_M  # what the geometry keeps off the walls
         assert abs(true_len.mean() / g.stride_mean_m - 1.0) < 0.03
         assert 0.03 < true_len.std() / g.stride_mean_m < 0.09
         dt = np.diff(np.concatenate([[0.0], sim.walk.t_s]))
-        paused = np.array([k for k, _ in g.pauses], np.int64)
+        paused = np.array([k for k, _ in g.pauses_s], np.int64)
         assert len(paused) > 0 and (dt[paused] > g.step_period_s + 1.5).all()
         others = np.setdiff1d(np.arange(len(dt)), paused)
         assert dt[others].max() < 1.5 * g.step_period_s

@@ -81,12 +81,12 @@ class WalkerIns:
 
 @dataclass(frozen=True)
 class Gait:
-    """A walker's gait: mean stride (m), step period (s), and the pauses as (step index after which
-    the walker stands, duration s)."""
+    """A walker's gait: mean stride, step period, and the pauses as (number of steps after which the
+    walker stands, duration in s)."""
 
     stride_mean_m: float
     step_period_s: float
-    pauses: tuple[tuple[int, float], ...] = ()
+    pauses_s: tuple[tuple[int, float], ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -283,35 +283,37 @@ def simulate_building(kind: str, seed: int, n_steps: int, ins: WalkerIns | None 
     root = np.random.default_rng(seed)
     rng_plan, rng_walk, rng_ins = root.spawn(3)
     building = make_building(kind, rng_plan, split or split_of(seed))
-    stride_mean = float(rng_walk.uniform(*STRIDE_MEAN_RANGE_M))
-    period = float(rng_walk.uniform(*STEP_PERIOD_RANGE_S))
+    stride_mean_m = float(rng_walk.uniform(*STRIDE_MEAN_RANGE_M))
+    step_period_s = float(rng_walk.uniform(*STEP_PERIOD_RANGE_S))
     start_node = int(rng_walk.integers(len(building.nodes_m)))
     route = _Route(building, rng_walk, start_node)
-    strides = _strides(rng_walk, stride_mean, n_steps)
-    need = float(strides.sum()) * 1.3 + 20.0
+    strides_m = _strides(rng_walk, stride_mean_m, n_steps)
+    need_m = float(strides_m.sum()) * 1.3 + 20.0
     while True:
-        route.extend(need)
+        route.extend(need_m)
         points = np.array(route.points)
-        xy = walk_polyline(points, strides)
-        if len(xy) == n_steps + 1:
+        xy_m = walk_polyline(points, strides_m)
+        if len(xy_m) == n_steps + 1:
             break
-        need *= 1.5
-    if building.plan.crosses_wall(xy[:-1], xy[1:]).any():
+        need_m *= 1.5
+    if building.plan.crosses_wall(xy_m[:-1], xy_m[1:]).any():
         raise RuntimeError(f"simulated path crosses a wall ({kind}, seed {seed})")
-    pauses = _pauses(rng_walk, xy, points, route.room_stops)
-    dt = period * (1.0 + 0.05 * rng_walk.standard_normal(n_steps)).clip(0.7, 1.3)
-    for k, d in pauses:
-        dt[k] += d  # step k+1 (index k) ends d seconds later: the walker stood after step k
-    t_s = np.concatenate([[0.0], np.cumsum(dt)])
-    steps_b = np.diff(xy, axis=0)
-    h0 = float(rng_walk.uniform(-math.pi, math.pi))
-    headings = np.concatenate([[h0], np.arctan2(steps_b[:, 1], steps_b[:, 0])])
-    truth = Truth(np.column_stack([xy, headings]), t_s)
-    c, s = math.cos(h0), math.sin(h0)
-    steps_w = np.column_stack([c * steps_b[:, 0] + s * steps_b[:, 1], -s * steps_b[:, 0] + c * steps_b[:, 1]])
+    pauses_s = _pauses(rng_walk, xy_m, points, route.room_stops)
+    dt_s = step_period_s * (1.0 + 0.05 * rng_walk.standard_normal(n_steps)).clip(0.7, 1.3)
+    for k, d in pauses_s:
+        dt_s[k] += d  # step k+1 (index k) ends d seconds later: the walker stood after step k
+    t_s = np.concatenate([[0.0], np.cumsum(dt_s)])
+    steps_b_m = np.diff(xy_m, axis=0)
+    h0_rad = float(rng_walk.uniform(-math.pi, math.pi))
+    headings_rad = np.concatenate([[h0_rad], np.arctan2(steps_b_m[:, 1], steps_b_m[:, 0])])
+    truth = Truth(np.column_stack([xy_m, headings_rad]), t_s)
+    c, s = math.cos(h0_rad), math.sin(h0_rad)
+    steps_w_m = np.column_stack(
+        [c * steps_b_m[:, 0] + s * steps_b_m[:, 1], -s * steps_b_m[:, 0] + c * steps_b_m[:, 1]]
+    )
     ins = ins if ins is not None else WalkerIns.draw(rng_ins)
-    meas, heading_err = apply_ins(steps_w, t_s[1:], ins, period, rng_ins)
-    walk = Walk(meas[:, 0], meas[:, 1], t_s=t_s[1:])
-    gait = Gait(stride_mean, period, tuple(pauses))
-    start = (float(xy[0, 0]), float(xy[0, 1]), h0)
-    return BuildingSimulation(truth, walk, ins, building, start, heading_err, gait)
+    meas_m, heading_err_rad = apply_ins(steps_w_m, t_s[1:], ins, step_period_s, rng_ins)
+    walk = Walk(meas_m[:, 0], meas_m[:, 1], t_s=t_s[1:])
+    gait = Gait(stride_mean_m, step_period_s, tuple(pauses_s))
+    start = (float(xy_m[0, 0]), float(xy_m[0, 1]), h0_rad)
+    return BuildingSimulation(truth, walk, ins, building, start, heading_err_rad, gait)

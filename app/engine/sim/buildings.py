@@ -74,7 +74,9 @@ class Building:
     ``door_inward`` (k, 2) unit vectors into the room, ``door_front_node`` (k,) the graph node on the
     corridor centreline in front of each door. The graph: ``nodes_m`` (p, 2), ``edges`` (e, 2),
     ``edge_kinds`` ("corridor", "hall" lanes, "diagonal" across an empty hall cell) and
-    ``edge_half_width_m`` (e,), half the width of the corridor or lane the edge runs along.
+    ``edge_half_width_m`` (e,), half the width of the corridor or lane the edge runs along. The plan's
+    ``layout`` is the office default and says nothing about this building (its ``params`` do), and
+    its ``loop_corners_m`` is empty.
     """
 
     kind: str
@@ -400,7 +402,11 @@ def _wings(rng: np.random.Generator, r: dict) -> Building:
                 continue
             spans = _spans_between(lo, hi, [h] + junctions + [ls - h], 0.5 * w + _DOOR_JUNCTION_CLEAR_M + 0.5)
             b.room_row(True, wall, side, lo, hi, h, spans, (_ROOM_MIN_M, 6.0), 2)
-    params = {"spine_m": ls, "width_m": w, "wings": [(x, s, lw, ww) for x, s, lw, ww in wings]}
+    params = {
+        "spine_m": ls,
+        "width_m": w,
+        "wings": [{"x_m": x, "side": s, "length_m": lw, "width_m": ww} for x, s, lw, ww in wings],
+    }
     return b.build("wings", params)
 
 
