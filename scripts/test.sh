@@ -13,11 +13,15 @@ if ! command -v chromium >/dev/null 2>&1; then
 fi
 # A fresh PostgreSQL database for the PostgreSQL half of the API and worker tests. This script (and so
 # .ci/run) requires them: without a server they fail instead of being skipped. FEETSLAM_REQUIRE_POSTGRES=0
-# runs the rest anyway (plain `pytest` skips them with the reason printed).
+# runs the rest anyway (plain `pytest` skips them with the reason printed). A FEETSLAM_TEST_POSTGRES_URL
+# set beforehand is used as it is (feetslam_test is then neither dropped nor used). Each pytest-xdist
+# worker makes its own database beside it, <database>_gw0, <database>_gw1 (tests/conftest.py).
 if command -v psql >/dev/null 2>&1 && psql -h 127.0.0.1 -U postgres -d test -c 'select 1' >/dev/null 2>&1; then
-    psql -h 127.0.0.1 -U postgres -d test -q -c 'DROP DATABASE IF EXISTS feetslam_test' \
-        -c 'CREATE DATABASE feetslam_test' >/dev/null
-    export FEETSLAM_TEST_POSTGRES_URL="${FEETSLAM_TEST_POSTGRES_URL:-postgresql+psycopg://postgres@127.0.0.1:5432/feetslam_test}"
+    if [ -z "${FEETSLAM_TEST_POSTGRES_URL:-}" ]; then
+        psql -h 127.0.0.1 -U postgres -d test -q -c 'DROP DATABASE IF EXISTS feetslam_test' \
+            -c 'CREATE DATABASE feetslam_test' >/dev/null
+        export FEETSLAM_TEST_POSTGRES_URL=postgresql+psycopg://postgres@127.0.0.1:5432/feetslam_test
+    fi
 else
     echo "warning: no PostgreSQL server answers on 127.0.0.1:5432; the PostgreSQL tests will fail" >&2
 fi
@@ -31,4 +35,8 @@ fi
 .venv/bin/lint-imports
 .venv/bin/mypy
 # -m "": every layer, with the slow and system tests that plain `pytest` leaves out (pyproject's addopts).
-exec .venv/bin/python -m pytest -q -m "" "$@"
+# -n: in FEETSLAM_TEST_PROCESSES (default 2) pytest-xdist processes, one test at a time each, in the
+# collection order tests/conftest.py sets (the multi-host fault test first); the browser module is one
+# group, and the tests marked exclusive run while the other processes wait.
+exec .venv/bin/python -m pytest -q -m "" -n "${FEETSLAM_TEST_PROCESSES:-2}" --dist loadgroup \
+    --no-loadscope-reorder "$@"

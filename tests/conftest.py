@@ -5,10 +5,17 @@ the tests share (walk CSVs, uploads, keys) are in tests/helpers.py.
 
 Every test taking ``db_url`` runs on SQLite and on PostgreSQL. Without FEETSLAM_TEST_POSTGRES_URL (or
 with an unreachable server) the PostgreSQL half is skipped with the reason printed in the header and
-the summary; with FEETSLAM_REQUIRE_POSTGRES=1 (scripts/test.sh, so .ci/run) it fails instead."""
+the summary; with FEETSLAM_REQUIRE_POSTGRES=1 (scripts/test.sh, so .ci/run) it fails instead.
+
+Under pytest-xdist (scripts/test.sh runs ``-n 2``) each worker has a PostgreSQL database of its own on
+that server, ``<database>_<worker id>``, made afresh when the worker starts. Tests marked ``exclusive``
+(timing budgets) run while no other worker runs a test; the multi-host fault test (the longest) is
+started first and the exclusive tests and the browser module come last."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import os
 import shutil
@@ -16,24 +23,38 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sqlalchemy import text
+from sqlalchemy import create_engine, make_url, text
 
 from app.config import Settings
 from app.db.migrate import upgrade
 from app.db.session import make_engine, make_session_factory
 from tests.helpers import make_key
 
-POSTGRES_URL = os.environ.get("FEETSLAM_TEST_POSTGRES_URL")
+BASE_POSTGRES_URL = os.environ.get("FEETSLAM_TEST_POSTGRES_URL")
 REQUIRE_POSTGRES = os.environ.get("FEETSLAM_REQUIRE_POSTGRES", "") not in ("", "0")
 _TABLES = ("workers", "api_keys", "job_artifacts", "maps", "jobs", "walks", "sites")
+
+
+def xdist_worker() -> str | None:
+    """This process's pytest-xdist worker id (``gw0``, ``gw1``, ..), or None without xdist."""
+    return os.environ.get("PYTEST_XDIST_WORKER")
+
+
+def postgres_url() -> str | None:
+    """The PostgreSQL database of this process's tests: FEETSLAM_TEST_POSTGRES_URL's, or under
+    pytest-xdist its worker's own database on the same server (``<database>_gw0``, ..)."""
+    if not BASE_POSTGRES_URL or xdist_worker() is None:
+        return BASE_POSTGRES_URL
+    url = make_url(BASE_POSTGRES_URL)
+    return url.set(database=f"{url.database}_{xdist_worker()}").render_as_string(hide_password=False)
 
 
 @functools.cache
 def postgres_unavailable() -> str | None:
     """Why the PostgreSQL tests cannot run here, or None when they can."""
-    if not POSTGRES_URL:
+    if not BASE_POSTGRES_URL:
         return "FEETSLAM_TEST_POSTGRES_URL is not set (scripts/test.sh sets it when PostgreSQL runs)"
-    engine = make_engine(POSTGRES_URL)
+    engine = make_engine(BASE_POSTGRES_URL)
     try:
         with engine.connect() as conn:
             conn.execute(text("SELECT 1"))
@@ -45,15 +66,58 @@ def postgres_unavailable() -> str | None:
 
 
 SYSTEM_TESTS = Path(__file__).parent / "system"
+#: started first: the longest test (minutes), so that the other worker runs the rest meanwhile
+FIRST = SYSTEM_TESTS / "test_fault_multihost.py"
+#: run last, after every other test has started: the exclusive tests (they wait for the other worker's
+#: running test) and the browser module (one server and one Chromium, one xdist group)
+LAST = SYSTEM_TESTS / "test_browser.py"
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m deselects
 def pytest_collection_modifyitems(config, items):
     """Mark every test under tests/system ``system``: plain pytest leaves them out (pyproject's addopts),
-    scripts/test.sh runs them."""
+    scripts/test.sh runs them. Then order them for pytest-xdist's ``--dist loadgroup
+    --no-loadscope-reorder`` (scripts/test.sh): the fault test first, the exclusive tests and the browser
+    module last (a stable sort: otherwise in the order collected)."""
     for item in items:
         if item.path.is_relative_to(SYSTEM_TESTS):
             item.add_marker(pytest.mark.system)
+
+    def rank(item) -> int:
+        if item.path == FIRST:
+            return 0
+        return 2 if item.path == LAST or item.get_closest_marker("exclusive") else 1
+
+    items.sort(key=rank)
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)  # outside pytest-timeout's timer: waiting is not running
+def pytest_runtest_protocol(item, nextitem):
+    """Under pytest-xdist, a test marked ``exclusive`` runs while no other worker runs a test (the
+    others wait between tests). Without xdist nothing waits."""
+    if xdist_worker() is None:
+        yield
+        return
+    with _machine_lock(item.config, exclusive=item.get_closest_marker("exclusive") is not None):
+        yield
+
+
+@contextlib.contextmanager
+def _machine_lock(config, exclusive: bool):
+    """A readers-writer lock shared by the xdist workers of this run (flock on two files in the run's
+    temporary root): every test holds it shared, an exclusive test alone. The turnstile gives a waiting
+    exclusive test precedence over the next shared ones, so it waits only for the running tests."""
+    root = config._tmp_path_factory.getbasetemp().parent  # shared by the run's workers
+    with open(root / "machine.turnstile", "a") as turnstile, open(root / "machine.lock", "a") as lock:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        finally:
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def pytest_report_header(config):
@@ -83,8 +147,18 @@ def sqlite_template(tmp_path_factory) -> str:
 @pytest.fixture(scope="session")
 def postgres_migrated() -> str:
     skip_or_fail_without_postgres()
-    upgrade(POSTGRES_URL)
-    return POSTGRES_URL
+    url = postgres_url()
+    if url != BASE_POSTGRES_URL:  # an xdist worker's own database, made afresh
+        name = make_url(url).database
+        admin = create_engine(BASE_POSTGRES_URL, isolation_level="AUTOCOMMIT")
+        try:
+            with admin.connect() as conn:
+                conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+                conn.execute(text(f'CREATE DATABASE "{name}"'))
+        finally:
+            admin.dispose()
+    upgrade(url)
+    return url
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])

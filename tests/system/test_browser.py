@@ -28,7 +28,8 @@ from app.engine.walk_files import walk_to_csv
 from app.web import colours
 from app.web.samples import disc_map
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(600)]
+# one xdist group: the module shares one server (its log in ARTIFACTS) and one Chromium
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(600), pytest.mark.xdist_group("browser")]
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -462,6 +463,7 @@ def job_hexes(api, map_id: int) -> int:
     return api.get(f"/v1/maps/{map_id}").json()["hexes"]
 
 
+@pytest.mark.exclusive  # a 2 s render budget: alone on the machine under pytest-xdist
 def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, admin_key, api, page):
     tmap = disc_map(20_000, np.random.default_rng(20000))
     body = tm.dumps(tmap)

@@ -309,6 +309,7 @@ def test_healthz_is_503_when_jobs_wait_and_no_worker_lives(procs):
         time.sleep(0.1)
 
 
+@pytest.mark.exclusive  # latency percentiles: alone on the machine under pytest-xdist
 def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs, tmp_path):
     """Parsing runs in the API's process pool: the event loop keeps answering (it took 2.8 s before).
     The upload comes from another process (curl), so that this one's polls measure only the server."""

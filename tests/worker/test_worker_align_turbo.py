@@ -53,6 +53,7 @@ def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(client
     assert res["score"] < float(entropy.relative_map_entropy(p, q))
 
 
+@pytest.mark.exclusive  # a 2 s budget: alone on the machine under pytest-xdist
 def test_cancelling_a_long_align_job_ends_it_within_2_s(client, worker, site_id, rng):
     """3,600 rotations (0.1 deg) of a 600-step map: a search of a minute or more, cancelled while it
     runs, ends cancelled within 2 s of the request (heartbeat 0.1 s here), storing nothing."""

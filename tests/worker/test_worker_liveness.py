@@ -7,6 +7,7 @@ import datetime as dt
 import threading
 import time
 
+import pytest
 from sqlalchemy import select, update
 
 from app.db.models import WorkerRow
@@ -61,6 +62,7 @@ def test_healthz_reports_the_queue_and_503_without_live_workers(
     assert r.status_code == 503 and r.json()["queue"]["live_workers"] == 0
 
 
+@pytest.mark.exclusive  # a 2 s cache interval: alone on the machine under pytest-xdist
 def test_healthz_probes_the_database_once_per_interval(app, client, settings, site_id, rng):
     """A flood of keyless health checks costs one probe per health_cache_s: within it, the answer is the
     last probe's (the job posted after it is not seen), after it a new probe sees the queue."""
