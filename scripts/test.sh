@@ -34,6 +34,11 @@ fi
 .venv/bin/ruff format --check .
 .venv/bin/lint-imports
 .venv/bin/mypy
+# OpenMP threads (numba's parallel kernels) sleep when idle instead of spinning: two test processes
+# (plus the servers and workers they start) share the cores, and spinning threads took the CPU from
+# the other processes (the Turbo tests took 139-177 s for 86-90 s passive; the app's own default,
+# a short spin, is unchanged outside the tests).
+export OMP_WAIT_POLICY="${OMP_WAIT_POLICY:-PASSIVE}"
 # -m "": every layer, with the slow and system tests that plain `pytest` leaves out (pyproject's addopts).
 # -n: in FEETSLAM_TEST_PROCESSES (default 2) pytest-xdist processes, one test at a time each, in the
 # collection order tests/conftest.py sets (the multi-host fault test first); the browser module is one
