@@ -229,6 +229,7 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
+@pytest.mark.exclusive  # 15 s for the orphans to notice: alone on the machine under pytest-xdist
 def test_embedded_workers_and_pool_stop_with_the_server_even_when_it_is_killed(procs):
     server = procs.serve(workers=2)
     deadline = time.monotonic() + 30

@@ -14,7 +14,9 @@ FEETSLAM_REQUIRE_NETNS=1, as scripts/test.sh sets for root).
 
 from __future__ import annotations
 
+import concurrent.futures
 import glob
+import multiprocessing
 import os
 import shutil
 import signal
@@ -50,7 +52,8 @@ PARAMS = {
     "footslam": {"n_particles": N_PARTICLES},
 }
 LEASE_S = 3.0
-pytestmark = [pytest.mark.postgres, pytest.mark.timeout(900)]
+# exclusive: alone on the machine under pytest-xdist (three workers, leases of 3 s, a 600 s deadline)
+pytestmark = [pytest.mark.postgres, pytest.mark.timeout(900), pytest.mark.exclusive]
 
 
 def _run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -268,6 +271,16 @@ def _strike(session_factory, parent_id, workers, hosts, deadline):
     raise AssertionError("never saw two workers in the middle of a round")
 
 
+def _direct_turbo(csvs: list[str]) -> turbo.TurboResult:
+    """The same job run by one process, the engine directly, on one thread (numba's thread count
+    does not change a run's result; the workers run on one each)."""
+    import numba
+
+    numba.set_num_threads(1)
+    walks = [parse_walk(csv) for csv in csvs]
+    return turbo.run_turbo(walks, turbo.TurboParams.from_dict({**PARAMS, "processes": 1}), SEED)
+
+
 def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
     pg, hosts, workers, folder = cluster
     settings = Settings(database_url=pg.url("127.0.0.1"), lease_s=LEASE_S)
@@ -275,6 +288,10 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
     session_factory = make_session_factory(engine)
     sim = simulate_office(N_STEPS, seed=SEED, n_walkers=N_WALKS)
     csvs = [walk_to_csv(w.walk) for w in sim.walkers]
+    # the reference result, computed meanwhile in a process of its own (after the fault one worker
+    # is left, and a core would idle)
+    reference = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    direct_future = reference.submit(_direct_turbo, csvs)
     try:
         parent_id = _post_turbo_job(session_factory, settings, csvs)
         deadline = time.monotonic() + 600
@@ -323,8 +340,7 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
         assert "heartbeat of job" in logs[cut]  # the cut worker noticed its database was gone
 
         # the same job run by one process, the engine directly: the very same result
-        walks = [parse_walk(csv) for csv in csvs]
-        direct = turbo.run_turbo(walks, turbo.TurboParams.from_dict({**PARAMS, "processes": 1}), SEED)
+        direct = direct_future.result(timeout=max(60.0, deadline - time.monotonic()))
         with session_factory() as s:
             merged = tm.loads(s.get(Map, parent.result["maps"]["merged"]).map_file)
             per_walk = [tm.loads(s.get(Map, m).map_file) for m in parent.result["maps"]["walks"].values()]
@@ -340,4 +356,5 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
         ]
         assert np.isfinite(parent.result["rounds"][-1]["relative_map_entropy"])
     finally:
+        reference.shutdown(wait=False, cancel_futures=True)
         engine.dispose()
