@@ -8,7 +8,16 @@ from fastapi import APIRouter, Body, Query, Request, Response
 
 from app.api.auth import Admin, Contributor, Reader
 from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep, forget_maps, problems
-from app.api.schemas import TEXT_PATTERN, EntropySeries, JobOut, JobPage, JobPath, JobRequest, JobStatus
+from app.api.schemas import (
+    TEXT_PATTERN,
+    EntropySeries,
+    JobOut,
+    JobPage,
+    JobPath,
+    JobPaths,
+    JobRequest,
+    JobStatus,
+)
 from app.jobs import REGISTRY, prepare
 from app.jobs.base import JobLimits
 from app.services import jobs as service
@@ -91,6 +100,13 @@ def delete_job(request: Request, session: SessionDep, job_id: IdPath) -> Respons
 def get_job_path(session: SessionDep, job_id: IdPath) -> JobPath:
     """The best particle's path of a finished FootSLAM job."""
     return JobPath(job_id=job_id, **service.get_artifact(session, job_id, "path"))
+
+
+@router.get("/{job_id}/paths", operation_id="getJobPaths", responses=problems(404, 409, 422))
+def get_job_paths(session: SessionDep, job_id: IdPath) -> JobPaths:
+    """Every walk's best path in the common frame of a finished (or cancelled after a round) Turbo
+    FeetSLAM job, by walk id: x_m, y_m, heading_rad from each walk's start."""
+    return JobPaths(job_id=job_id, paths=service.get_artifact(session, job_id, "paths"))
 
 
 @router.get("/{job_id}/entropy-series", operation_id="getJobEntropySeries", responses=problems(404, 409, 422))

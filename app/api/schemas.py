@@ -260,6 +260,22 @@ class JobPath(BaseModel):
     heading_rad: list[float]
 
 
+class WalkPath(BaseModel):
+    """One walk's best path in the common frame, start included."""
+
+    x_m: list[float]
+    y_m: list[float]
+    heading_rad: list[float]
+
+
+class JobPaths(BaseModel):
+    """Every walk's best path in a Turbo FeetSLAM job's common frame (the reference walk's frame, the
+    frame of its merged map), by walk id: the latest merged round's."""
+
+    job_id: int
+    paths: dict[str, WalkPath]
+
+
 class EntropySeries(BaseModel):
     """Map entropy (eq. 26) and step entropy rate (eq. 32) of the accumulated map during the run."""
 

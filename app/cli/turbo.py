@@ -29,6 +29,12 @@ def add_parser(sub) -> None:
     walkfiles.add_columns_option(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--map-out", required=True, metavar="MERGED.json")
+    p.add_argument(
+        "--paths-out",
+        metavar="PATHS.csv",
+        help="write every walk's best path in the common frame: walk,step,x_m,y_m,heading_rad (walk: the "
+        "file name as given, step 0 the start)",
+    )
     report.add_output_options(p)
     group = p.add_argument_group(
         "Turbo FeetSLAM and per-walk FootSLAM parameters (app/engine/turbo/model.py; the API's params, "
@@ -56,9 +62,35 @@ def run(args) -> int:
 
         result = run_turbo(walks, params, seed=args.seed, progress=progress, on_run=on_run)
     tm.save(result.merged_map, args.map_out)
+    if args.paths_out:
+        _write_paths(args.paths_out, args.walks, result)
     doc = summary(args, params, result, runs, clock.seconds())
     report.emit(args, doc, summary_lines(doc, args.map_out))
     return 0
+
+
+def paths_csv(names: list[str], result) -> str:
+    """Every walk's best path in the common frame as CSV: walk,step,x_m,y_m,heading_rad (exact floats)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    out = csv.writer(buf, lineterminator="\n")
+    out.writerow(["walk", "step", "x_m", "y_m", "heading_rad"])
+    for name, walk in zip(names, result.walks, strict=True):
+        for k, (x, y, h) in enumerate(walk.path_common().tolist()):
+            out.writerow([name, k, repr(x), repr(y), repr(h)])
+    return buf.getvalue()
+
+
+def _write_paths(path: str, names: list[str], result) -> None:
+    from app.cli import UsageError
+
+    try:
+        with open(path, "w", encoding="utf-8", newline="") as fh:
+            fh.write(paths_csv(names, result))
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror}") from None
 
 
 def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
@@ -87,7 +119,8 @@ def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
     results = [res for _, res in runs]
     return {
         "command": "turbo",
-        "written": [{"path": args.map_out, "what": "merged map"}],
+        "written": [{"path": args.map_out, "what": "merged map"}]
+        + ([{"path": args.paths_out, "what": "paths"}] if args.paths_out else []),
         "merged_map": report.map_figures(result.merged_map, args.map_out),
         "reference_walk": args.walks[result.reference_walk],
         "rounds": [

@@ -6,6 +6,7 @@ given as headerless files with ``--columns``."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -129,7 +130,9 @@ def test_quiet_prints_no_summary_but_json_still_prints(tmp_path, capsys, walks):
 @pytest.mark.slow  # a whole Turbo FeetSLAM run (15-35 s): scripts/test.sh runs it, plain pytest not
 def test_turbo_json_summary_has_the_merged_map_and_every_runs_figures(tmp_path, capsys, walks):
     out = tmp_path / "merged.json"
+    paths_out = tmp_path / "paths.csv"
     argv = ["turbo", *walks["paths"], "--particles", "120", "--rounds", "1", "--final-runs-per-walk", "2"]
+    argv += ["--paths-out", paths_out]
     code, text, _ = _main(capsys, *argv, "--processes", "1", "--seed", "2", "--map-out", out, "--json")
     assert code == 0
     doc = json.loads(text)
@@ -138,13 +141,25 @@ def test_turbo_json_summary_has_the_merged_map_and_every_runs_figures(tmp_path, 
     assert (merged["hexes"], merged["map_entropy_bits"], merged["step_entropy_rate_bits"]) == (
         ent["hexes"], ent["map_entropy"], ent["step_entropy_rate"]
     )  # fmt: skip
-    assert doc["written"] == [{"path": str(out), "what": "merged map"}]
+    assert doc["written"] == [
+        {"path": str(out), "what": "merged map"},
+        {"path": str(paths_out), "what": "paths"},
+    ]
     runs = []
     params = TurboParams(
         rounds=1, final_runs_per_walk=2, processes=1, footslam=FootSlamParams(n_particles=120)
     )
     direct = run_turbo(walks["walks"], params, seed=2, on_run=lambda r, res: runs.append((r, res)))
     assert tm.load(out).equals(direct.merged_map)
+    # --paths-out: every walk's path in the common frame, the file names as given, step 0 the start
+    with open(paths_out, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["walk", "step", "x_m", "y_m", "heading_rad"]
+    for name, w in zip(walks["paths"], direct.walks, strict=True):
+        mine = [r for r in rows if r["walk"] == str(name)]
+        assert [int(r["step"]) for r in mine] == list(range(len(mine)))
+        got = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["heading_rad"])] for r in mine])
+        np.testing.assert_array_equal(got, w.path_common())
     results = [res for _, res in runs]
     assert doc["runs"] == len(runs) >= 4 and doc["particles"] == 120
     assert doc["resamplings"] == sum(r.resamplings for r in results) > 0

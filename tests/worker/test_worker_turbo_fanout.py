@@ -262,6 +262,15 @@ def test_a_turbo_job_cancelled_in_round_1_keeps_round_0(client, session_factory,
         )
     for wid, o in zip(walk_ids, direct.walks, strict=True):
         np.testing.assert_array_equal(paths[str(wid)]["x_m"], o.path_common()[:, 0])
+    # the same paths over the API (GET /v1/jobs/{id}/paths), every pose of every walk
+    got = client.get(f"/v1/jobs/{parent}/paths").json()
+    assert got["job_id"] == parent and set(got["paths"]) == {str(w) for w in walk_ids}
+    for wid, o in zip(walk_ids, direct.walks, strict=True):
+        p = got["paths"][str(wid)]
+        np.testing.assert_array_equal(
+            np.column_stack((p["x_m"], p["y_m"], p["heading_rad"])), o.path_common()
+        )
+    assert client.get("/v1/jobs/999999/paths").status_code == 404
 
     children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
     assert [c["status"] for c in children[:3]] == ["succeeded"] * 3
