@@ -104,9 +104,9 @@ def get_job_path(session: SessionDep, job_id: IdPath) -> JobPath:
 
 @router.get("/{job_id}/paths", operation_id="getJobPaths", responses=problems(404, 409, 422))
 def get_job_paths(session: SessionDep, job_id: IdPath) -> JobPaths:
-    """Every walk's best path in the common frame of a finished (or cancelled after a round) Turbo
-    FeetSLAM job, by walk id: x_m, y_m, heading_rad from each walk's start."""
-    return JobPaths(job_id=job_id, paths=service.get_artifact(session, job_id, "paths"))
+    """Every walk's best path by walk id, x_m, y_m, heading_rad from each walk's start: in the common
+    frame of a finished (or cancelled after a round) Turbo FeetSLAM job, or a FootSLAM job's one walk."""
+    return JobPaths(job_id=job_id, paths=service.get_paths(session, job_id))
 
 
 @router.get("/{job_id}/entropy-series", operation_id="getJobEntropySeries", responses=problems(404, 409, 422))

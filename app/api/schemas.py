@@ -269,8 +269,8 @@ class WalkPath(BaseModel):
 
 
 class JobPaths(BaseModel):
-    """Every walk's best path in a Turbo FeetSLAM job's common frame (the reference walk's frame, the
-    frame of its merged map), by walk id: the latest merged round's."""
+    """Every walk's best path by walk id: a Turbo FeetSLAM job's in its common frame (the reference walk's
+    frame, the frame of its merged map; the latest merged round's), a FootSLAM job's one walk's."""
 
     job_id: int
     paths: dict[str, WalkPath]

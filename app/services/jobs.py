@@ -120,6 +120,16 @@ def get_artifact(session: Session, job_id: int, name: str):
     return data
 
 
+def get_paths(session: Session, job_id: int) -> dict:
+    """Every walk's best path by walk id: a Turbo FeetSLAM job's ``paths`` (the common frame), or a
+    FootSLAM job's one ``path`` under its walk's id (the walk's own frame); errors as get_artifact."""
+    job = get_job(session, job_id)
+    if job.kind == "footslam":
+        path = get_artifact(session, job_id, "path")
+        return {str(job.inputs["walk_id"]): {k: path[k] for k in ("x_m", "y_m", "heading_rad")}}
+    return get_artifact(session, job_id, "paths")
+
+
 @dataclass(frozen=True)
 class Deleted:
     """What a delete removed: the jobs and the maps (for the callers' caches), and the maps kept."""

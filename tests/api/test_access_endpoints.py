@@ -134,6 +134,7 @@ ENDPOINTS = [
     Endpoint("POST", "/v1/jobs/{job_id}/cancel", "contributor", lambda s: {"job_id": s.queued_job}),
     Endpoint("DELETE", "/v1/jobs/{job_id}", "admin", lambda s: {"job_id": s.spare_job}, 204),
     Endpoint("GET", "/v1/jobs/{job_id}/path", "reader", lambda s: {"job_id": s.job}),
+    Endpoint("GET", "/v1/jobs/{job_id}/paths", "reader", lambda s: {"job_id": s.job}),
     Endpoint("GET", "/v1/jobs/{job_id}/entropy-series", "reader", lambda s: {"job_id": s.job}),
     Endpoint("POST", "/v1/keys", "admin", lambda s: {"json": {"site_id": s.id, "role": "reader"}}, 201),
     Endpoint("GET", "/v1/keys", "admin", lambda s: {}, other_site="hidden"),

@@ -194,7 +194,7 @@ def test_imu_conversion_looks_every_chunk_and_stops(long_imu_csv, parser):
     np.testing.assert_array_equal(plain.accel_mps2, rec.accel_mps2)
     np.testing.assert_array_equal(plain.t_s, rec.t_s)
 
-    cancel = CancelAfter(0.2)
+    cancel = CancelAfter(0.05)  # the parse takes 0.2-0.4 s of CPU: stop it well inside
     raised = _run_until_cancelled(lambda: imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=cancel), cancel)
     assert cancel.true_at is not None and cancel.calls[-1] == cancel.true_at  # not asked again
     assert raised - cancel.true_at < MAX_AFTER_S and len(cancel.calls) < len(never.calls)

@@ -284,6 +284,8 @@ def test_footslam_job_page_before_and_after_the_run(client, worker, site_id, rng
     (svg,) = svg_elements(page, "hexmap")
     assert len(hex_paths(svg)) == api["hexes"]
     path = client.get(f"/v1/jobs/{job['id']}/path").json()
+    paths = client.get(f"/v1/jobs/{job['id']}/paths").json()["paths"]  # the same, by walk id
+    assert list(paths) == [str(walk_id)] and paths[str(walk_id)]["x_m"] == path["x_m"]
     (line,) = svg.iter(f"{SVG_NS}polyline")
     np.testing.assert_allclose(
         polyline_points(line), np.column_stack([path["x_m"], -np.array(path["y_m"])]), atol=0.005 + 1e-12
