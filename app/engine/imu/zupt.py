@@ -1,5 +1,6 @@
-"""Raw foot-mounted IMU -> steps: SHOE zero-velocity detection, the ZUPT-aided INS and stride
-segmentation, producing the FootSLAM walk format (`t_s,dx_m,dy_m,dz_m`).
+"""Raw foot-mounted IMU -> steps: zero-velocity detection, the ZUPT-aided INS, the gait-cycle check
+and stride segmentation, producing the FootSLAM walk format (`t_s,dx_m,dy_m,dz_m` and per stride
+`heading_sigma_rad,pos_sigma_m,flag`).
 
 The paper (Sec. 5.1.1) pre-processes its IMU logs with a ZUPT-aided Kalman filter and feeds the
 steps to FootSLAM; this module does the same so that a raw sensor recording can be uploaded.
@@ -9,9 +10,10 @@ x and y horizontal, z up, origin at the first sample of the initial static inter
 equal to the sensor's initial yaw (its x axis projected onto the horizontal plane).
 
 Entry points: `process_recording` (recording -> (steps, trajectory)), built from
-`shoe_statistic` / `detect_zero_velocity`, `ins.initial_attitude_rad`, `ins.run_ins` and
-`segment_strides`; `walk_csv` / `trajectory_csv` write the outputs. Parsing lives in
-`app.engine.imu.imu_io`, the settings in `app.engine.imu.params`.
+`app.engine.imu.detector` (the noise-normalised SHOE statistic and its per-stance threshold),
+`ins.initial_attitude_rad`, `ins.run_ins` (the EKF, its smoother and substeps),
+`implausible_strides` (the gait-cycle check) and `segment_strides`; `walk_csv` / `trajectory_csv`
+write the outputs. Parsing lives in `app.engine.imu.imu_io`, the settings in `app.engine.imu.params`.
 """
 
 from __future__ import annotations
