@@ -268,10 +268,7 @@ def zupt_input(field: str) -> str:
         metadata += list(getattr(a, "__metadata__", ()))
     attrs = [f'name="zupt.{field}"', 'type="number"', 'step="any"']
     attrs.append(f'placeholder="{"estimated" if info.default is None else f"{info.default:g}"}"')
-    for m in metadata:
-        for kind, attr, html in ((Ge, "ge", "min"), (Gt, "gt", "min"), (Le, "le", "max"), (Lt, "lt", "max")):
-            if isinstance(m, kind):
-                attrs.append(f'{html}="{getattr(m, attr):g}"')
+    attrs += _bound_attrs(metadata)
     return f'<label title="{desc}">{field} <input {" ".join(attrs)}></label>'
 
 
@@ -292,16 +289,23 @@ def upload_map_form(site_id: int | None, sites=()) -> str:
     )
 
 
+def _bound_attrs(metadata) -> list[str]:
+    """The HTML min/max attributes of a parameter's annotated_types bounds."""
+    attrs = []
+    for m in metadata:
+        for kind, attr, html in ((Ge, "ge", "min"), (Gt, "gt", "min"), (Le, "le", "max"), (Lt, "lt", "max")):
+            if isinstance(m, kind):
+                attrs.append(f'{html}="{getattr(m, attr):g}"')
+    return attrs
+
+
 def param_input(cls: type, name: str, label: str, default=None) -> str:
     """A number input named after parameter ``name`` of the engine's parameter class ``cls``, with its
     default (or ``default``) and bounds, so the form posts what the API documents."""
     info = field_infos(cls)[name]
     value = info.default if default is None else default
     attrs = [f'name="{name}"', 'type="number"', f'value="{value:g}"']
-    for m in info.metadata:
-        for kind, attr, html in ((Ge, "ge", "min"), (Gt, "gt", "min"), (Le, "le", "max"), (Lt, "lt", "max")):
-            if isinstance(m, kind):
-                attrs.append(f'{html}="{getattr(m, attr):g}"')
+    attrs += _bound_attrs(info.metadata)
     attrs.append('step="1"' if info.annotation is int else 'step="any"')
     return f"<label>{label} <input {' '.join(attrs)}></label>"
 

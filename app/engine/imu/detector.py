@@ -272,23 +272,15 @@ def detect(
 ) -> Detection:
     """Zero-velocity decision per sample: the noise-normalised SHOE statistic against a fixed
     ``threshold`` (decades above nothing: log10 T < log10 threshold) or, by default, the adaptive one.
-    ``estimate``: the recording's :func:`estimate_noise` with default settings, if already made
-    (the parameters given still take precedence)."""
+    ``estimate``: the recording's :func:`estimate_noise` with these parameters, if already made
+    (sigmas and gravity given in the parameters take precedence)."""
     p = params or ZuptParams()
-    if (
-        estimate is None
-        or p.noise_window_s != ZuptParams.noise_window_s
-        or (p.noise_quantile_pct != ZuptParams.noise_quantile_pct)
-    ):
+    if estimate is None:
         estimate = estimate_noise(accel_mps2, gyro_radps, rate_hz, p)
-    noise = NoiseEstimate(
-        sigma_accel_mps2=p.sigma_accel_mps2 if p.sigma_accel_mps2 is not None else estimate.sigma_accel_mps2,
-        sigma_gyro_radps=p.sigma_gyro_radps if p.sigma_gyro_radps is not None else estimate.sigma_gyro_radps,
-        gravity_mps2=p.detector_gravity_mps2
-        if p.detector_gravity_mps2 is not None
-        else estimate.gravity_mps2,
-        estimated=p.sigma_accel_mps2 is None or p.sigma_gyro_radps is None or p.detector_gravity_mps2 is None,
-    )
+    given = (p.sigma_accel_mps2, p.sigma_gyro_radps, p.detector_gravity_mps2)
+    measured = (estimate.sigma_accel_mps2, estimate.sigma_gyro_radps, estimate.gravity_mps2)
+    sa, sw, g = (m if v is None else v for v, m in zip(given, measured, strict=True))
+    noise = NoiseEstimate(sa, sw, g, estimated=any(v is None for v in given))
     w = window_samples(p.window_s, rate_hz)
     t = shoe_statistic(
         accel_mps2,

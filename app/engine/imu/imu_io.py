@@ -225,7 +225,9 @@ def parse_imu_csv(
         raise ImuFormatError(f"rate_hz must be between 0.1 and {MAX_RATE_HZ:g} Hz, got {rate_hz!r}")
     if rate_hz is None and not time_col:
         raise ImuFormatError("give the time column or, for a file without one, the sample rate (rate_hz)")
-    wanted: list[str] = [*([] if rate_hz is not None or not time_col else [time_col]), *acc_names, *gyr_names]
+    wanted: list[str] = (
+        [*acc_names, *gyr_names] if rate_hz is not None else [str(time_col), *acc_names, *gyr_names]
+    )
     missing = [name for name in wanted if name not in header]
     if missing:
         hint = " (a file without a time column needs its sample rate: rate_hz)" if time_col in missing else ""

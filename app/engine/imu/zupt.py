@@ -181,7 +181,7 @@ def _split_anchors(
                 done.append(b)
                 continue
             k = a + 1 + int(np.argmin(speed[a + 1 : swing_end - 1]))
-            pieces.append((k, b, b if b < swing_end else swing_end))
+            pieces.append((k, b, swing_end))
             pieces.append((a, k, k))
         done.sort()
         out.extend(done)
@@ -379,7 +379,7 @@ def process_recording(
     rate_hz = recording.sample_rate_hz
     check(cancelled)
     report(0, STAGES[0])
-    noise = detector.estimate_noise(recording.accel_mps2, recording.gyro_radps, rate_hz)
+    noise = detector.estimate_noise(recording.accel_mps2, recording.gyro_radps, rate_hz, p)
     check_units(recording, noise)
     det = detector.detect(recording.accel_mps2, recording.gyro_radps, rate_hz, p, noise)
     check(cancelled)
@@ -403,26 +403,27 @@ def process_recording(
             redetected = zv & ~before
             pos, vel, eul, var = run_ins(t_s, acc, gyr, zv, c0, p)
             check(cancelled)
+            refused = implausible_strides(t_s, zv, pos, p)  # what the check still refuses
     traj = Trajectory(
         t_s=t_s, pos_m=pos, vel_mps=vel, euler_rad=eul, zv=zv, start_index=start, noise=det.noise
     )
     steps = segment_strides(t_s, pos, zv, p, var=var, vel_mps=vel)
-    _flag_strides(steps, t_s, zv, pos, redetected, p)
+    _flag_strides(steps, t_s, redetected, refused)
     report(3, "done")
     return steps, traj
 
 
 def _flag_strides(
-    steps: Steps, t_s: np.ndarray, zv: np.ndarray, pos: np.ndarray, redetected: np.ndarray, p: ZuptParams
+    steps: Steps, t_s: np.ndarray, redetected: np.ndarray, refused: list[tuple[int, int]]
 ) -> None:
     """Set FLAG_REDETECTED on the strides that end at or contain a re-detected stance, and FLAG_LONG
-    on those that the gait-cycle check still refuses for their duration."""
+    on those whose swing the gait-cycle check still ``refused``."""
     if not len(steps) or steps.flag is None:
         return
     edges = np.concatenate(([t_s[0] - 1.0], steps.t_s))
     for times, bit in (
         (t_s[redetected], FLAG_REDETECTED),
-        (t_s[[b for _, b in implausible_strides(t_s, zv, pos, p)]], FLAG_LONG),
+        (t_s[[b for _, b in refused]], FLAG_LONG),
     ):
         if times.size:
             i = np.clip(np.searchsorted(edges, times, side="left") - 1, 0, len(steps) - 1)
