@@ -15,7 +15,11 @@ already uses both cores).
 Errors are mean position errors over the walk, in the walk frame (the filter knows the start pose, so
 truth is expressed in the frame the start pose defines, as in footslam_accuracy.py): "raw" as is,
 "shape" after the least-squares rigid 2-D fit (rotation + translation, no scale) of the path to the
-truth (app/engine/rigid_fit.py), which removes the one rotation a single walk cannot observe.
+truth (app/engine/rigid_fit.py), which removes the one rotation a single walk cannot observe; "sim"
+after the similarity fit (scale too), which also removes the stride scale error that no map observes
+(a map scaled about the start explains the revisits as well); "floor" is the shape error of the
+truth scaled by the walk's own stride scale error, the least shape error of any path that keeps the
+measured scale (bench/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -69,6 +73,8 @@ def run_seed(level: dict, seed: int, params) -> dict:
     dr_raw = float(np.hypot(*(dr - truth).T).mean())
     shape = rigid_fit_2d(best, truth).mean_error_m
     dr_shape = rigid_fit_2d(dr, truth).mean_error_m
+    sim_fit = rigid_fit_2d(best, truth, scale=True)
+    floor = rigid_fit_2d(truth * (1.0 + ins.scale_error_frac), truth).mean_error_m
     return {
         "seed": seed,
         "kind": kind,
@@ -79,6 +85,10 @@ def run_seed(level: dict, seed: int, params) -> dict:
         "shape_m": shape,
         "dr_raw_m": dr_raw,
         "dr_shape_m": dr_shape,
+        "sim_m": sim_fit.mean_error_m,
+        "dr_sim_m": rigid_fit_2d(dr, truth, scale=True).mean_error_m,
+        "scale_floor_m": floor,
+        "path_scale_to_truth": 1.0 / sim_fit.scale,
         "raw_ratio": raw / dr_raw,
         "shape_ratio": shape / dr_shape,
         "wall_s": wall_s,
@@ -88,7 +98,8 @@ def run_seed(level: dict, seed: int, params) -> dict:
 def summarise(rows: list[dict]) -> dict:
     """Mean shape error, the worst seed, dead reckoning's means and the ratios of the means."""
     n = len(rows)
-    mean = {k: sum(r[k] for r in rows) / n for k in ("raw_m", "shape_m", "dr_raw_m", "dr_shape_m", "wall_s")}
+    keys = ("raw_m", "shape_m", "dr_raw_m", "dr_shape_m", "sim_m", "dr_sim_m", "scale_floor_m", "wall_s")
+    mean = {k: sum(r[k] for r in rows) / n for k in keys}
     worst = max(rows, key=lambda r: r["shape_m"])
     return {
         "seeds": n,
@@ -101,6 +112,10 @@ def summarise(rows: list[dict]) -> dict:
         "mean_raw_m": mean["raw_m"],
         "mean_dr_raw_m": mean["dr_raw_m"],
         "raw_ratio_to_dr": mean["raw_m"] / mean["dr_raw_m"],
+        "mean_sim_m": mean["sim_m"],
+        "max_sim_m": max(r["sim_m"] for r in rows),
+        "sim_ratio_to_dr": mean["sim_m"] / mean["dr_sim_m"],
+        "mean_scale_floor_m": mean["scale_floor_m"],
         "mean_wall_s": mean["wall_s"],
     }
 
@@ -150,6 +165,9 @@ def main() -> int:
         "DR shp",
         "raw/DR",
         "shp/DR",
+        "sim m",
+        "DR sim",
+        "floor",
         "wall s",
     )
     print(" ".join(f"{c:>7}" for c in cols), file=out, flush=True)
@@ -159,7 +177,8 @@ def main() -> int:
         for seed in seeds:
             r = run_seed(LEVELS[name], seed, params)
             rows.append(r)
-            nums = [r[k] for k in ("raw_m", "shape_m", "dr_raw_m", "dr_shape_m", "raw_ratio", "shape_ratio")]
+            nums = [r[k] for k in ("raw_m", "shape_m", "dr_raw_m", "dr_shape_m", "raw_ratio", "shape_ratio",
+                                   "sim_m", "dr_sim_m", "scale_floor_m")]  # fmt: skip
             line = [f"{name:>7}", f"{seed:>7}", f"{r['kind']:>7}", f"{r['steps']:>7}"]
             line += [f"{v:7.2f}" for v in nums] + [f"{r['wall_s']:7.1f}"]
             print(" ".join(line), file=out, flush=True)
@@ -168,6 +187,8 @@ def main() -> int:
               f"(seed {s['max_seed']}, {s['max_kind']}), DR shape {s['mean_dr_shape_m']:.2f} m, "
               f"ratio to DR {s['shape_ratio_to_dr']:.2f}; mean raw {s['mean_raw_m']:.2f} m, "
               f"DR raw {s['mean_dr_raw_m']:.2f} m, ratio {s['raw_ratio_to_dr']:.2f}; "
+              f"sim {s['mean_sim_m']:.2f} m (max {s['max_sim_m']:.2f}), ratio {s['sim_ratio_to_dr']:.2f}; "
+              f"scale floor {s['mean_scale_floor_m']:.2f} m; "
               f"{s['mean_wall_s']:.1f} s per seed", file=out, flush=True)  # fmt: skip
         doc["levels"][name] = {"ins": {**DEFAULT_INS, **LEVELS[name]}, "summary": s, "rows": rows}
     if args.json == "-":

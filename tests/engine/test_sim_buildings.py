@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 from scipy.linalg import orthogonal_procrustes
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from app.engine.rigid_fit import rigid_fit_2d
@@ -255,6 +256,29 @@ def test_rigid_fit_matches_scipy_on_noisy_points():
     for da in (-1e-3, 1e-3):
         other = a @ _rot(fit.rotation_rad + da).T
         assert np.sum((other - b) ** 2) > np.sum((fit.fitted_m - dst) ** 2)
+
+
+def test_similarity_fit_recovers_a_known_scale_and_matches_least_squares():
+    rng = np.random.default_rng(5)
+    src = np.cumsum(rng.normal(0.0, 0.7, (800, 2)), axis=0)
+    exact = 0.93 * src @ _rot(-0.4).T + [1.5, -2.0]
+    fit = rigid_fit_2d(src, exact, scale=True)
+    assert fit.scale == pytest.approx(0.93, abs=1e-12)
+    assert fit.rotation_rad == pytest.approx(-0.4, abs=1e-12)
+    assert fit.mean_error_m < 1e-9
+    # on noisy points it is the optimum that a general least-squares solver finds
+    noisy = exact + rng.normal(0.0, 0.5, src.shape)
+    fit = rigid_fit_2d(src, noisy, scale=True)
+
+    def resid(p):
+        return ((p[0] * src @ _rot(p[1]).T + p[2:]) - noisy).ravel()
+
+    ls = least_squares(resid, [1.0, 0.0, 0.0, 0.0], xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    assert fit.scale == pytest.approx(ls.x[0], abs=1e-9)
+    assert fit.rotation_rad == pytest.approx(ls.x[1], abs=1e-9)
+    np.testing.assert_allclose(fit.translation_m, ls.x[2:], atol=1e-7)
+    assert fit.rms_error_m <= rigid_fit_2d(src, noisy).rms_error_m
+    assert rigid_fit_2d(src, noisy).scale == 1.0
 
 
 def test_rigid_fit_never_reflects():
