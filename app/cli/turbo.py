@@ -1,8 +1,9 @@
 """`feetslam turbo WALK1.csv WALK2.csv ...`: merge several walks of one building with Turbo FeetSLAM.
 
 A progress bar of the FootSLAM runs on a terminal; at the end a summary (app/cli/report.py): the merged
-map written and its entropies, each round's figures, each walk's transform into the common frame and
-stride scale correction, the runs' ESS and resamplings, wall time (``--json``: as JSON).
+map written and its entropies (the last round's figures are of that map), each round's figures, each
+walk's transform into the common frame, own map entropy, log evidence and stride scale correction, the
+runs' ESS and resamplings, wall time (``--json``: as JSON).
 """
 
 from __future__ import annotations
@@ -94,14 +95,18 @@ def _write_paths(path: str, names: list[str], result) -> None:
 
 
 def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
-    """The figures of ``run_turbo`` (rounds, transforms), the merged map's entropies, all runs' ESS and
-    resamplings, and per walk the last round's runs the merge kept (its likeliest candidate): their
-    mean stride scale correction, ESS and resamplings."""
+    """The figures of ``run_turbo``, the merged map's entropies, all runs' ESS and resamplings, and per
+    walk its figures (round-0 map entropy, last round's log evidence, transform, merged) and the last
+    round's runs the merge kept (its likeliest candidate): their mean stride scale correction, ESS and
+    resamplings. A round's ``map_entropy`` and ``step_entropy_rate`` are of its merged map in the common
+    frame, the last round's being the map written (``merged_map``); its ``working_*`` figures and
+    relative map entropy (eq. 35/37) are of its merge in the working frame (the first map's)."""
     from app.engine.turbo.rounds import likeliest_candidate
 
     last = max((r.round for r, _ in runs), default=0)
     walks = []
-    for i, (path, w) in enumerate(zip(args.walks, result.walks, strict=True)):
+    figures = result.walk_figures()
+    for i, path in enumerate(args.walks):
         candidates: dict[int, list] = {}
         for r, res in runs:
             if r.round == last and r.index == i:
@@ -110,7 +115,7 @@ def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
         walks.append(
             {
                 "walk": path,
-                **w.transform.as_dict(),
+                **figures[i].as_dict(),
                 "scale_error_frac": _mean([x.scale_error_frac for x in own]),
                 "ess_final": _mean([x.ess_final for x in own]),
                 "resamplings": sum(x.resamplings for x in own),
@@ -129,6 +134,8 @@ def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
                 "map_entropy": f.map_entropy_bits,
                 "step_entropy_rate": f.step_entropy_rate_bits,
                 "relative_map_entropy_to_previous": f.relative_map_entropy_bits,
+                "working_map_entropy_bits": f.working_map_entropy_bits,
+                "working_step_entropy_rate_bits": f.working_step_entropy_rate_bits,
             }
             for f in result.rounds
         ],
@@ -167,9 +174,14 @@ def summary_lines(doc: dict, map_out: str) -> list[str]:
             if w["scale_error_frac"] is None
             else f", stride scale error {100 * w['scale_error_frac']:+.2f} %"
         )
+        own = w["round0_map_entropy_bits"]
+        own_s = "" if own is None else f", own map entropy (round 0) {own:.4f} bits"
+        ev = w["last_round_log_evidence_nats"]
+        ev_s = "" if ev is None else f", log evidence {ev:.1f} nats"
+        merged = "" if w["merged"] else f", not merged: {w['not_merged_reason']}"
         lines.append(
             f"{w['walk']}: rotation {math.degrees(w['rotation_rad']):.1f} deg, "
-            f"shift ({w['tx_m']:.2f}, {w['ty_m']:.2f}) m{scale}"
+            f"shift ({w['tx_m']:.2f}, {w['ty_m']:.2f}) m{scale}{own_s}{ev_s}{merged}"
         )
     if doc["runs"]:
         lines.append(

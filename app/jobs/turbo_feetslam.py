@@ -125,11 +125,14 @@ def state_doc(state: rounds.TurboState) -> dict:
         "finished": state.finished,
         "frame": transform_doc(state.frame),
         "alternatives": [[transform_doc(t) for t in alts] for alts in state.alternatives],
+        "walk_map_entropy_bits": list(state.walk_map_entropy_bits),
         "figures": [
             {
                 "round": f.round,
                 "map_entropy_bits": f.map_entropy_bits,
                 "step_entropy_rate_bits": f.step_entropy_rate_bits,
+                "working_map_entropy_bits": f.working_map_entropy_bits,
+                "working_step_entropy_rate_bits": f.working_step_entropy_rate_bits,
                 "relative_map_entropy_bits": f.relative_map_entropy_bits,
                 "merge_order": list(f.merge_order),
                 "transforms": [transform_doc(t) for t in f.transforms],
@@ -140,6 +143,7 @@ def state_doc(state: rounds.TurboState) -> dict:
 
 
 def state_of(doc: dict) -> rounds.TurboState:
+    # records staged before the working-frame figures were kept: theirs were the working frame's
     figures = [
         turbo.RoundFigures(
             f["round"],
@@ -149,6 +153,8 @@ def state_of(doc: dict) -> rounds.TurboState:
             list(f["merge_order"]),
             [transform_of(t) for t in f["transforms"]],
             [],
+            f.get("working_map_entropy_bits", f["map_entropy_bits"]),
+            f.get("working_step_entropy_rate_bits", f["step_entropy_rate_bits"]),
         )
         for f in doc["figures"]
     ]
@@ -161,6 +167,7 @@ def state_of(doc: dict) -> rounds.TurboState:
         doc["finished"],
         transform_of(doc.get("frame")) or turbo.Transform(),  # records staged before these existed
         [[transform_of(t) for t in alts] for alts in doc.get("alternatives", [])],
+        list(doc.get("walk_map_entropy_bits", [])),
     )
 
 
@@ -236,19 +243,25 @@ def _paths_doc(walk_ids, res: turbo.TurboResult) -> dict:
 
 
 def _result_doc(walk_ids, res: turbo.TurboResult, round_map_ids: list[int | None], maps: dict) -> dict:
-    """The job's result: its maps, the reference walk, the transforms and each round's figures with
-    the map that round merged (``round_map_ids``, the last rounds' ones; None for a round not kept)."""
+    """The job's result: its maps, the reference walk, the transforms, each walk's figures
+    (:class:`app.engine.turbo.WalkFigures`) and each round's figures with the map that round merged
+    (``round_map_ids``, the last rounds' ones; None for a round not kept). A round's ``map_entropy``
+    and ``step_entropy_rate`` are of that stored map (eq. 26, 32); its ``working_*`` ones and
+    ``relative_map_entropy`` (eq. 35/37, to the previous round) of its merge in the working frame."""
     round_map_ids = [None] * (len(res.rounds) - len(round_map_ids)) + round_map_ids[-len(res.rounds) :]
     return {
         "maps": maps,
         "reference_walk_id": walk_ids[res.reference_walk],
         "transforms": {str(w): o.transform.as_dict() for w, o in zip(walk_ids, res.walks, strict=True)},
+        "walks": [{"walk_id": w, **f.as_dict()} for w, f in zip(walk_ids, res.walk_figures(), strict=True)],
         "rounds": [
             {
                 "round": f.round,
                 "map_entropy": f.map_entropy_bits,
                 "step_entropy_rate": f.step_entropy_rate_bits,
                 "relative_map_entropy": f.relative_map_entropy_bits,
+                "working_map_entropy_bits": f.working_map_entropy_bits,
+                "working_step_entropy_rate_bits": f.working_step_entropy_rate_bits,
                 "merge_order_walk_ids": [walk_ids[i] for i in f.merge_order],
                 "map_id": map_id,
             }

@@ -360,3 +360,68 @@ def test_footslam_reports_the_best_particles_stride_scale_correction():
     res = run_footslam(walk, FootSlamParams(n_particles=2000), 4, prior, 1.0)
     assert res.best_scale_error_frac == pytest.approx(1 / 1.03 - 1, abs=0.01)
     assert run_footslam(walk, FootSlamParams(n_particles=2000), 4).best_scale_error_frac != 0.0
+
+
+def test_turbo_figures_are_the_written_maps_and_each_walks_own(tmp_path, capsys, monkeypatch):
+    """Issue 20 items 2-3. `feetslam turbo --json`: the last round's map entropy and step entropy rate
+    are `feetslam entropy` of the map written (the walks' maps re-gridded into the common frame and
+    summed), not of the round's working-frame merge, which is named apart (``working_*``); per walk its
+    round-0 map's entropy, the last round's log evidence (the kept runs' mean), its transform, merged."""
+    import json
+
+    from app.cli import main
+    from app.engine.walk_files import write_walk_csv
+
+    sim = simulate_office(100, 4, n_walkers=2)
+    files = []
+    for i, w in enumerate(sim.walkers):
+        files.append(str(tmp_path / f"w{i}.csv"))
+        write_walk_csv(w.walk, files[-1])
+    runs, results = [], []
+
+    def recording(walks, params, seed=0, progress=None, cancelled=None, on_run=None):
+        def both(r, x):
+            runs.append((r, x))
+            on_run(r, x)
+
+        results.append(run_turbo(walks, params, seed, progress, cancelled, both))
+        return results[-1]
+
+    monkeypatch.setattr(turbo, "run_turbo", recording)  # the CLI's run, its FootSLAM runs recorded
+    out = tmp_path / "merged.json"
+    argv = ["turbo", *files, "--particles", "30", "--rounds", "1", "--final-runs-per-walk", "2"]
+    argv += ["--rotation-step-deg", "15", "--max-shift-m", "20", "--realign-rotation-deg", "0"]
+    argv += ["--realign-shift-m", "0", "--processes", "1", "--seed", "5"]
+    assert main([*argv, "--map-out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert main(["entropy", str(out), "--json"]) == 0
+    ent = json.loads(capsys.readouterr().out)
+    last = doc["rounds"][-1]
+    assert last["map_entropy"] == pytest.approx(ent["map_entropy"], abs=1e-9)
+    assert last["step_entropy_rate"] == pytest.approx(ent["step_entropy_rate"], abs=1e-9)
+    assert doc["merged_map"]["map_entropy_bits"] == pytest.approx(ent["map_entropy"], abs=1e-9)
+    # the working-frame merge is another map (no re-gridding), its figures another number
+    assert abs(last["working_map_entropy_bits"] - last["map_entropy"]) > 1e-3
+
+    (direct,) = results
+    assert tm.load(out).equals(direct.merged_map)
+    f = direct.rounds[-1]
+    assert f.map_entropy_bits == float(entropy.map_entropy(direct.merged_map))
+    assert f.step_entropy_rate_bits == float(entropy.step_entropy_rate(direct.merged_map))
+    assert last["working_map_entropy_bits"] == f.working_map_entropy_bits
+    for i, (w, o) in enumerate(zip(doc["walks"], direct.walks, strict=True)):
+        (own,) = [x.map for r, x in runs if r.round == 0 and r.index == i]
+        assert w["round0_map_entropy_bits"] == pytest.approx(float(entropy.map_entropy(own)), abs=1e-12)
+        mine = [(r.candidate, x) for r, x in runs if r.round == 1 and r.index == i]
+        kept = rounds.likeliest_candidate([[x for c, x in mine if c == k] for k in {c for c, _ in mine}])
+        assert len(kept) == 2
+        evidence = np.mean([x.log_evidence_nats for x in kept])
+        assert w["last_round_log_evidence_nats"] == pytest.approx(evidence, abs=1e-9)
+        assert (w["rotation_rad"], w["tx_m"], w["ty_m"]) == pytest.approx(
+            (o.transform.rotation_rad, o.transform.tx_m, o.transform.ty_m), abs=1e-12
+        )
+        assert w["merged"] is True and w["not_merged_reason"] is None
+    assert [x.as_dict() for x in direct.walk_figures()] == [
+        {k: v for k, v in w.items() if k not in ("walk", "scale_error_frac", "ess_final", "resamplings")}
+        for w in doc["walks"]
+    ]

@@ -213,6 +213,8 @@ class WalkOutcome:
     best_path: np.ndarray
     transform: Transform = field(default_factory=Transform)
     native: bool = False
+    #: the mean log marginal likelihood of the runs the merge kept (FootSlamResult.log_evidence_nats)
+    log_evidence_nats: float = math.nan
 
     def map_common(self) -> TransitionMap:
         return self.map if self.native else self.transform.apply_map(self.map)
@@ -223,26 +225,72 @@ class WalkOutcome:
 
 @dataclass
 class RoundFigures:
+    """A round's figures. Two merged maps: the round's *result*, the walks' maps moved into the common
+    frame (the reference walk's, re-gridded) and summed, which is the map written and stored, and the
+    round's merge in the *working* frame (the first map's), which the rounds run in and never re-grid."""
+
     round: int
+    #: map entropy (eq. 26) and step entropy rate (eq. 32) of the result map (common frame, as stored)
     map_entropy_bits: float
     step_entropy_rate_bits: float
-    #: relative map entropy (eq. 35/37) of this round's merged map to the previous round's; None in round 0
+    #: relative map entropy (eq. 35/37) of this round's working-frame merge to the previous round's
+    #: (both in the working frame, so the change is not the frame's); None in round 0
     relative_map_entropy_bits: float | None
     merge_order: list[int]
     transforms: list[Transform]
     #: each walk's best path (n+1, 3) in the common frame after this round
     paths_common: list[np.ndarray]
+    #: map entropy and step entropy rate of the working-frame merge; ``tolerance_bits`` compares these
+    working_map_entropy_bits: float = math.nan
+    working_step_entropy_rate_bits: float = math.nan
+
+
+@dataclass(frozen=True)
+class WalkFigures:
+    """One walk's figures in the result: its own round-0 map's entropy (eq. 26, its own frame, before
+    any prior), the last round's log marginal likelihood, its transform and whether it was merged."""
+
+    round0_map_entropy_bits: float | None
+    #: None when unknown (an outcome made without its runs' evidence)
+    last_round_log_evidence_nats: float | None
+    transform: Transform
+    merged: bool = True
+    #: why the walk was left out of the merged map (None when merged)
+    not_merged_reason: str | None = None
+
+    def as_dict(self) -> dict:
+        return {
+            "round0_map_entropy_bits": self.round0_map_entropy_bits,
+            "last_round_log_evidence_nats": self.last_round_log_evidence_nats,
+            **self.transform.as_dict(),
+            "merged": self.merged,
+            "not_merged_reason": self.not_merged_reason,
+        }
 
 
 @dataclass
 class TurboResult:
+    """The result in the common frame: ``merged_map`` is the sum of the walks' maps there, the map the
+    last round's ``map_entropy_bits`` is of."""
+
     merged_map: TransitionMap
     walks: list[WalkOutcome]
     rounds: list[RoundFigures]
     reference_walk: int
+    #: each walk's round-0 map's entropy (its own frame; None for an empty map)
+    round0_map_entropy_bits: list[float | None] = field(default_factory=list)
 
     def transforms(self) -> list[Transform]:
         return [w.transform for w in self.walks]
+
+    def walk_figures(self) -> list[WalkFigures]:
+        """Each walk's figures; every walk's map is in ``merged_map`` (none is left out today)."""
+        h0 = self.round0_map_entropy_bits or [None] * len(self.walks)
+        out = []
+        for h, w in zip(h0, self.walks, strict=True):
+            evidence = None if math.isnan(w.log_evidence_nats) else float(w.log_evidence_nats)
+            out.append(WalkFigures(h, evidence, w.transform))
+        return out
 
 
 def other_walks_priors(common: Sequence[TransitionMap]) -> list[TransitionMap | None]:

@@ -88,6 +88,8 @@ class TurboState:
     frame: Transform = Transform()
     #: each walk's round-0 alignment alternatives, tried in round 1 (see :func:`merge_round0`)
     alternatives: list[list[Transform]] = field(default_factory=list)
+    #: each walk's round-0 map's entropy (eq. 26, its own frame; None for an empty map)
+    walk_map_entropy_bits: list[float | None] = field(default_factory=list)
 
 
 def run_seed(seed: int, n_walks: int, rounds: int, r: int, i: int, repeat: int = 0) -> int:
@@ -277,14 +279,22 @@ def merge(
     """
     check(cancelled)
     if state is None:
-        outcomes = [WalkOutcome(r.map, r.best_path, Transform(), native=False) for r in results]
+        outcomes = [WalkOutcome(r.map, r.best_path, Transform(), False, r.log_evidence_nats) for r in results]
         merged, transforms, order, alternatives = merge_round0(outcomes, params, cancelled)
         for o, t in zip(outcomes, transforms, strict=True):
             o.transform = t
         reference = order[0]
         figures = [round_figures(0, merged, None, order, outcomes, Transform())]
+        own = [None if r.map.n_hexes == 0 else float(entropy.map_entropy(r.map)) for r in results]
         new = TurboState(
-            0, list(transforms), merged, reference, figures, params.rounds == 0, alternatives=alternatives
+            0,
+            list(transforms),
+            merged,
+            reference,
+            figures,
+            params.rounds == 0,
+            alternatives=alternatives,
+            walk_map_entropy_bits=own,
         )
         return new, outcomes
     r = state.round + 1
@@ -298,10 +308,21 @@ def merge(
     order = [state.reference] + [i for i in ordered if i != state.reference]
     frame = outcomes[state.reference].transform
     figures = [*state.figures, round_figures(r, merged, state.merged, order, outcomes, frame)]
-    converged = abs(figures[-1].map_entropy_bits - figures[-2].map_entropy_bits) < params.tolerance_bits
+    # the working-frame merges: their change is the rounds', not the re-gridding's into the common frame
+    change = figures[-1].working_map_entropy_bits - figures[-2].working_map_entropy_bits
+    converged = abs(change) < params.tolerance_bits
     transforms = [o.transform for o in outcomes]
     finished = r == params.rounds or converged
-    new = TurboState(r, transforms, merged, state.reference, figures, finished, frame)
+    new = TurboState(
+        r,
+        transforms,
+        merged,
+        state.reference,
+        figures,
+        finished,
+        frame,
+        walk_map_entropy_bits=list(state.walk_map_entropy_bits),
+    )
     return new, outcomes
 
 
@@ -335,7 +356,8 @@ def _combine(
         k = len(runs)
         tmap = runs[0].map if k == 1 else tm.weighted_sum([x.map for x in runs], [1 / k] * k)
         best = max(runs, key=lambda x: x.log_evidence_nats)
-        outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, native=True))
+        evidence = float(np.mean([x.log_evidence_nats for x in runs]))
+        outcomes.append(WalkOutcome(tmap, best.best_path, mean_start, True, evidence))
         scales.append(float(np.mean([x.scale_error_frac for x in runs])))
     return outcomes, scales
 
@@ -353,36 +375,52 @@ def _scaled(outcomes: Sequence[WalkOutcome], factor: float) -> list[WalkOutcome]
         p = np.array([t.tx_m, t.ty_m])
         path = o.best_path.copy()
         path[:, :2] = p + factor * (path[:, :2] - p)
-        out.append(WalkOutcome(o.map.scaled(factor, (t.tx_m, t.ty_m)), path, t, native=True))
+        out.append(WalkOutcome(o.map.scaled(factor, (t.tx_m, t.ty_m)), path, t, True, o.log_evidence_nats))
     return out
 
 
-def round_figures(r, merged, previous, order, outcomes, frame: Transform) -> RoundFigures:
-    """A round's figures: entropies of the merged map, transforms and paths in the reference walk's
-    frame (``frame``: its start pose in the working frame)."""
+def in_common_frame(outcomes: Sequence[WalkOutcome], frame: Transform) -> list[WalkOutcome]:
+    """The walks' outcomes moved into the common frame, the reference walk's (``frame``: its start pose in
+    the working frame); each map is re-gridded there, so their sum is the result map of the round."""
     back = frame.inverse()
+    return [
+        WalkOutcome(
+            back.apply_map(o.map_common()),
+            back.apply_poses(o.path_common()),
+            back.compose(o.transform),
+            True,
+            o.log_evidence_nats,
+        )
+        for o in outcomes
+    ]
+
+
+def round_figures(r, merged, previous, order, outcomes, frame: Transform) -> RoundFigures:
+    """A round's figures (eq. 26, 32): of the result map, the walks' maps moved into the reference walk's
+    frame (``frame``: its start pose in the working frame) and summed, the very map :func:`result` gives
+    and the service stores; also of ``merged``, the working-frame merge, and its relative map entropy
+    (eq. 35/37) to ``previous``, the last round's, in that frame. Transforms and paths in the common frame."""
     rel = None
     if previous is not None:
         rel = float(entropy.relative_map_entropy(merged, previous))
+    walks = in_common_frame(outcomes, frame)
+    result_map = tm.sum_maps([o.map for o in walks])
     return RoundFigures(
         r,
-        float(entropy.map_entropy(merged)),
-        float(entropy.step_entropy_rate(merged)),
+        float(entropy.map_entropy(result_map)),
+        float(entropy.step_entropy_rate(result_map)),
         rel,
         list(order),
-        [back.compose(o.transform) for o in outcomes],
-        [back.apply_poses(o.path_common()) for o in outcomes],
+        [o.transform for o in walks],
+        [o.best_path for o in walks],
+        float(entropy.map_entropy(merged)),
+        float(entropy.step_entropy_rate(merged)),
     )
 
 
 def result(state: TurboState, outcomes: Sequence[WalkOutcome]) -> TurboResult:
-    """The Turbo FeetSLAM result once ``state.finished``, in the reference walk's frame."""
-    back = state.frame.inverse()
-    walks = [
-        WalkOutcome(
-            back.apply_map(o.map_common()), back.apply_poses(o.path_common()), back.compose(o.transform), True
-        )
-        for o in outcomes
-    ]
+    """The Turbo FeetSLAM result once ``state.finished``, in the reference walk's frame: its merged map
+    is the one the last round's figures are of (:func:`round_figures`)."""
+    walks = in_common_frame(outcomes, state.frame)
     merged = tm.sum_maps([o.map for o in walks])  # the walks' maps moved, summed: the merge in that frame
-    return TurboResult(merged, walks, list(state.figures), state.reference)
+    return TurboResult(merged, walks, list(state.figures), state.reference, list(state.walk_map_entropy_bits))
