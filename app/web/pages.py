@@ -329,10 +329,16 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
     if walk_ids and rounds:
         walk_maps = {str(k): v for k, v in ((res.get("maps") or {}).get("walks") or {}).items()}
         ref = res.get("reference_walk_id")
+        figures = {str(w.get("walk_id")): w for w in res.get("walks") or []}
         out += [
-            "<h3>Walks and their transforms into the common frame</h3>",
+            "<h3>Walks: their transforms into the common frame and figures</h3>",
             views.walk_transforms(
-                walk_ids, res.get("transforms") or {}, walk_maps, None if ref is None else str(ref)
+                walk_ids,
+                res.get("transforms") or {},
+                walk_maps,
+                None if ref is None else str(ref),
+                figures,
+                units,
             ),
         ]
     alignments = arts.get("alignments") or []

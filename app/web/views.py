@@ -785,15 +785,37 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
         )
     heads = ["round", "map entropy", "step entropy rate", "relative map entropy to previous", "merged map"]
     tab = table(heads, rows, "rounds")
-    return f'{tab}<div class="plots">{"".join(plots)}</div>'
+    note = (
+        '<p class="note">Map entropy and step entropy rate: of the round\'s merged map as stored (linked), '
+        "in the common frame, the walks' maps re-gridded there; the relative map entropy compares the "
+        "round's merge with the previous one's in the working frame (the first map's), where the rounds "
+        "merge without re-gridding.</p>"
+    )
+    return f'{tab}{note}<div class="plots">{"".join(plots)}</div>'
 
 
-def walk_transforms(walk_ids: list[str], transforms: dict, walk_maps: dict, reference: str | None) -> str:
-    """Each walk's colour, its transform into the common frame and its map there."""
+def walk_transforms(
+    walk_ids: list[str],
+    transforms: dict,
+    walk_maps: dict,
+    reference: str | None,
+    figures: dict | None = None,
+    units: str = "bits",
+) -> str:
+    """Each walk's colour, its transform into the common frame, its map there and its figures
+    (``figures``: the result's ``walks`` by walk id): its own round-0 map's entropy (eq. 26), the last
+    round's log marginal likelihood and whether it was merged (results stored before them: blank)."""
+    figures = figures or {}
     rows = []
     for i, wid in enumerate(walk_ids):
         t = transforms.get(wid, {})
         map_id = walk_maps.get(wid)
+        f = figures.get(wid, {})
+        own = f.get("round0_map_entropy_bits")
+        evidence = f.get("last_round_log_evidence_nats")
+        merged = (
+            "" if "merged" not in f else "yes" if f["merged"] else f"no: {f.get('not_merged_reason') or ''}"
+        )
         rows.append(
             (
                 f'<span class="swatch-line" style="background:{colours.path_colour(i)}"></span>'
@@ -802,9 +824,21 @@ def walk_transforms(walk_ids: list[str], transforms: dict, walk_maps: dict, refe
                 f"{float(t.get('tx_m', 0.0)):.3f}",
                 f"{float(t.get('ty_m', 0.0)):.3f}",
                 link(f"/maps/{map_id}", f"map {map_id}") if map_id else "",
+                "" if own is None else entropy_value(float(_scale([own], units, "bits")[0]), units),
+                "" if evidence is None else f"{float(evidence):.3f}",
+                esc(merged),
             )
         )
-    heads = ["walk", "rotation (deg)", "shift x (m)", "shift y (m)", "its map in the common frame"]
+    heads = [
+        "walk",
+        "rotation (deg)",
+        "shift x (m)",
+        "shift y (m)",
+        "its map in the common frame",
+        "its own map entropy (round 0)",
+        "log evidence, last round (nats)",
+        "merged",
+    ]
     return table(heads, rows, "transforms")
 
 

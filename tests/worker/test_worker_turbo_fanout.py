@@ -12,8 +12,8 @@ import pytest
 from sqlalchemy import func, select
 
 from app.db.models import Job, JobArtifact
+from app.engine import entropy, turbo
 from app.engine import transition_map as tm
-from app.engine import turbo
 from app.engine.sim import simulate_office
 from app.engine.turbo import rounds
 from app.engine.walk_files import parse_walk, walk_to_csv
@@ -73,6 +73,11 @@ def test_the_parents_record_round_trips_through_json():
     assert [(f.map_entropy_bits, f.merge_order, f.transforms) for f in back.figures] == [
         (f.map_entropy_bits, f.merge_order, f.transforms) for f in state.figures
     ]
+    assert [(f.working_map_entropy_bits, f.working_step_entropy_rate_bits) for f in back.figures] == [
+        (f.working_map_entropy_bits, f.working_step_entropy_rate_bits) for f in state.figures
+    ]
+    assert back.walk_map_entropy_bits == state.walk_map_entropy_bits and len(back.walk_map_entropy_bits) == 3
+    assert back.walk_map_entropy_bits[0] == float(entropy.map_entropy(results[0].map))
 
 
 def _post_turbo(client, site_id, n_walks=3, params=None, seed=9) -> tuple[int, list[int], list[str]]:
@@ -298,3 +303,57 @@ def test_a_turbo_jobs_started_at_is_its_first_claim(client, session_factory, set
         "merged"
     ]
     assert client.get(f"/v1/maps/{rounds_[0]['map_id']}").json()["role"] == "round-0"
+
+
+def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
+    client, session_factory, settings, site_id
+):
+    """Issue 20 items 2-3. Each round's map entropy and step entropy rate in the result are those of the
+    map stored for that round (the last one's: the merged map, as the job page's map box shows them);
+    per walk the result has its round-0 map's entropy (its child run's map), the last round's log
+    evidence (its kept child run's), its transform and merged; the job page shows them per walk."""
+    import re
+
+    from app.services.artifacts import artifact_data
+
+    params = {**PARAMS, "final_runs_per_walk": 1, "realign_rotation_deg": 0.0, "realign_shift_m": 0.0}
+    parent, walk_ids, _ = _post_turbo(client, site_id, n_walks=2, params=params, seed=3)
+    worker = Worker(session_factory, settings, "w")
+    while worker.run_once() is not None:
+        pass
+    job = client.get(f"/v1/jobs/{parent}").json()
+    assert job["status"] == "succeeded", job
+    res = job["result"]
+    assert [r["round"] for r in res["rounds"]] == [0, 1]
+    assert res["rounds"][-1]["map_id"] == res["maps"]["merged"]
+    for row in res["rounds"]:
+        stored = client.get(f"/v1/maps/{row['map_id']}/entropy").json()
+        assert row["map_entropy"] == pytest.approx(stored["map_entropy"], abs=1e-9)
+        assert row["step_entropy_rate"] == pytest.approx(stored["step_entropy_rate"], abs=1e-9)
+        tmap = tm.loads(client.get(f"/v1/maps/{row['map_id']}/file").content)
+        assert row["map_entropy"] == pytest.approx(float(entropy.map_entropy(tmap)), abs=1e-9)
+    last = res["rounds"][-1]
+    assert abs(last["working_map_entropy_bits"] - last["map_entropy"]) > 1e-3  # another map, named apart
+
+    children = client.get("/v1/jobs", params={"parent_id": parent, "limit": 100}).json()["items"]
+    with session_factory() as s:
+        run = {c["id"]: artifact_data(s, c["id"], "run") for c in children}
+    assert [w["walk_id"] for w in res["walks"]] == walk_ids
+    page = client.get(f"/jobs/{parent}").text
+    for w in res["walks"]:
+        mine = [c for c in children if c["inputs"]["walk_id"] == w["walk_id"]]
+        (own,) = [run[c["id"]] for c in mine if c["inputs"]["round"] == 0]
+        h0 = float(entropy.map_entropy(tm.from_json_dict(own["map"])))
+        assert w["round0_map_entropy_bits"] == pytest.approx(h0, abs=1e-12)
+        # one repeat per candidate: the likeliest candidate's run is the likeliest run
+        kept = max(run[c["id"]]["log_evidence_nats"] for c in mine if c["inputs"]["round"] == 1)
+        assert w["last_round_log_evidence_nats"] == pytest.approx(kept, abs=1e-9)
+        t = res["transforms"][str(w["walk_id"])]
+        assert (w["rotation_rad"], w["tx_m"], w["ty_m"]) == (t["rotation_rad"], t["tx_m"], t["ty_m"])
+        assert w["merged"] is True and w["not_merged_reason"] is None
+        assert f'data-value="{w["round0_map_entropy_bits"]!r}"' in page
+        assert f"<td>{w['last_round_log_evidence_nats']:.3f}</td><td>yes</td>" in page
+    merged_id = res["maps"]["merged"]
+    box = re.search(rf'<span class="entropy" id="map-entropy-{merged_id}" data-value="([^"]+)"', page)
+    assert box and float(box.group(1)) == pytest.approx(last["map_entropy"], abs=1e-9)
+    assert f'data-value="{last["map_entropy"]!r}"' in page  # the Rounds table's last row
