@@ -785,11 +785,14 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
         )
     heads = ["round", "map entropy", "step entropy rate", "relative map entropy to previous", "merged map"]
     tab = table(heads, rows, "rounds")
+    # results stored before the working-frame figures were named apart had the working frame's only
     note = (
         '<p class="note">Map entropy and step entropy rate: of the round\'s merged map as stored (linked), '
         "in the common frame, the walks' maps re-gridded there; the relative map entropy compares the "
         "round's merge with the previous one's in the working frame (the first map's), where the rounds "
         "merge without re-gridding.</p>"
+        if all("working_map_entropy_bits" in x for x in rounds)
+        else ""
     )
     return f'{tab}{note}<div class="plots">{"".join(plots)}</div>'
 

@@ -357,3 +357,10 @@ def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
     box = re.search(rf'<span class="entropy" id="map-entropy-{merged_id}" data-value="([^"]+)"', page)
     assert box and float(box.group(1)) == pytest.approx(last["map_entropy"], abs=1e-9)
     assert f'data-value="{last["map_entropy"]!r}"' in page  # the Rounds table's last row
+    note = "of the round's merged map as stored"
+    assert note in page
+    # a result stored before the working-frame figures: its rows are the working frame's, no such note
+    from app.web import views
+
+    old = [{k: v for k, v in r.items() if not k.startswith("working_")} for r in res["rounds"]]
+    assert note not in views.rounds_section(old, "bits")
