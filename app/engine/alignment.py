@@ -11,7 +11,8 @@ Search space (defaults: the paper's brute-force search, made fast):
 - rotations ``0, step, 2 step, ... < 360 deg`` (1 deg: 360 angles) about ``pivot_m``. The map file
   format carries no start hexagon; a FootSLAM walk frame starts at (0, 0), so the default pivot (0, 0)
   *is* P's start hexagon. Pass ``pivot_m`` (e.g. the start hexagon's centre) for any other map.
-  The rotation is :meth:`TransitionMap.transformed` (each counted edge re-discretised onto the grid).
+  The rotation is :meth:`TransitionMap.transformed` (each counted edge re-discretised onto the grid);
+  the FFT search computes it for all angles by :mod:`app.engine.alignment_rotate` (the same maps).
 - translations at lattice resolution: integer axial shifts (dq, dr) of the rotated map, i.e. the
   translation in metres is the centre offset of (dq, dr), ``tx = sqrt(3) R (dq + dr/2)``,
   ``ty = 1.5 R dr``. "Within max_shift_m" is a **disk**: every lattice vector with |t| <= max_shift_m
@@ -45,6 +46,7 @@ import numpy as np
 
 from app.engine import entropy, hexgrid
 from app.engine.alignment_fft import SearchScores, fft_search, search_scores
+from app.engine.alignment_rotate import rotator
 from app.engine.cancel import CancelCheck, check
 from app.engine.transition_map import TransitionMap, check_compatible
 
@@ -273,12 +275,15 @@ def align_maps(
         if len(rotations) == 0 or not np.all(np.isfinite(rotations)):
             raise ValueError("rotations_rad must be a non-empty list of finite angles")
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
+    # The FFT search rotates by the compiled kernel (bit for bit _rotated); brute force, the oracle, by
+    # TransitionMap.transformed itself.
+    rotate = rotator(p, pivot) if method == "fft" else (lambda a: _rotated(p, a, pivot))
     rotated = []
     for k, a in enumerate(rotations):
         check(cancelled)
         if k % 8 == 0:
             report(0.2 * k / len(rotations), f"rotating P {k}/{len(rotations)}")
-        rotated.append(_rotated(p, a, pivot))
+        rotated.append(rotate(a))
     report(0.2, f"searching {len(rotations)} rotations x {int(mask.sum()):,} shifts")
     if method == "fft":
         scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric, cancelled)

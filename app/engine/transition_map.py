@@ -237,10 +237,16 @@ def _transform(tmap: TransitionMap, rotation_rad, tx_m, ty_m, pivot_m) -> Transi
 
 
 def nearest_edge(x_m, y_m, hex_radius_m: float):
-    """The grid edge (q, r, k) nearest to each point: the containing hexagon's closest side."""
+    """The grid edge (q, r, k) nearest to each point: the containing hexagon's closest side.
+
+    The projections are written out (no matmul, whose BLAS may fuse multiply-adds), so the compiled
+    rotation kernel of app/engine/alignment_rotate.py reproduces them bit for bit.
+    """
     q, r = hexgrid.point_to_hex(x_m, y_m, hex_radius_m)
     cx, cy = hexgrid.hex_to_point(q, r, hex_radius_m)
-    proj = np.stack([np.asarray(x_m) - cx, np.asarray(y_m) - cy], axis=-1) @ hexgrid.EDGE_NORMALS.T
+    dx = (np.asarray(x_m) - cx)[..., None]
+    dy = (np.asarray(y_m) - cy)[..., None]
+    proj = dx * hexgrid.EDGE_NORMALS[:, 0] + dy * hexgrid.EDGE_NORMALS[:, 1]
     return q, r, np.argmax(proj, axis=-1)
 
 

@@ -564,3 +564,76 @@ def test_cli_runs_as_a_program(map_files):
     doc = json.loads(run.stdout)
     assert set(doc) >= {"rotation_rad", "tx_m", "ty_m", "relative_map_entropy", "units", "profile_x"}
     assert doc["units"] == "bits" and len(doc["profile_rotation"]["rotation_rad"]) == 8
+
+
+# -- the search's rotation kernel against the straightforward re-gridding ---------------------------------
+def _regrid_by_nearest_midpoint(p, rotation_rad, pivot_m):
+    """P rotated about pivot_m, each counted edge's count given to the grid edge whose midpoint is nearest
+    its moved midpoint (searched over the 19 hexagons around it), plus the hexagons of the moved centres
+    (nearest centre): the definition of TransitionMap.transformed, written as a plain loop."""
+    rot = _rot(rotation_rad)
+    pivot = np.asarray(pivot_m, float)
+    apothem = 0.5 * math.sqrt(3.0) * R_M
+    ring = [(dq, dr) for dq in range(-2, 3) for dr in range(-2, 3) if abs(dq + dr) <= 2]
+
+    def around(xy):
+        fq = (math.sqrt(3.0) / 3.0 * xy[0] - xy[1] / 3.0) / R_M
+        fr = (2.0 / 3.0 * xy[1]) / R_M
+        q0, r0 = round(fq), round(fr)
+        for dq, dr in ring:
+            yield q0 + dq, r0 + dr, np.array(hexgrid.hex_to_point(q0 + dq, r0 + dr, R_M))
+
+    counts: dict[tuple[int, int], np.ndarray] = {}
+    for (q, r), row in zip(p.qr.tolist(), p.counts, strict=True):
+        centre = np.array(hexgrid.hex_to_point(q, r, R_M))
+        moved_c = rot @ (centre - pivot) + pivot
+        best = min(around(moved_c), key=lambda h: float(np.hypot(*(h[2] - moved_c))))
+        counts.setdefault((best[0], best[1]), np.zeros(6))
+        for k in range(3):
+            if row[k] <= 0:
+                continue
+            mid = rot @ (centre + apothem * hexgrid.EDGE_NORMALS[k] - pivot) + pivot
+            cands = [
+                (float(np.hypot(*(c + apothem * hexgrid.EDGE_NORMALS[j] - mid))), hq, hr, j)
+                for hq, hr, c in around(mid)
+                for j in range(6)
+            ]
+            _, hq, hr, j = min(cands)
+            counts.setdefault((hq, hr), np.zeros(6))[j] += row[k]
+            nq, nr = hq + int(hexgrid.NEIGHBOUR_OFFSETS[j, 0]), hr + int(hexgrid.NEIGHBOUR_OFFSETS[j, 1])
+            counts.setdefault((nq, nr), np.zeros(6))[(j + 3) % 6] += row[k]
+    return counts
+
+
+@pytest.mark.parametrize("pivot_m", [(0.0, 0.0), (3.3, -1.7)])
+def test_rotation_kernel_equals_plain_regridding_and_transformed(office_pair, pivot_m):
+    """The search's compiled rotation gives, bit for bit, TransitionMap.transformed, and both equal the
+    re-gridding written as a plain nearest-midpoint loop (fractional counts, uncrossed hexagons kept)."""
+    from app.engine import alignment_rotate
+
+    p, _ = office_pair
+    p = p.strengthened(1.37).with_hexes(np.array([[40, 3], [-7, 22]]))  # fractional, two uncrossed
+    angles = [0.0, math.pi / 3, 0.4, 1.9, -2.6, 2 * math.pi / 3 + 1e-3, 5.0]
+    fast = alignment_rotate.rotated_maps(p, angles, pivot_m)
+    for a, moved in zip(angles, fast, strict=True):
+        assert moved.equals(p.transformed(a, 0.0, 0.0, pivot_m)), a
+        plain = _regrid_by_nearest_midpoint(p, a, pivot_m)
+        assert sorted(plain) == [tuple(h) for h in moved.qr.tolist()], a
+        np.testing.assert_allclose(np.array([plain[tuple(h)] for h in moved.qr.tolist()]), moved.counts)
+        assert moved.counts.sum() == pytest.approx(p.counts.sum(), rel=1e-12)
+    if pivot_m == (0.0, 0.0):  # 60 deg about a hexagon centre: a permutation of the hexagons
+        assert fast[1].n_hexes == p.n_hexes and fast[1].counts.max() == pytest.approx(p.counts.max())
+    assert fast[2].n_hexes > p.n_hexes  # 0.4 rad re-grids: edges split onto more hexagons
+    many = np.random.default_rng(3).uniform(-7.0, 7.0, 60)
+    for a, moved in zip(many, alignment_rotate.rotated_maps(p, many, pivot_m), strict=True):
+        assert moved.equals(p.transformed(float(a), 0.0, 0.0, pivot_m)), a
+
+
+def test_rotation_kernel_falls_back_for_a_huge_box(office_pair, monkeypatch):
+    """A rotated map whose dense index box would be too large is rotated by TransitionMap.transformed."""
+    from app.engine import alignment_rotate
+
+    p, _ = office_pair
+    monkeypatch.setattr(alignment_rotate, "MAX_BOX_CELLS", 10)
+    moved = alignment_rotate.rotated_maps(p, [0.7], (1.0, 2.0))[0]
+    assert moved.equals(p.transformed(0.7, 0.0, 0.0, (1.0, 2.0)))
