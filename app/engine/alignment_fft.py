@@ -31,6 +31,8 @@ FFT products carry ~1e-12 relative rounding: the caller re-scores its best candi
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,9 +60,52 @@ def _at_counts(fn, counts: np.ndarray, alpha: float) -> np.ndarray:
     return fn(counts + alpha)
 
 
+@functools.lru_cache(maxsize=8)
+def _kl_tables(alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """lnG and psi of c + alpha (c < _TABLE_MAX_COUNT) and of m + 6 alpha (a row total m < 6 times that)."""
+    c = np.arange(_TABLE_MAX_COUNT) + alpha
+    m = np.arange(6 * _TABLE_MAX_COUNT) + 6.0 * alpha
+    return gammaln(c), digamma(c), gammaln(m), digamma(m)
+
+
+@njit(cache=True)
+def _kl_p_terms_kernel(counts, alpha, lg, dg, lg0, dg0):
+    """KL's A(u), a(u) by table lookup, one pass; ok = False if a count is not a small integer."""
+    n = counts.shape[0]
+    big_a = np.empty(n)
+    a = np.empty((n, 6))
+    top = lg.shape[0]
+    for i in range(n):
+        m = 0
+        s_lg = 0.0
+        for j in range(6):
+            c = counts[i, j]
+            if not (0.0 <= c < top) or c != math.floor(c):
+                return big_a, a, False
+            m += int(c)
+            s_lg += lg[int(c)]
+        psi0 = dg0[m]
+        s_ua = 0.0
+        for j in range(6):
+            c = counts[i, j]
+            aj = psi0 - dg[int(c)]
+            a[i, j] = aj
+            s_ua += (c + alpha) * aj
+        big_a[i] = lg0[m] - s_lg - s_ua
+    return big_a, a, True
+
+
 def p_terms(metric: str, counts: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """A(u) (n,) and a(u) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), u = counts + alpha, in nats."""
+    """A(u) (n,) and a(u) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), u = counts + alpha, in nats.
+
+    KL with small integer counts (a walk's map): one compiled pass over lookup tables (the search calls
+    this once per rotation); u0 is then the exact row total + 6 alpha, not the rounded float sum.
+    """
     counts = np.atleast_2d(counts)
+    if metric == "relative_map_entropy" and counts.dtype == np.float64:
+        big_a, a, ok = _kl_p_terms_kernel(np.ascontiguousarray(counts), float(alpha), *_kl_tables(alpha))
+        if ok:
+            return big_a, a
     u = counts + alpha
     u0 = u @ np.ones(6)
     if metric == "relative_map_entropy":
@@ -209,8 +254,9 @@ def fft_search(
     maps' extent, not by max_shift_m. ``cancelled()`` is checked before every chunk of rotations
     (raises :class:`app.engine.cancel.Cancelled`).
     """
-    p_lo = np.min([m.qr.min(axis=0) for m in rotated], axis=0)
-    p_hi = np.max([m.qr.max(axis=0) for m in rotated], axis=0)
+    # qr is sorted by q: its first and last rows bound q; r needs a column reduction
+    p_lo = np.array([min(int(m.qr[0, 0]) for m in rotated), min(int(m.qr[:, 1].min()) for m in rotated)])
+    p_hi = np.array([max(int(m.qr[-1, 0]) for m in rotated), max(int(m.qr[:, 1].max()) for m in rotated)])
     d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
     i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
     j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
