@@ -637,3 +637,24 @@ def test_rotation_kernel_falls_back_for_a_huge_box(office_pair, monkeypatch):
     monkeypatch.setattr(alignment_rotate, "MAX_BOX_CELLS", 10)
     moved = alignment_rotate.rotated_maps(p, [0.7], (1.0, 2.0))[0]
     assert moved.equals(p.transformed(0.7, 0.0, 0.0, (1.0, 2.0)))
+
+
+def test_kl_terms_of_integer_counts_equal_direct_special_functions():
+    """The compiled table pass for integer counts (the search's per-rotation terms) equals A(u), a(u)
+    written with scipy's digamma/gammaln (eq. 37 corrected, separated), and counts it cannot take
+    (fractional, beyond the table) give the same terms by the numpy path."""
+    rng = np.random.default_rng(8)
+    counts = rng.integers(0, 60, (400, 6)) * (rng.random((400, 6)) < 0.4)
+    counts[0] = [4095, 0, 3, 0, 0, 4095]  # the table's largest entry and row total
+    for c, alpha in ((counts.astype(float), 0.8), (counts.astype(float), 1.3), (counts * 0.37, 0.8)):
+        big_a, a = alignment_fft.p_terms("relative_map_entropy", c, alpha)
+        u = c + alpha
+        u0 = u.sum(1)
+        a_ref = digamma(u0)[:, None] - digamma(u)
+        big_a_ref = gammaln(u0) - gammaln(u).sum(1) - (u * a_ref).sum(1)
+        np.testing.assert_allclose(a, a_ref, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(big_a, big_a_ref, rtol=1e-11, atol=1e-11)  # as the identity test
+    big = counts.astype(float)
+    big[1, 2] = 5000.0  # beyond the table: numpy path
+    big_a, a = alignment_fft.p_terms("relative_map_entropy", big, 0.8)
+    assert a[1, 2] == pytest.approx(digamma(big[1].sum() + 4.8) - digamma(5000.8), rel=1e-13)
