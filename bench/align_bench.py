@@ -4,9 +4,10 @@ Two 2,000-hexagon maps (2,105 and 2,038 hexagons) of one 130 m x 40 m office bui
 walks, the second in its own frame, rotated by 123 deg and started 12 m along the corridor. The search
 is 360 rotations (1 deg) x every lattice translation within 20 m (a disk, 1,945 vectors at R = 0.5 m).
 Prints the FFT search time (best and median of --repeats runs, after one warm-up run that loads numba's
-cache), the share of it spent rotating P (TransitionMap.transformed), the recovered transform, the
-brute-force time per grid point (timed on --brute-rotations rotations with every translation, then
-extrapolated to the full grid unless --full-brute-force) and the speed ratio.
+cache), the share of it spent rotating P (app/engine/alignment_rotate.py; TransitionMap.transformed, which
+gives the same maps, timed alongside), the recovered transform, the brute-force time per grid point
+(timed on --brute-rotations rotations with every translation, then extrapolated to the full grid
+unless --full-brute-force) and the speed ratio.
 
     .venv/bin/python bench/align_bench.py [--repeats 5] [--brute-rotations 2] [--full-brute-force]
 """
@@ -20,7 +21,7 @@ import time
 
 import numpy as np
 
-from app.engine import alignment
+from app.engine import alignment, alignment_rotate
 from app.engine.transition_map import TransitionMap
 
 TRUE_ROTATION_DEG = 123.0
@@ -120,13 +121,19 @@ def main() -> None:
     best_s, median_s = min(times), statistics.median(times)
     print(f"FFT search: best {best_s:.3f} s, median {median_s:.3f} s over {args.repeats} runs")
     rotations = alignment.default_rotations_rad(1.0)
-    rot_times = []
+    fast_times, rot_times = [], []
     for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        alignment_rotate.rotated_maps(p, rotations)
+        fast_times.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         for a in rotations:
             p.transformed(float(a))
         rot_times.append(time.perf_counter() - t0)
-    print(f"  of which {n_rot} x TransitionMap.transformed (the rotations): best {min(rot_times):.3f} s")
+    print(
+        f"  of which rotating P {n_rot} times (alignment_rotate, as the search): best {min(fast_times):.3f} s"
+    )
+    print(f"  (the same {n_rot} rotations by TransitionMap.transformed: best {min(rot_times):.3f} s)")
     rot_err = (math.degrees(result.rotation_rad) - TRUE_ROTATION_DEG + 180) % 360 - 180
     t_err = math.hypot(result.tx_m - TRUE_START_M[0], result.ty_m - TRUE_START_M[1])
     print(
