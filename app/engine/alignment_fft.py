@@ -212,7 +212,12 @@ class SearchScores:
         cell_j: list[np.ndarray] = []
         if n_i * n_j:
             kk = min(k, n_i * n_j)
-            for a in range(len(self.inner)):
+            # Only rotations whose minimum is at most the k-th smallest minimum can hold a cell of the k
+            # best (the k rotations with the smallest minima already give k cells at most that value).
+            mins = np.fmin.reduce(self.inner.reshape(len(self.inner), -1), axis=1)
+            threshold = np.partition(mins, min(k, len(mins)) - 1)[min(k, len(mins)) - 1]
+            keep = np.flatnonzero(mins <= threshold) if np.isfinite(threshold) else range(len(self.inner))
+            for a in keep:
                 flat = self.inner[a].reshape(-1)
                 c = np.argpartition(flat, kk - 1)[:kk]
                 c = c[np.isfinite(flat[c])]

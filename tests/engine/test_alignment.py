@@ -658,3 +658,24 @@ def test_kl_terms_of_integer_counts_equal_direct_special_functions():
     big[1, 2] = 5000.0  # beyond the table: numpy path
     big_a, a = alignment_fft.p_terms("relative_map_entropy", big, 0.8)
     assert a[1, 2] == pytest.approx(digamma(big[1].sum() + 4.8) - digamma(5000.8), rel=1e-13)
+
+
+def test_best_candidates_equal_a_full_sort():
+    """SearchScores.best (which skips rotations whose minimum cannot make the k best) gives the k lowest
+    values of a full stable sort over every finite inner cell and one outside value per rotation, ties
+    and +inf off-disk cells included, each at a cell on the disk that holds that value."""
+    rng = np.random.default_rng(11)
+    mask = np.ones((6, 5), bool)
+    mask[0, 0] = mask[5, 4] = False
+    for trial in range(30):
+        inner = np.round(rng.normal(0.0, 1.0, (40, 4, 3)), 1 if trial % 2 else 6)  # coarse: many ties
+        inner[rng.random(inner.shape) < 0.05] = np.inf
+        outside = np.round(rng.normal(0.5, 1.0, 40), 1)
+        scores = alignment_fft.search_scores(inner, 1, 1, outside, mask)
+        ref = [float(v) for v in inner[np.isfinite(inner)]] + [float(v) for v in outside]
+        ref.sort()
+        full = scores.full()  # NaN off the disk
+        for k in (1, 5, 8, 200):
+            got = scores.best(k)
+            assert [float(full[a, i, j]) for a, i, j in got] == ref[:k]
+            assert all(mask[i, j] for _, i, j in got) and len(set(got)) == len(got)
