@@ -249,6 +249,19 @@ def search_scores(inner, i0, j0, outside, mask) -> SearchScores:
     return SearchScores(inner, int(i0), int(j0), outside, mask)
 
 
+def _rfft2(x: np.ndarray) -> np.ndarray:
+    """2-D real FFT over the last two axes with the real (halved) transform along axis -2: q, which the
+    axial shear makes the longer axis of most maps (the bench's 240 x 120 FFT: 15-25 % faster)."""
+    return scipy.fft.rfft2(x, axes=(-1, -2), workers=_FFT_WORKERS)
+
+
+def _irfft2_lags(spec: np.ndarray, shape, n_cols: int) -> np.ndarray:
+    """The inverse of :func:`_rfft2` at columns ``:n_cols`` only (those the wanted lags use): the complex
+    inverse along axis -1, then the real inverse along axis -2 for those columns alone."""
+    cols = scipy.fft.ifft(spec, n=shape[1], axis=-1, workers=_FFT_WORKERS, overwrite_x=True)
+    return scipy.fft.irfft(cols[..., :n_cols], n=shape[0], axis=-2, workers=_FFT_WORKERS)
+
+
 def fft_search(
     rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str, cancelled: CancelCheck = None
 ) -> SearchScores:
@@ -303,11 +316,12 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
         g = np.zeros((n_ch, *shape))
         _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
-        g_hat_conj = np.conj(scipy.fft.rfft2(g, workers=_FFT_WORKERS))
+        g_hat_conj = np.conj(_rfft2(g))
         if kl and need_overlap:
             g_hat_conj[n_edge] *= -h0  # one output: cross term - h0 |P' n Q|
         lag_q = (d_max[0] - dq)[:, None]  # lag = (origin_q - origin_p) - d = d_max - d >= 0
         lag_r = (d_max[1] - dr)[None, :]
+        n_lag_cols = int(lag_r.max()) + 1
 
     inner = np.empty((len(rotated), len(dq), len(dr)))
     outside = np.empty(len(rotated))
@@ -326,13 +340,13 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         outside[start : start + len(chunk)] = base if kl else base / mass_p
         if not has_box:
             continue
-        prods = scipy.fft.rfft2(f, workers=_FFT_WORKERS) * g_hat_conj
+        prods = _rfft2(f) * g_hat_conj
         if kl:
-            total = scipy.fft.irfft2(prods.sum(axis=1), s=shape, workers=_FFT_WORKERS)[:, lag_q, lag_r]
+            total = _irfft2_lags(prods.sum(axis=1), shape, n_lag_cols)[:, lag_q, lag_r]
             total += base[:, None, None]
         else:
             pair = np.stack([prods[:, :n_edge].sum(axis=1), prods[:, n_edge]], axis=1)
-            corr = scipy.fft.irfft2(pair, s=shape, workers=_FFT_WORKERS)[:, :, lag_q, lag_r]
+            corr = _irfft2_lags(pair, shape, n_lag_cols)[:, :, lag_q, lag_r]
             overlap = np.rint(corr[:, 1])
             numerator = base[:, None, None] + corr[:, 0] - h0 * overlap
             total = numerator / (mass_p[:, None, None] - 6.0 * alpha_p * overlap)
