@@ -5,7 +5,8 @@ walks, the second in its own frame, rotated by 123 deg and started 12 m along th
 is 360 rotations (1 deg) x every lattice translation within 20 m (a disk, 1,945 vectors at R = 0.5 m).
 Prints the FFT search time (best and median of --repeats runs, after one warm-up run that loads numba's
 cache), the share of it spent rotating P (app/engine/alignment_rotate.py; TransitionMap.transformed, which
-gives the same maps, timed alongside), the recovered transform, the brute-force time per grid point
+gives the same maps, timed alongside), the recovered transform, how far the search's 8 best grid points
+are from the definition (transformed P, entropy module), the brute-force time per grid point
 (timed on --brute-rotations rotations with every translation, then extrapolated to the full grid
 unless --full-brute-force) and the speed ratio.
 
@@ -141,6 +142,21 @@ def main() -> None:
         f"{result.ty_m:.3f}) m, {result.metric} = {result.score:.6f} {result.units} "
         f"(FFT {result.search_score:.6f}); error {rot_err:+.1f} deg, {t_err:.3f} m"
     )
+
+    # The search's 8 best grid points against the definition: P rotated by TransitionMap.transformed,
+    # shifted, scored by app.engine.entropy (what brute force computes at each point).
+    grid = alignment.align_maps(p, q, return_grid=True).grid
+    flat = np.where(np.isfinite(grid.scores), grid.scores, np.inf).ravel()
+    worst = 0.0
+    for cell in np.argsort(flat, kind="stable")[: alignment.DEFAULT_TOP_K]:
+        a, i, j = np.unravel_index(cell, grid.scores.shape)
+        moved = p.transformed(float(grid.rotations_rad[a]))
+        exact = alignment.exact_score(
+            alignment._shifted(moved, int(grid.dq[i]), int(grid.dr[j])), q, result.metric
+        )
+        worst = max(worst, abs(flat[cell] - exact) / abs(exact))
+    top = alignment.DEFAULT_TOP_K
+    print(f"best {top} grid points, FFT vs definition: largest relative difference {worst:.1e}")
 
     if not args.full_brute_force:
         rotations = rotations[:: max(1, n_rot // args.brute_rotations)][: args.brute_rotations]
