@@ -340,7 +340,8 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         outside[start : start + len(chunk)] = base if kl else base / mass_p
         if not has_box:
             continue
-        prods = _rfft2(f) * g_hat_conj
+        prods = _rfft2(f)
+        prods *= g_hat_conj  # in place: no second spectrum-sized array per chunk
         if kl:
             total = _irfft2_lags(prods.sum(axis=1), shape, n_lag_cols)[:, lag_q, lag_r]
             total += base[:, None, None]
