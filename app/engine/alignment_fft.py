@@ -31,6 +31,8 @@ FFT products carry ~1e-12 relative rounding: the caller re-scores its best candi
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,9 +60,52 @@ def _at_counts(fn, counts: np.ndarray, alpha: float) -> np.ndarray:
     return fn(counts + alpha)
 
 
+@functools.lru_cache(maxsize=8)
+def _kl_tables(alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """lnG and psi of c + alpha (c < _TABLE_MAX_COUNT) and of m + 6 alpha (a row total m < 6 times that)."""
+    c = np.arange(_TABLE_MAX_COUNT) + alpha
+    m = np.arange(6 * _TABLE_MAX_COUNT) + 6.0 * alpha
+    return gammaln(c), digamma(c), gammaln(m), digamma(m)
+
+
+@njit(cache=True)
+def _kl_p_terms_kernel(counts, alpha, lg, dg, lg0, dg0):
+    """KL's A(u), a(u) by table lookup, one pass; ok = False if a count is not a small integer."""
+    n = counts.shape[0]
+    big_a = np.empty(n)
+    a = np.empty((n, 6))
+    top = lg.shape[0]
+    for i in range(n):
+        m = 0
+        s_lg = 0.0
+        for j in range(6):
+            c = counts[i, j]
+            if not (0.0 <= c < top) or c != math.floor(c):
+                return big_a, a, False
+            m += int(c)
+            s_lg += lg[int(c)]
+        psi0 = dg0[m]
+        s_ua = 0.0
+        for j in range(6):
+            c = counts[i, j]
+            aj = psi0 - dg[int(c)]
+            a[i, j] = aj
+            s_ua += (c + alpha) * aj
+        big_a[i] = lg0[m] - s_lg - s_ua
+    return big_a, a, True
+
+
 def p_terms(metric: str, counts: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """A(u) (n,) and a(u) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), u = counts + alpha, in nats."""
+    """A(u) (n,) and a(u) (n, 6) of h(u, v) = A(u) + B(v) + a(u) . b(v), u = counts + alpha, in nats.
+
+    KL with small integer counts (a walk's map): one compiled pass over lookup tables (the search calls
+    this once per rotation); u0 is then the exact row total + 6 alpha, not the rounded float sum.
+    """
     counts = np.atleast_2d(counts)
+    if metric == "relative_map_entropy" and counts.dtype == np.float64:
+        big_a, a, ok = _kl_p_terms_kernel(np.ascontiguousarray(counts), float(alpha), *_kl_tables(alpha))
+        if ok:
+            return big_a, a
     u = counts + alpha
     u0 = u @ np.ones(6)
     if metric == "relative_map_entropy":
@@ -167,7 +212,12 @@ class SearchScores:
         cell_j: list[np.ndarray] = []
         if n_i * n_j:
             kk = min(k, n_i * n_j)
-            for a in range(len(self.inner)):
+            # Only rotations whose minimum is at most the k-th smallest minimum can hold a cell of the k
+            # best (the k rotations with the smallest minima already give k cells at most that value).
+            mins = np.fmin.reduce(self.inner.reshape(len(self.inner), -1), axis=1)
+            threshold = np.partition(mins, min(k, len(mins)) - 1)[min(k, len(mins)) - 1]
+            keep = np.flatnonzero(mins <= threshold) if np.isfinite(threshold) else range(len(self.inner))
+            for a in keep:
                 flat = self.inner[a].reshape(-1)
                 c = np.argpartition(flat, kk - 1)[:kk]
                 c = c[np.isfinite(flat[c])]
@@ -199,6 +249,19 @@ def search_scores(inner, i0, j0, outside, mask) -> SearchScores:
     return SearchScores(inner, int(i0), int(j0), outside, mask)
 
 
+def _rfft2(x: np.ndarray) -> np.ndarray:
+    """2-D real FFT over the last two axes with the real (halved) transform along axis -2: q, which the
+    axial shear makes the longer axis of most maps (the bench's 240 x 120 FFT: 15-25 % faster)."""
+    return scipy.fft.rfft2(x, axes=(-1, -2), workers=_FFT_WORKERS)
+
+
+def _irfft2_lags(spec: np.ndarray, shape, n_cols: int) -> np.ndarray:
+    """The inverse of :func:`_rfft2` at columns ``:n_cols`` only (those the wanted lags use): the complex
+    inverse along axis -1, then the real inverse along axis -2 for those columns alone."""
+    cols = scipy.fft.ifft(spec, n=shape[1], axis=-1, workers=_FFT_WORKERS, overwrite_x=True)
+    return scipy.fft.irfft(cols[..., :n_cols], n=shape[0], axis=-2, workers=_FFT_WORKERS)
+
+
 def fft_search(
     rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str, cancelled: CancelCheck = None
 ) -> SearchScores:
@@ -209,8 +272,9 @@ def fft_search(
     maps' extent, not by max_shift_m. ``cancelled()`` is checked before every chunk of rotations
     (raises :class:`app.engine.cancel.Cancelled`).
     """
-    p_lo = np.min([m.qr.min(axis=0) for m in rotated], axis=0)
-    p_hi = np.max([m.qr.max(axis=0) for m in rotated], axis=0)
+    # qr is sorted by q: its first and last rows bound q; r needs a column reduction
+    p_lo = np.array([min(int(m.qr[0, 0]) for m in rotated), min(int(m.qr[:, 1].min()) for m in rotated)])
+    p_hi = np.array([max(int(m.qr[-1, 0]) for m in rotated), max(int(m.qr[:, 1].max()) for m in rotated)])
     d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
     i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
     j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
@@ -252,11 +316,12 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
         g = np.zeros((n_ch, *shape))
         _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
-        g_hat_conj = np.conj(scipy.fft.rfft2(g, workers=_FFT_WORKERS))
+        g_hat_conj = np.conj(_rfft2(g))
         if kl and need_overlap:
             g_hat_conj[n_edge] *= -h0  # one output: cross term - h0 |P' n Q|
         lag_q = (d_max[0] - dq)[:, None]  # lag = (origin_q - origin_p) - d = d_max - d >= 0
         lag_r = (d_max[1] - dr)[None, :]
+        n_lag_cols = int(lag_r.max()) + 1
 
     inner = np.empty((len(rotated), len(dq), len(dr)))
     outside = np.empty(len(rotated))
@@ -275,13 +340,14 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         outside[start : start + len(chunk)] = base if kl else base / mass_p
         if not has_box:
             continue
-        prods = scipy.fft.rfft2(f, workers=_FFT_WORKERS) * g_hat_conj
+        prods = _rfft2(f)
+        prods *= g_hat_conj  # in place: no second spectrum-sized array per chunk
         if kl:
-            total = scipy.fft.irfft2(prods.sum(axis=1), s=shape, workers=_FFT_WORKERS)[:, lag_q, lag_r]
+            total = _irfft2_lags(prods.sum(axis=1), shape, n_lag_cols)[:, lag_q, lag_r]
             total += base[:, None, None]
         else:
             pair = np.stack([prods[:, :n_edge].sum(axis=1), prods[:, n_edge]], axis=1)
-            corr = scipy.fft.irfft2(pair, s=shape, workers=_FFT_WORKERS)[:, :, lag_q, lag_r]
+            corr = _irfft2_lags(pair, shape, n_lag_cols)[:, :, lag_q, lag_r]
             overlap = np.rint(corr[:, 1])
             numerator = base[:, None, None] + corr[:, 0] - h0 * overlap
             total = numerator / (mass_p[:, None, None] - 6.0 * alpha_p * overlap)
