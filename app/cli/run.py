@@ -210,7 +210,7 @@ def summary(res, params, args, written: list[dict], wall_time_s: float, fork) ->
         "log_evidence_nats": float(res.log_evidence_nats),
         # the odometry parameters the filter estimates: the stride scale error of eq. (1 + s) R z
         "odometry": {"scale_error_frac": float(res.best_scale_error_frac)}
-        if params.scale_sigma_frac > 0
+        if params.scale_sigma(bool(getattr(args, "prior", None))) > 0
         else None,
         # with self_calibrate: the walk's heading noise, drift and scale error as the particles learnt them
         "calibration": res.calibration if params.self_calibrate else None,
@@ -219,6 +219,13 @@ def summary(res, params, args, written: list[dict], wall_time_s: float, fork) ->
         "wall_time_s": wall_time_s,
     }
     return doc
+
+
+def scale_text(scale_error_frac: float | None) -> str:
+    """The learnt stride scale error in words (None: a walk alone, whose map does not observe it)."""
+    if scale_error_frac is None:
+        return "not observed (a walk alone; a prior map observes it)"
+    return f"{100 * scale_error_frac:+.2f} %"
 
 
 def summary_lines(doc: dict) -> list[str]:
@@ -238,7 +245,7 @@ def summary_lines(doc: dict) -> list[str]:
         lines.append(
             f"learnt odometry errors: heading noise {math.degrees(c['heading_rw_sigma_rad']):.3f} deg/step, "
             f"drift {math.degrees(c['heading_drift_rad_per_step']):+.4f} deg/step, stride scale "
-            f"{100 * c['scale_error_frac']:+.2f} %"
+            + scale_text(c["scale_error_frac"])
         )
     lines.append(f"wall time: {doc['wall_time_s']:.1f} s")
     return lines

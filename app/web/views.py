@@ -627,7 +627,12 @@ def footslam_summary(result: dict) -> str:
             '<p class="calibration">learnt odometry errors: heading noise '
             f"{math.degrees(cal['heading_rw_sigma_rad']):.3f} deg/step, drift "
             f"{math.degrees(cal['heading_drift_rad_per_step']):+.4f} deg/step, stride scale "
-            f"{100 * cal['scale_error_frac']:+.2f} %</p>"
+            + (
+                "not observed (a walk alone; a prior map observes it)"
+                if cal.get("scale_error_frac") is None
+                else f"{100 * cal['scale_error_frac']:+.2f} %"
+            )
+            + "</p>"
         )
     for text in result.get("warnings") or []:
         out += f'<p class="warning" role="alert">warning: {esc(text)}</p>'

@@ -60,7 +60,7 @@ def test_run_json_summary_is_the_written_maps_and_the_filters_figures(tmp_path, 
     t0 = time.perf_counter()
     code, text, err = _main(
         capsys, "run", walk_file, "--particles", "200", "--seed", "3", "--map-out", out,
-        "--best-map-out", best, "--entropy-out", tmp_path / "s.csv", "--json",
+        "--best-map-out", best, "--entropy-out", tmp_path / "s.csv", "--scale-sigma-frac", "0.02", "--json",
     )  # fmt: skip
     elapsed_s = time.perf_counter() - t0
     assert code == 0 and err == ""  # no bar: stderr is not a terminal
@@ -76,7 +76,7 @@ def test_run_json_summary_is_the_written_maps_and_the_filters_figures(tmp_path, 
         assert fig["map_entropy_bits"] == ent["map_entropy"]
         assert fig["step_entropy_rate_bits"] == ent["step_entropy_rate"]
     # ESS, resamplings and the estimated stride scale are the filter's own, run here with the same seed
-    res = run_footslam(walks["walks"][0], FootSlamParams(n_particles=200), seed=3)
+    res = run_footslam(walks["walks"][0], FootSlamParams(n_particles=200, scale_sigma_frac=0.02), seed=3)
     assert doc["steps"] == res.steps_done == 120 and doc["particles"] == 200
     assert doc["resamplings"] == len(res.resample_steps) > 0
     assert doc["ess_final"] == pytest.approx(float(res.ess[-1]), rel=1e-12)
@@ -90,6 +90,7 @@ def test_run_json_summary_is_the_written_maps_and_the_filters_figures(tmp_path, 
 
 def test_run_text_summary_says_the_same_in_words(tmp_path, capsys, walks):
     argv = ["run", walks["paths"][0], "--particles", "150", "--seed", "5", "--map-out", tmp_path / "m.json"]
+    argv += ["--scale-sigma-frac", "0.02"]
     code, text, _ = _main(capsys, *argv)
     assert code == 0
     _, js, _ = _main(capsys, *argv, "--json")
@@ -108,10 +109,16 @@ def test_run_text_summary_says_the_same_in_words(tmp_path, capsys, walks):
     )
     s = doc["odometry"]["scale_error_frac"]
     assert lines[4] == f"odometry: best particle's stride scale error {100 * s:+.2f} % (steps x {1 + s:.4f})"
-    assert lines[5].startswith("wall time: ") and lines[5].endswith(" s")
-    # without a scale error in the model there is no odometry estimate to report
-    _, js, _ = _main(capsys, *argv, "--scale-sigma-frac", "0", "--json")
-    assert json.loads(js)["odometry"] is None
+    c = doc["calibration"]
+    assert lines[5].startswith("learnt odometry errors: heading noise ")
+    assert lines[5].endswith(f"stride scale {100 * c['scale_error_frac']:+.2f} %")
+    assert lines[6].startswith("wall time: ") and lines[6].endswith(" s")
+    # without a scale error in the model (a walk alone, by default) there is no scale estimate to report
+    _, js, _ = _main(capsys, *argv[:-2], "--json")
+    doc = json.loads(js)
+    assert doc["odometry"] is None and doc["calibration"]["scale_error_frac"] is None
+    _, text, _ = _main(capsys, *argv[:-2])
+    assert text.splitlines()[4].endswith("stride scale not observed (a walk alone; a prior map observes it)")
 
 
 def test_quiet_prints_no_summary_but_json_still_prints(tmp_path, capsys, walks):

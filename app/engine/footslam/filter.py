@@ -3,9 +3,10 @@
 Model (paper 2.1-2.3, FootSLAM reference). Every particle carries a pose, its own odometry error
 state and its own transition map. The error state is a heading offset ``theta`` doing a Gaussian
 random walk per step (``heading_rw_sigma_rad``), a stride scale-factor error ``s`` drawn once per
-particle (``scale_sigma_frac``) and additive white 2-D noise per step (``step_noise_sigma_m``). The
-particle's own step is ``(1 + s) R(theta) z_k + n_k`` for the measured step ``z_k``; it moves by it
-and counts every hexagon edge the step crosses, symmetrically (C_ij = C_ji). The weight update is
+particle (``scale_sigma_frac``; by default only with a prior map, the only thing that observes it)
+and additive white 2-D noise per step (``step_noise_sigma_m``). The particle's own step is
+``(1 + s) R(theta) z_k + n_k`` for the measured step ``z_k``; it moves by it and counts every hexagon
+edge the step crosses, symmetrically (C_ij = C_ji). The weight update is
 eq. (18): the product over the crossed edges of (C_ij + alpha) / (C_i + 6 alpha) from the particle's
 counts *before* this step (a step inside one hexagon multiplies by 1), each factor divided by
 ``crossing_reference_prob``. With 1 that is eq. 18 as printed; it favours particles that cross
@@ -114,7 +115,7 @@ class FootSlamResult:
     #: the best particle's stride scale-factor error s (its steps are (1 + s) R z)
     best_scale_error_frac: float = 0.0
     #: the odometry errors learnt by the particles (:meth:`FootSlam.calibration`), weighted means
-    calibration: dict[str, float] = field(default_factory=dict)
+    calibration: dict[str, float | None] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -231,7 +232,8 @@ class FootSlam:
         self._th[:] = params.initial_heading_sigma_rad * self._rng.standard_normal(n)
         self._hc[:] = np.cos(self._th)
         self._hs[:] = np.sin(self._th)
-        self._sc[:] = params.scale_sigma_frac * self._rng.standard_normal(n)
+        self._scale_sigma = params.scale_sigma(self._has_prior)
+        self._sc[:] = self._scale_sigma * self._rng.standard_normal(n)
         self._hw[:] = 1.0
         self._hd[:] = 0.0
         if params.self_calibrate:
@@ -311,7 +313,8 @@ class FootSlam:
         w = float(w)
         if not math.isfinite(w) or w < 0:
             raise ValueError(f"prior_weight must be a finite number >= 0, got {prior_weight!r}")
-        if prior_map is None or w == 0 or prior_map.n_hexes == 0:
+        self._has_prior = not (prior_map is None or w == 0 or prior_map.n_hexes == 0)
+        if not self._has_prior:
             self._prior_keys = np.full(1, EMPTY_KEY, np.int64)
             self._prior_rows = np.zeros(1, np.int32)
             self._prior_counts = np.zeros((1, 6))
@@ -515,17 +518,18 @@ class FootSlam:
             v = a * v + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * self._rng.standard_normal(n)
             row[:] = np.exp(v) if log else v
 
-    def calibration(self, weights: np.ndarray | None = None) -> dict[str, float]:
+    def calibration(self, weights: np.ndarray | None = None) -> dict[str, float | None]:
         """The walk's odometry errors as the particles learnt them (weighted means): heading noise
         (rad per step: the parameter times each particle's factor), heading drift of the walk (rad per
         step, the opposite of the particles' correction) and stride scale error e (measured strides
-        are (1 + e) times the true ones; the particles scale them by 1 + s, so e = 1 / (1 + s) - 1).
-        The scale is weakly observable: a map is consistent at any scale."""
+        are (1 + e) times the true ones; the particles scale them by 1 + s, so e = 1 / (1 + s) - 1),
+        None when the particles did not draw a scale (a walk alone: its map does not observe it)."""
         W = self._W if weights is None else np.asarray(weights, np.float64)
+        scale = float(1.0 / (1.0 + np.sum(W * self._sc)) - 1.0) if self._scale_sigma > 0 else None
         return {
             "heading_rw_sigma_rad": float(np.sum(W * self._hw) * self.params.heading_rw_sigma_rad),
             "heading_drift_rad_per_step": -float(np.sum(W * self._hd)),
-            "scale_error_frac": float(1.0 / (1.0 + np.sum(W * self._sc)) - 1.0),
+            "scale_error_frac": scale,
         }
 
     def _observe(self, k: int) -> None:

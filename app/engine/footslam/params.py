@@ -24,6 +24,8 @@ MAX_PARTICLES = 200_000
 MAX_SNAPSHOTS = 100
 #: The largest weight of a prior map's counts in eq. 18 (a run's prior_weight is > 0 and at most this).
 MAX_PRIOR_WEIGHT = 1e6
+#: The stride scale spread of a run with a prior map when ``scale_sigma_frac`` is null.
+PRIOR_SCALE_SIGMA_FRAC = 0.02
 #: The hexagon radii a run accepts, inside the map file's (app/engine/transition_map.py).
 HEX_RADIUS_BOUNDS_M = (0.05, 10.0)
 Resampling = Literal["systematic", "stratified", "multinomial", "residual"]
@@ -37,8 +39,9 @@ def _sorted_unique(steps: tuple[int, ...]) -> tuple[int, ...]:
 
 @dataclass(frozen=True, config=pt.CONFIG)
 class FootSlamParams:
-    """The FootSLAM particle filter's parameters (paper section 2). Error model defaults were tuned on
-    the office simulator (``app.engine.sim``; bench/RESULTS.md, footslam_accuracy.py)."""
+    """The FootSLAM particle filter's parameters (paper section 2). The error model's levels were tuned
+    on the office simulator (footslam_accuracy.py); self-calibration and the scale spread on the tuning
+    buildings of footslam_calibration.py (bench/RESULTS.md)."""
 
     LABEL: ClassVar[str] = "FootSLAM"
 
@@ -87,14 +90,14 @@ class FootSlamParams:
         ),
     ] = 0.0
     scale_sigma_frac: Annotated[
-        Real,
-        Ge(0),
-        Le(0.5),
+        Annotated[Real, Ge(0), Le(0.5)] | None,
         Field(
             description="standard deviation of the stride scale-factor error, drawn once per particle, as "
-            "a fraction of a step"
+            "a fraction of a step; null (the default): 0 for a walk alone, whose map does not observe its "
+            "stride scale (a map scaled about the start explains the revisits as well), and 0.02 with a "
+            "prior map (Turbo FeetSLAM rounds), which fixes the scale"
         ),
-    ] = 0.02
+    ] = None
     step_noise_sigma_m: Annotated[
         Real,
         Ge(0),
@@ -106,10 +109,10 @@ class FootSlamParams:
         Field(
             description="learn the odometry errors: each particle carries its own heading-noise factor "
             "(log-uniform within heading_rw_prior_factor of heading_rw_sigma_rad), heading drift and "
-            "stride scale error, kept by resampling and spread by Liu-West shrinkage (experimental: off "
-            "until measured on the calibration bench)"
+            "stride scale error, kept by resampling and spread by Liu-West shrinkage (on by default: "
+            "measured on the calibration bench's buildings, bench/RESULTS.md)"
         ),
-    ] = False
+    ] = True
     heading_rw_prior_factor: Annotated[
         Real,
         Ge(1),
@@ -120,8 +123,12 @@ class FootSlamParams:
         Real,
         Ge(0),
         Le(0.05),
-        Field(description="self-calibration: standard deviation of the heading drift prior, rad per step"),
-    ] = math.radians(0.01)
+        Field(
+            description="self-calibration: standard deviation of the heading drift prior, rad per step (0, "
+            "the default: a drawn drift turns the later map more than it corrects a real one; "
+            "bench/RESULTS.md)"
+        ),
+    ] = 0.0
     calibration_shrinkage: Annotated[
         Real,
         Gt(0),
@@ -180,6 +187,14 @@ class FootSlamParams:
             description="steps at which to keep a snapshot of the accumulated map (0 = before the first step)"
         ),
     ] = ()
+
+    def scale_sigma(self, has_prior: bool) -> float:
+        """The stride scale spread a run uses: ``scale_sigma_frac``, or when it is null
+        :data:`PRIOR_SCALE_SIGMA_FRAC` with a prior map and 0 without (bench/RESULTS.md,
+        footslam_calibration.py: a spread without a prior only draws the path's scale at random)."""
+        if self.scale_sigma_frac is not None:
+            return float(self.scale_sigma_frac)
+        return PRIOR_SCALE_SIGMA_FRAC if has_prior else 0.0
 
     @classmethod
     def from_dict(cls, data: Mapping | None) -> FootSlamParams:
