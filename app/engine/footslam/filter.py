@@ -515,6 +515,8 @@ class FootSlam:
         for row, log in ((self._hw, True), (self._hd, False), (self._sc, False)):
             v = np.log(row) if log else row
             mean, sd = float(v.mean()), float(v.std())
+            if sd == 0.0:  # one value (a parameter not drawn): nothing to spread
+                continue
             v = a * v + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * self._rng.standard_normal(n)
             row[:] = np.exp(v) if log else v
 
