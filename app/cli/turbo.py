@@ -99,7 +99,8 @@ def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
     walk its figures (round-0 map entropy, last round's log evidence, transform, merged) and the last
     round's runs the merge kept (its likeliest candidate): their mean stride scale correction, ESS and
     resamplings. A round's ``map_entropy`` and ``step_entropy_rate`` are of its merged map in the common
-    frame, the last round's being the map written (``merged_map``); its ``working_*`` figures and
+    frame, the result round's (``result_round``, lowest merged map entropy, ``result_reason``) being
+    the map written (``merged_map``); its ``working_*`` figures and
     relative map entropy (eq. 35/37) are of its merge in the working frame (the first map's)."""
     from app.engine.turbo.rounds import likeliest_candidate
 
@@ -128,6 +129,8 @@ def summary(args, params, result, runs: list, wall_time_s: float) -> dict:
         + ([{"path": args.paths_out, "what": "paths"}] if args.paths_out else []),
         "merged_map": report.map_figures(result.merged_map, args.map_out),
         "reference_walk": args.walks[result.reference_walk],
+        "result_round": result.result_round,
+        "result_reason": result.result_reason,
         "rounds": [
             {
                 "round": f.round,
@@ -160,6 +163,7 @@ def summary_lines(doc: dict, map_out: str) -> list[str]:
         report.written_line(doc["written"]),
         report.map_line("merged map", doc["merged_map"]),
         f"common frame: {doc['reference_walk']}",
+        f"result: {doc['result_reason']}",
     ]
     for f in doc["rounds"]:
         rel = f["relative_map_entropy_to_previous"]

@@ -114,6 +114,29 @@ def transform_of(doc: dict | None) -> turbo.Transform | None:
     return None if doc is None else turbo.Transform(doc["rotation_rad"], doc["tx_m"], doc["ty_m"])
 
 
+def outcome_doc(o: turbo.WalkOutcome) -> dict:
+    """The JSON form of a walk's outcome (its map, best path, transform; NaN evidence as null)."""
+    ev = o.log_evidence_nats
+    return {
+        "map": tm.to_json_dict(o.map),
+        "best_path": np.asarray(o.best_path).tolist(),
+        "transform": transform_doc(o.transform),
+        "native": o.native,
+        "log_evidence_nats": None if ev != ev else ev,
+    }
+
+
+def outcome_of(doc: dict) -> turbo.WalkOutcome:
+    ev = doc["log_evidence_nats"]
+    return turbo.WalkOutcome(
+        tm.from_json_dict(doc["map"]),
+        np.asarray(doc["best_path"], np.float64).reshape(-1, 3),
+        transform_of(doc["transform"]) or turbo.Transform(),
+        bool(doc["native"]),
+        float("nan") if ev is None else float(ev),
+    )
+
+
 def state_doc(state: rounds.TurboState) -> dict:
     """The JSON form of a round state; of each round's figures the numbers, transforms and order (the
     per-round paths are not kept, the result has only the last round's)."""
@@ -126,6 +149,11 @@ def state_doc(state: rounds.TurboState) -> dict:
         "frame": transform_doc(state.frame),
         "alternatives": [[transform_doc(t) for t in alts] for alts in state.alternatives],
         "walk_map_entropy_bits": list(state.walk_map_entropy_bits),
+        "alternative_heading_sigma_deg": [list(x) for x in state.alternative_heading_sigma_deg],
+        "not_merged": list(state.not_merged),
+        "best_round": state.best_round,
+        "best_outcomes": [outcome_doc(o) for o in state.best_outcomes],
+        "best_frame": transform_doc(state.best_frame),
         "figures": [
             {
                 "round": f.round,
@@ -168,6 +196,12 @@ def state_of(doc: dict) -> rounds.TurboState:
         transform_of(doc.get("frame")) or turbo.Transform(),  # records staged before these existed
         [[transform_of(t) for t in alts] for alts in doc.get("alternatives", [])],
         list(doc.get("walk_map_entropy_bits", [])),
+        [list(x) for x in doc.get("alternative_heading_sigma_deg", [])],
+        list(doc.get("not_merged", [])),
+        # records staged before the best round was kept: the last round is the result
+        doc.get("best_round", doc["round"]),
+        [outcome_of(o) for o in doc.get("best_outcomes", [])],
+        transform_of(doc.get("best_frame")) or turbo.Transform(),
     )
 
 
@@ -267,6 +301,8 @@ def _result_doc(walk_ids, res: turbo.TurboResult, round_map_ids: list[int | None
             }
             for f, map_id in zip(res.rounds, round_map_ids, strict=True)
         ],
+        "result_round": res.result_round,
+        "result_reason": res.result_reason,
         "units": "bits",
     }
 
@@ -281,7 +317,7 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=(), so_fa
     def keep_round(session: Session) -> dict:
         row = map_service.add_map(
             session,
-            so_far.merged_map,
+            so_far.last_round_map if so_far.last_round_map is not None else so_far.merged_map,
             site_id=job.site_id,
             name=f"Turbo FeetSLAM job {job.id}, round {r - 1} (merged)",
             origin="job",
@@ -289,7 +325,10 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=(), so_fa
             role=f"round-{r - 1}",
         )
         put_artifact(session, job.id, "paths", _paths_doc(walk_ids, so_far))
-        return _result_doc(walk_ids, so_far, [*_round_map_ids(session, job.id), row.id], {"merged": row.id})
+        ids = [*_round_map_ids(session, job.id), row.id]
+        # the result so far is the round of lowest merged map entropy, stored as it ended
+        best = ids[so_far.result_round] if 0 <= so_far.result_round < len(ids) else row.id
+        return _result_doc(walk_ids, so_far, ids, {"merged": best or row.id})
 
     def write(session: Session) -> queue.Wait:
         result = keep_round(session) if so_far is not None else None
@@ -309,6 +348,7 @@ def _fan_out(job, walk_ids, runs, state, max_attempts, total, consumed=(), so_fa
                     "spread_start": x.spread_start,
                     "candidate": x.candidate,
                     "repeat": x.repeat,
+                    "heading_sigma_rad": x.heading_sigma_rad,
                     "progress_share": n / (len(runs) * total),  # a round is n shares, candidates or not
                 },
                 params=job.params,
@@ -358,7 +398,20 @@ def _result_writer(job, walk_ids, res: turbo.TurboResult, consumed):
             )
             per_walk[str(wid)] = row.id
         put_artifact(session, job.id, "paths", _paths_doc(walk_ids, res))
-        round_maps = [*_round_map_ids(session, job.id), merged.id]
+        last_id = merged.id
+        if res.result_round != res.rounds[-1].round and res.last_round_map is not None:
+            # the result is an earlier round's (it had the lowest merged map entropy): the last
+            # round's own map is kept under its round's role
+            last_id = map_service.add_map(
+                session,
+                res.last_round_map,
+                site_id=job.site_id,
+                name=f"Turbo FeetSLAM job {job.id}, round {res.rounds[-1].round} (merged)",
+                origin="job",
+                job_id=job.id,
+                role=f"round-{res.rounds[-1].round}",
+            ).id
+        round_maps = [*_round_map_ids(session, job.id), last_id]
         return _result_doc(walk_ids, res, round_maps, {"merged": merged.id, "walks": per_walk})
 
     return write

@@ -37,6 +37,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         inputs["spread_start"],
         inputs.get("candidate", 0),
         inputs.get("repeat", 0),
+        inputs.get("heading_sigma_rad"),
     )
     label = f"round {run.round}, walk {inputs['walk_id']}"
 

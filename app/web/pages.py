@@ -313,6 +313,9 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
     if merged is not None:
         layer, overlay, svg = drawn_map(request, session, merged, units, shade)
         last = f" of round {rounds[-1]['round']}" if rounds and merged.role != "merged" else ""
+        rr = res.get("result_round")
+        if rounds and rr is not None and rr != rounds[-1]["round"]:
+            last = f" of round {rr} (the result: the lowest merged map entropy)"
         which = f"Merged map{last}"
         caption = (
             f"{which} in the common frame, each walk's best path in its own colour; "
@@ -325,6 +328,8 @@ def turbo_results(request: Request, session: Session, job, units: str, shade: st
         ]  # fmt: skip
     if rounds:
         out += ["<h3>Rounds</h3>", views.rounds_section(rounds, units, res.get("units", "bits"))]
+        if res.get("result_reason"):
+            out.append(views.result_round_note(res["result_round"], res["result_reason"]))
     walk_ids = data.turbo_walk_ids(job, arts.get("paths"))
     if walk_ids and rounds:
         walk_maps = {str(k): v for k, v in ((res.get("maps") or {}).get("walks") or {}).items()}

@@ -797,6 +797,13 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
     return f'{tab}{note}<div class="plots">{"".join(plots)}</div>'
 
 
+def result_round_note(result_round: int, reason: str) -> str:
+    """Which Turbo round is the result (the lowest merged map entropy, eq. 26) and why."""
+    return (
+        f'<p class="note" id="result-round" data-round="{int(result_round)}"><b>Result:</b> {esc(reason)}</p>'
+    )
+
+
 def walk_transforms(
     walk_ids: list[str],
     transforms: dict,

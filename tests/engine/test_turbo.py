@@ -210,9 +210,25 @@ def test_alternatives_are_far_close_scoring_minima():
         (2.0, 0.0, 0.0, 106.0),  # turned but 6 % worse: dropped
     )
     res = alignment.PathAlignment(0.0, 0.0, 0.0, 100.0, "bits", np.zeros(1), np.zeros(1), cands)
-    assert rounds._alternatives(res, params) == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
-    assert rounds._alternatives(res, TurboParams(max_alternatives=1)) == [Transform(math.pi, 0.5, 0.0)]
-    assert rounds._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == []
+    alts, spreads = rounds._alternatives(res, params)
+    assert alts == [Transform(math.pi, 0.5, 0.0), Transform(-1.0, 3.0, 1.0)]
+    assert spreads == [8.0, 8.0]  # a flat profile: no narrower than the primary's
+    assert rounds._alternatives(res, TurboParams(max_alternatives=1))[0] == [Transform(math.pi, 0.5, 0.0)]
+    assert rounds._alternatives(res, TurboParams(alternative_margin_frac=0.0)) == ([], [])
+
+
+def test_an_alternatives_heading_spread_is_its_own_basins():
+    """An alternative's start heading spread is half the half-width of the arc about it where the coarse
+    rotation profile stays within the margin of its score: a sharp flip gets a narrow spread, a broad
+    one the primary's 8 deg at most, and never less than one coarse step."""
+    rot = np.radians(np.arange(0.0, 360.0, 2.0))
+    gap = np.degrees(np.abs(np.angle(np.exp(1j * (rot - math.pi)))))
+    sharp = 100.0 + 2.0 * gap  # within 5 % (105 bits) only up to 2.5 deg from pi
+    broad = 100.0 + 0.2 * gap  # up to 25 deg
+    params = TurboParams()
+    for profile, want in ((sharp, 2.0), (broad, 8.0), (100.0 + 0.5 * gap, 6.0)):
+        res = alignment.PathAlignment(0.0, 0.0, 0.0, 99.0, "bits", rot, profile, ())
+        assert rounds.own_heading_sigma_deg(res, math.pi, 100.0, params) == pytest.approx(want)
 
 
 def test_realign_brings_a_displaced_path_back_onto_its_prior():
@@ -236,8 +252,9 @@ def test_realign_brings_a_displaced_path_back_onto_its_prior():
 
 def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     """The last round: per walk, the candidate of highest mean log evidence over its repeats; its
-    repeats averaged (start poses: mean position, circular mean heading; maps: mean counts), the
-    likeliest repeat's path kept. Rounds before the last run each walk once."""
+    repeats' start poses averaged (mean position, circular mean heading), the likeliest repeat's map
+    and path kept (the mean of k runs' maps is k times the particles', more uncertain, eq. 26). Rounds
+    before the last run each walk once."""
     from dataclasses import replace
 
     params = TurboParams(rounds=1, final_runs_per_walk=2)
@@ -252,9 +269,9 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
         return rounds.RunResult(replace(m, counts=m.counts * k), path, ev, s)
 
     # the order of round_runs: own starts repeat by repeat, then the alternatives repeat by repeat
-    keys = [(i, c, k) for i, c, k, _ in rounds.round_keys(1, 2, params, state)]
+    keys = [(i, c, k) for i, c, k, _, _ in rounds.round_keys(1, 2, params, state)]
     assert keys == [(0, 0, 0), (1, 0, 0), (0, 0, 1), (1, 0, 1), (1, 1, 0), (1, 1, 1)]
-    not_last = [(i, c, k) for i, c, k, _ in rounds.round_keys(1, 2, replace(params, rounds=2), state)]
+    not_last = [(i, c, k) for i, c, k, _, _ in rounds.round_keys(1, 2, replace(params, rounds=2), state)]
     assert not_last == [(0, 0, 0), (1, 0, 0), (1, 1, 0)]
     results = [
         res(0.0, 0.0, math.radians(179.0), 10.0, 1.0, 0.01),
@@ -269,7 +286,7 @@ def test_round_combines_a_walks_repeats_and_picks_its_likeliest_candidate():
     t = out[0].transform
     assert (t.tx_m, t.ty_m) == pytest.approx((0.5, 1.0))
     assert _angle_err_deg(t.rotation_rad, math.pi) < 1e-9  # 179 and -179 deg average to 180, not 0
-    np.testing.assert_allclose(out[0].map.counts, 2.0 * m.counts)
+    np.testing.assert_allclose(out[0].map.counts, 3.0 * m.counts)  # the likeliest repeat's, not the mean
     assert np.array_equal(out[0].best_path, results[2].best_path)
     assert (out[1].transform.tx_m, out[1].transform.ty_m) == pytest.approx((5.0, 2.0))
     assert np.array_equal(out[1].best_path, results[4].best_path)
@@ -396,25 +413,31 @@ def test_turbo_figures_are_the_written_maps_and_each_walks_own(tmp_path, capsys,
     doc = json.loads(capsys.readouterr().out)
     assert main(["entropy", str(out), "--json"]) == 0
     ent = json.loads(capsys.readouterr().out)
-    last = doc["rounds"][-1]
-    assert last["map_entropy"] == pytest.approx(ent["map_entropy"], abs=1e-9)
-    assert last["step_entropy_rate"] == pytest.approx(ent["step_entropy_rate"], abs=1e-9)
+    # with 30 particles round 1 ends less certain than round 0 (-7.04 against -7.17 bits): round 0 is
+    # the result (the keep-the-best-round rule), and the map written is its
+    rr = doc["result_round"]
+    assert rr == 0 and doc["result_reason"].startswith("round 0: it has the lowest merged map entropy")
+    assert doc["rounds"][1]["map_entropy"] > doc["rounds"][0]["map_entropy"]
+    best, last = doc["rounds"][rr], doc["rounds"][-1]
+    assert best["map_entropy"] == pytest.approx(ent["map_entropy"], abs=1e-9)
+    assert best["step_entropy_rate"] == pytest.approx(ent["step_entropy_rate"], abs=1e-9)
     assert doc["merged_map"]["map_entropy_bits"] == pytest.approx(ent["map_entropy"], abs=1e-9)
     # the working-frame merge is another map (no re-gridding), its figures another number
     assert abs(last["working_map_entropy_bits"] - last["map_entropy"]) > 1e-3
 
     (direct,) = results
     assert tm.load(out).equals(direct.merged_map)
-    f = direct.rounds[-1]
+    f = direct.rounds[rr]
     assert f.map_entropy_bits == float(entropy.map_entropy(direct.merged_map))
     assert f.step_entropy_rate_bits == float(entropy.step_entropy_rate(direct.merged_map))
-    assert last["working_map_entropy_bits"] == f.working_map_entropy_bits
+    assert last["working_map_entropy_bits"] == direct.rounds[-1].working_map_entropy_bits
     for i, (w, o) in enumerate(zip(doc["walks"], direct.walks, strict=True)):
         (own,) = [x.map for r, x in runs if r.round == 0 and r.index == i]
         assert w["round0_map_entropy_bits"] == pytest.approx(float(entropy.map_entropy(own)), abs=1e-12)
-        mine = [(r.candidate, x) for r, x in runs if r.round == 1 and r.index == i]
+        # the evidence is of the result round's runs the merge kept
+        mine = [(r.candidate, x) for r, x in runs if r.round == rr and r.index == i]
         kept = rounds.likeliest_candidate([[x for c, x in mine if c == k] for k in {c for c, _ in mine}])
-        assert len(kept) == 2
+        assert len(kept) == 1
         evidence = np.mean([x.log_evidence_nats for x in kept])
         assert w["last_round_log_evidence_nats"] == pytest.approx(evidence, abs=1e-9)
         assert (w["rotation_rad"], w["tx_m"], w["ty_m"]) == pytest.approx(
@@ -425,3 +448,119 @@ def test_turbo_figures_are_the_written_maps_and_each_walks_own(tmp_path, capsys,
         {k: v for k, v in w.items() if k not in ("walk", "scale_error_frac", "ess_final", "resamplings")}
         for w in doc["walks"]
     ]
+
+
+@pytest.fixture(scope="module")
+def forced_worse_round():
+    """Three office walks, round 1 started with a spread far beyond round 0's errors (20 m, 45 deg) and
+    no re-alignment: its runs scatter, so its merged map ends less certain than round 0's."""
+    sim = simulate_office(200, 3, n_walkers=3)
+    params = TurboParams(
+        rounds=1,
+        final_runs_per_walk=1,
+        processes=1,
+        start_position_sigma_m=20.0,
+        start_heading_sigma_deg=45.0,
+        realign_rotation_deg=0.0,
+        realign_shift_m=0.0,
+        max_alternatives=0,
+        footslam=FootSlamParams(n_particles=200),
+    )
+    return sim, params, run_turbo([w.walk for w in sim.walkers], params, seed=3)
+
+
+@pytest.mark.slow  # a Turbo run, 3 walks x 2 rounds: scripts/test.sh runs it
+def test_a_round_that_ends_less_certain_is_not_the_result(forced_worse_round):
+    """Issue 20 item 4: a round that does not lower the merged map entropy (eq. 26) is not the result:
+    the result is the best round's map, paths, transforms and per-walk figures, and says which and why;
+    the worse round's figures are still reported."""
+    _, _, res = forced_worse_round
+    r0, r1 = res.rounds
+    assert r1.map_entropy_bits > r0.map_entropy_bits + 0.05
+    assert res.result_round == 0
+    assert res.merged_map.equals(r0.result_map)
+    assert float(entropy.map_entropy(res.merged_map)) == r0.map_entropy_bits
+    assert res.last_round_map is not None and res.last_round_map.equals(r1.result_map)
+    for w, t, p in zip(res.walks, r0.transforms, r0.paths_common, strict=True):
+        assert w.transform == t
+        np.testing.assert_array_equal(w.path_common(), p)
+    assert [f.transform for f in res.walk_figures()] == r0.transforms
+    assert res.result_reason == (
+        f"round 0: it has the lowest merged map entropy of rounds 0-1, {r0.map_entropy_bits:.3f} bits; the "
+        f"later rounds did not lower it (round 1 {r1.map_entropy_bits:.3f} bits), so round 0's map, paths "
+        "and transforms are the result"
+    )
+
+
+def test_the_result_round_is_the_lowest_entropy_one():
+    """The rule itself (rounds.merge): the kept round is the one of lowest merged map entropy so far;
+    a later better round replaces it, a worse one does not."""
+    figs = [
+        turbo.RoundFigures(r, h, 1.0, None, [0], [Transform()], [np.zeros((1, 3))])
+        for r, h in enumerate([-9.0, -9.5, -9.2])
+    ]
+    assert rounds.result_reason(figs[:2], 1) == (
+        "round 1, the last: it has the lowest merged map entropy of rounds 0-1, -9.500 bits"
+    )
+    assert "(round 2 -9.200 bits)" in rounds.result_reason(figs, 1)
+    assert rounds.result_reason(figs[:1], 0) == "round 0, the only round: merged map entropy -9.000 bits"
+
+
+@pytest.mark.slow  # a Turbo run through the CLI: scripts/test.sh runs it
+def test_cli_turbo_says_which_round_is_the_result(tmp_path, capsys, forced_worse_round):
+    """`feetslam turbo --json` names the result round and why; the map written is that round's."""
+    import json
+
+    from app.cli import main
+    from app.engine.walk_files import write_walk_csv
+
+    sim, params, direct = forced_worse_round
+    files = []
+    for i, w in enumerate(sim.walkers):
+        files.append(str(tmp_path / f"w{i}.csv"))
+        write_walk_csv(w.walk, files[-1])
+    out = tmp_path / "merged.json"
+    argv = ["turbo", *files, "--particles", "200", "--rounds", "1", "--final-runs-per-walk", "1"]
+    argv += ["--start-position-sigma-m", "20", "--start-heading-sigma-deg", "45", "--max-alternatives", "0"]
+    argv += ["--realign-rotation-deg", "0", "--realign-shift-m", "0", "--processes", "1", "--seed", "3"]
+    assert main([*argv, "--map-out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["result_round"] == 0 and doc["result_reason"] == direct.result_reason
+    assert tm.load(out).equals(direct.merged_map)
+    assert doc["merged_map"]["map_entropy_bits"] == pytest.approx(doc["rounds"][0]["map_entropy"], abs=1e-12)
+    assert main([*argv, "--map-out", str(out)]) == 0
+    assert f"result: {direct.result_reason}" in capsys.readouterr().out
+
+
+@pytest.mark.slow  # two Turbo runs of 3-4 walks (30-60 s): scripts/test.sh runs it
+def test_a_walk_of_another_building_is_left_out_and_changes_nothing():
+    """Issue 20 item 5: a walk of another building given with three office walks shares no area with
+    them (round 0's criterion, eq. 35/37 per shared hexagon): it is reported as not merged, with why,
+    and the office walks' figures (paths, transforms, merged map and its entropy per round) are those
+    of the run without it, for the same seed."""
+    from app.engine.sim import simulate_building
+
+    sim = simulate_office(300, 2, n_walkers=3)
+    walks = [w.walk for w in sim.walkers]
+    foreign = simulate_building("loop", 1003, 300).walk
+    params = TurboParams(
+        rounds=1, final_runs_per_walk=1, processes=1, footslam=FootSlamParams(n_particles=300)
+    )
+    alone = run_turbo(walks, params, seed=4)
+    both = run_turbo([*walks, foreign], params, seed=4)
+    figs = both.walk_figures()
+    assert [f.merged for f in figs] == [True, True, True, False]
+    reason = figs[3].not_merged_reason
+    assert reason is not None and reason.startswith(
+        "shares no area with the other walks: best alignment overlap"
+    )
+    assert all(f.not_merged_reason is None for f in figs[:3])
+    assert both.merged_map.equals(alone.merged_map)
+    assert both.result_round == alone.result_round
+    for a, b in zip(alone.rounds, both.rounds, strict=True):
+        assert b.map_entropy_bits == a.map_entropy_bits and b.merge_order == a.merge_order
+        assert b.transforms[:3] == a.transforms
+    for a, b in zip(alone.walks, both.walks[:3], strict=True):
+        np.testing.assert_array_equal(b.path_common(), a.path_common())
+    # the walk left out stays in its own frame
+    assert figs[3].transform == Transform()

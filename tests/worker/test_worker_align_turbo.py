@@ -101,6 +101,8 @@ def test_turbo_feetslam_job_matches_run_turbo(client, session_factory, settings,
     params = {
         "rounds": 1,
         "final_runs_per_walk": 1,  # one child per walk and round (repeats: test_worker_turbo_fanout.py)
+        "max_alternatives": 0,  # ... and no round-1 alternatives (with the walk-and-round run seeds, seed 9
+        # gives one)
         "processes": 1,
         "rotation_step_deg": 15.0,
         "max_shift_m": 20.0,

@@ -53,9 +53,12 @@ def test_run_turbo_runs_every_round_unless_the_entropy_settles(n_rounds, toleran
 
 
 def test_run_seeds_are_run_turbos():
-    seeds = np.random.SeedSequence(5).spawn(4 * 3)
+    # walk i's round r: SeedSequence(seed).spawn(i + 1)[i].spawn(r + 1)[r], whatever the number of walks
+    # and rounds (a walk left out of the merge does not change the others' runs)
+    seeds = [np.random.SeedSequence(5).spawn(i + 1)[i].spawn(r + 1)[r] for r in range(3) for i in range(4)]
     got = [rounds.run_seed(5, 4, 2, r, i) for r in range(3) for i in range(4)]
     assert got == [int(s.generate_state(1)[0]) for s in seeds]
+    assert rounds.run_seed(5, 4, 2, 1, 2) == rounds.run_seed(5, 9, 5, 1, 2) != rounds.run_seed(5, 4, 2, 2, 1)
 
 
 def test_the_parents_record_round_trips_through_json():
@@ -68,6 +71,13 @@ def test_the_parents_record_round_trips_through_json():
     state, _ = rounds.merge(params, None, results)
     back = state_of(json.loads(json.dumps(state_doc(state))))
     assert back.merged.equals(state.merged) and back.transforms == state.transforms
+    # the best round's outcomes (the result if later rounds end less certain) and who was left out
+    assert back.best_round == state.best_round == 0 and back.not_merged == state.not_merged
+    assert back.alternative_heading_sigma_deg == state.alternative_heading_sigma_deg
+    assert len(back.best_outcomes) == 3 and back.best_frame == state.best_frame
+    for a, b in zip(state.best_outcomes, back.best_outcomes, strict=True):
+        assert a.map.equals(b.map) and np.array_equal(a.best_path, b.best_path)
+        assert (a.transform, a.native, a.log_evidence_nats) == (b.transform, b.native, b.log_evidence_nats)
     assert back.frame == state.frame and back.alternatives == state.alternatives
     assert (back.round, back.reference, back.finished) == (state.round, state.reference, state.finished)
     assert [(f.map_entropy_bits, f.merge_order, f.transforms) for f in back.figures] == [
@@ -312,6 +322,7 @@ def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
     map stored for that round (the last one's: the merged map, as the job page's map box shows them);
     per walk the result has its round-0 map's entropy (its child run's map), the last round's log
     evidence (its kept child run's), its transform and merged; the job page shows them per walk."""
+    import html
     import re
 
     from app.services.artifacts import artifact_data
@@ -325,7 +336,16 @@ def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
     assert job["status"] == "succeeded", job
     res = job["result"]
     assert [r["round"] for r in res["rounds"]] == [0, 1]
-    assert res["rounds"][-1]["map_id"] == res["maps"]["merged"]
+    # the result is the round of lowest merged map entropy, stored as the merged map; every round's
+    # own map is stored under its round
+    rr = res["result_round"]
+    assert res["rounds"][rr]["map_entropy"] == min(r["map_entropy"] for r in res["rounds"])
+    assert res["result_reason"].startswith(f"round {rr}")
+    merged_h = client.get(f"/v1/maps/{res['maps']['merged']}/entropy").json()["map_entropy"]
+    assert res["rounds"][rr]["map_entropy"] == pytest.approx(merged_h, abs=1e-9)
+    assert client.get(f"/v1/maps/{res['rounds'][-1]['map_id']}").json()["role"] == (
+        "merged" if rr == 1 else "round-1"
+    )
     for row in res["rounds"]:
         stored = client.get(f"/v1/maps/{row['map_id']}/entropy").json()
         assert row["map_entropy"] == pytest.approx(stored["map_entropy"], abs=1e-9)
@@ -346,7 +366,7 @@ def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
         h0 = float(entropy.map_entropy(tm.from_json_dict(own["map"])))
         assert w["round0_map_entropy_bits"] == pytest.approx(h0, abs=1e-12)
         # one repeat per candidate: the likeliest candidate's run is the likeliest run
-        kept = max(run[c["id"]]["log_evidence_nats"] for c in mine if c["inputs"]["round"] == 1)
+        kept = max(run[c["id"]]["log_evidence_nats"] for c in mine if c["inputs"]["round"] == rr)
         assert w["last_round_log_evidence_nats"] == pytest.approx(kept, abs=1e-9)
         t = res["transforms"][str(w["walk_id"])]
         assert (w["rotation_rad"], w["tx_m"], w["ty_m"]) == (t["rotation_rad"], t["tx_m"], t["ty_m"])
@@ -355,10 +375,11 @@ def test_a_turbo_jobs_figures_are_its_stored_maps_and_each_walks_own(
         assert f"<td>{w['last_round_log_evidence_nats']:.3f}</td><td>yes</td>" in page
     merged_id = res["maps"]["merged"]
     box = re.search(rf'<span class="entropy" id="map-entropy-{merged_id}" data-value="([^"]+)"', page)
-    assert box and float(box.group(1)) == pytest.approx(last["map_entropy"], abs=1e-9)
+    assert box and float(box.group(1)) == pytest.approx(res["rounds"][rr]["map_entropy"], abs=1e-9)
     assert f'data-value="{last["map_entropy"]!r}"' in page  # the Rounds table's last row
     note = "of the round's merged map as stored"
     assert note in page
+    assert f'id="result-round" data-round="{rr}"><b>Result:</b> {html.escape(res["result_reason"])}' in page
     # a result stored before the working-frame figures: its rows are the working frame's, no such note
     from app.web import views
 

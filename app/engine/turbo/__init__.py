@@ -21,8 +21,8 @@ map moved by the correction, their start pose is the run's estimate of the walk'
 spread only reaches so far: a run whose whole path settled off (every step, not just the start) keeps
 that offset in later rounds, and the whole-path alignment removes it (bench/RESULTS.md,
 turbo_accuracy.py). The last round runs
-each walk ``final_runs_per_walk`` times (own seeds): the mean of the runs' estimates is its transform
-and the mean of their maps its map (:func:`rounds.merge`). A round that stops early by
+each walk ``final_runs_per_walk`` times (own seeds): the mean of the runs' estimates is its transform,
+the likeliest run's map its map (:func:`rounds.merge`). A round that stops early by
 ``tolerance_bits`` is not known to be the last beforehand and keeps one run per walk.
 
 The reference walk re-aligns too. The first map is drawn from one walk's dead reckoning, so it is
@@ -38,8 +38,21 @@ prior put them (``normalise_scale``, in :func:`rounds.merge`; bench/RESULTS.md, 
 Ambiguous alignment. A building with symmetries gives the round-0 alignment secondary minima (near
 pi in Figure 14) that can score within a few per cent of the best; when one wins by mistake the walk
 lands tens of metres off. Minima within ``alternative_margin_frac`` of the best are kept, round 1
-runs the walk from each, and the run with the highest marginal likelihood of its steps under the
-prior (:attr:`FootSlamResult.log_evidence_nats`) is kept.
+runs the walk from each, with a heading spread of its own (the width of its basin in the rotation
+profile, at most ``start_heading_sigma_deg``: :func:`rounds.own_heading_sigma_deg`), and the run with
+the highest marginal likelihood of its steps under the prior (:attr:`FootSlamResult.log_evidence_nats`)
+is kept.
+
+Foreign walks. A walk whose best round-0 alignment shares fewer than ``min_shared_hexes`` hexagons
+with the walks merged so far, or whose relative map entropy (eq. 35/37) per shared hexagon over
+sqrt(walks merged) exceeds ``max_shared_relative_entropy_bits``, is left out of the merge and of the
+later rounds (reported as not merged, with the figures); the other walks' runs keep their seeds
+(:func:`rounds.run_seed` depends on the walk and round only), so their results are those without it.
+
+The result round. The rounds need not make the merged map more certain: each is one draw of every
+walk's posterior, and a round can end with a higher merged map entropy (eq. 26) than an earlier one.
+The result (map, paths, transforms, per-walk figures) is the round of lowest merged map entropy, and
+says which and why (:func:`rounds.result_reason`); every round's figures are still reported.
 
 The package: :mod:`.model` (transforms, parameters, outcomes, figures, the other-walks prior),
 :mod:`.rounds` (the round steps the service fans out) and :mod:`.runner` (:func:`run_turbo`, the

@@ -167,6 +167,25 @@ class TurboParams:
             "round 1 too"
         ),
     ] = 0.05
+    min_shared_hexes: Annotated[
+        Int,
+        Ge(0),
+        Le(10_000),
+        Field(
+            description="round 0 leaves a walk out of the merge when its best alignment shares fewer "
+            "hexagons than this with the walks merged so far"
+        ),
+    ] = 10
+    max_shared_relative_entropy_bits: Annotated[
+        Real,
+        Gt(0),
+        Le(1000),
+        Field(
+            description="... or when that alignment's relative map entropy (eq. 35/37) per shared hexagon, "
+            "over the square root of the number of walks merged so far, exceeds this, bits (chosen on "
+            "simulated tuning seeds: bench/RESULTS.md, turbo_foreign.py)"
+        ),
+    ] = 17.5
     max_alternatives: Annotated[
         Int,
         Ge(0),
@@ -243,6 +262,8 @@ class RoundFigures:
     #: map entropy and step entropy rate of the working-frame merge; ``tolerance_bits`` compares these
     working_map_entropy_bits: float = math.nan
     working_step_entropy_rate_bits: float = math.nan
+    #: the result map these figures are of (None: not kept, e.g. a round read back from a job's record)
+    result_map: TransitionMap | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -279,17 +300,29 @@ class TurboResult:
     reference_walk: int
     #: each walk's round-0 map's entropy (its own frame; None for an empty map)
     round0_map_entropy_bits: list[float | None] = field(default_factory=list)
+    #: the round whose map, paths and transforms these are (lowest merged map entropy) and why
+    result_round: int = -1
+    result_reason: str = ""
+    #: why each walk was left out of the merge (None: merged)
+    not_merged: list[str | None] = field(default_factory=list)
+    #: the last round's merged map (the result's when ``result_round`` is the last)
+    last_round_map: TransitionMap | None = None
+
+    def __post_init__(self) -> None:
+        if self.result_round < 0 and self.rounds:
+            self.result_round = self.rounds[-1].round
 
     def transforms(self) -> list[Transform]:
         return [w.transform for w in self.walks]
 
     def walk_figures(self) -> list[WalkFigures]:
-        """Each walk's figures; every walk's map is in ``merged_map`` (none is left out today)."""
+        """Each walk's figures (of the result round); a walk left out of ``merged_map`` says why."""
         h0 = self.round0_map_entropy_bits or [None] * len(self.walks)
+        reasons = self.not_merged or [None] * len(self.walks)
         out = []
-        for h, w in zip(h0, self.walks, strict=True):
+        for h, w, why in zip(h0, self.walks, reasons, strict=True):
             evidence = None if math.isnan(w.log_evidence_nats) else float(w.log_evidence_nats)
-            out.append(WalkFigures(h, evidence, w.transform))
+            out.append(WalkFigures(h, evidence, w.transform, why is None, why))
         return out
 
 
