@@ -236,11 +236,14 @@ class JobOut(_Out):
         description="ids of the maps made, transforms, figures; null until the job succeeds, except a "
         "Turbo FeetSLAM job's, which holds the rounds finished so far while it waits and keeps them if "
         "it is cancelled or fails later. Turbo FeetSLAM: 'rounds' (each round's map_entropy and "
-        "step_entropy_rate, bits, are of its stored map map_id, the last round's being maps.merged; "
-        "working_map_entropy_bits, working_step_entropy_rate_bits and relative_map_entropy of its merge "
-        "in the working frame, the first map's) and 'walks', one per walk: walk_id, "
-        "round0_map_entropy_bits (its own round-0 map), last_round_log_evidence_nats, rotation_rad, "
-        "tx_m, ty_m (its transform into the common frame), merged, not_merged_reason"
+        "step_entropy_rate, bits, are of its stored map map_id; working_map_entropy_bits, "
+        "working_step_entropy_rate_bits and relative_map_entropy of its merge in the working frame, the "
+        "first map's), 'result_round' (the round of lowest merged map entropy, whose map is maps.merged "
+        "and whose paths, transforms and per-walk figures the result holds) and 'result_reason' (why), "
+        "and 'walks', one per walk: walk_id, round0_map_entropy_bits (its own round-0 map), "
+        "last_round_log_evidence_nats (of the result round's runs), rotation_rad, tx_m, ty_m (its "
+        "transform into the common frame), merged, not_merged_reason (a walk that shares no area with "
+        "the others is left out of the merge)"
     )
     error: str | None
     attempts: int
