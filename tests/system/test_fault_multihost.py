@@ -324,14 +324,20 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
             )
             roles = list(s.scalars(select(Map.role).where(Map.job_id == parent_id)))
         assert {c.status for c in children} == {"succeeded"}
-        # one run per walk in round 0, final_runs_per_walk in round 1 (the last), and its runs from
-        # round-0 alignment alternatives
+        # one run per walk in round 0, final_runs_per_walk per merged walk in round 1 (the last), and
+        # its runs from round-0 alignment alternatives. Round 0 leaves two walks of this seed out: walk
+        # 1's best alignment is a 180 deg flip of its truth, walk 5 starts 38 m off the first map's,
+        # beyond max_shift_m (20 m), so no alignment places it (issue 20 item 5)
+        merged_walks = sum(bool(w["merged"]) for w in parent.result["walks"])
+        assert merged_walks == N_WALKS - 2
         own = [c for c in children if c.inputs["candidate"] == 0]
-        assert PARAMS["rounds"] == 1 and len(own) == N_WALKS * (1 + PARAMS["final_runs_per_walk"])
+        assert PARAMS["rounds"] == 1 and len(own) == N_WALKS + merged_walks * PARAMS["final_runs_per_walk"]
         assert {c.inputs["round"] for c in children if c not in own} <= {1}
         assert {c.id: runs.get(c.id, 0) for c in children} == {c.id: 1 for c in children}  # exactly once
         # the merged map, each walk's map, and round 0's merged map (kept should the job be cancelled)
-        assert len(roles) == 1 + N_WALKS + PARAMS["rounds"] and roles.count("round-0") == 1
+        # (and the last round's own map when an earlier round is the result)
+        extra = int(parent.result["result_round"] != PARAMS["rounds"])
+        assert len(roles) == 1 + N_WALKS + PARAMS["rounds"] + extra and roles.count("round-0") == 1
         by_id = {c.id: c for c in children}
         survivor = workers[3 - cut - killed].pid
         for job_id in (cut_job, killed_job):  # both were taken over after their lease expired

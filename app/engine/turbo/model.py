@@ -269,7 +269,8 @@ class RoundFigures:
 @dataclass(frozen=True)
 class WalkFigures:
     """One walk's figures in the result: its own round-0 map's entropy (eq. 26, its own frame, before
-    any prior), the last round's log marginal likelihood, its transform and whether it was merged."""
+    any prior), the result round's log marginal likelihood (its runs the merge kept), its transform and
+    whether it was merged."""
 
     round0_map_entropy_bits: float | None
     #: None when unknown (an outcome made without its runs' evidence)

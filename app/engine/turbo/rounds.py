@@ -427,8 +427,9 @@ def merge(
         # round 0's map has the reference walker's stride scale, which the others' corrections
         # follow; each correction has prior mean 0, so their mean is the frame's scale error
         fresh = _scaled(fresh, 1.0 / float(np.exp(np.mean(np.log1p(scales)))))
-    # walks left out of the merge keep their round-0 outcome (their own frame)
-    outcomes = list(state.best_outcomes)
+    # walks left out of the merge keep their round-0 outcome (their own frame); a state recorded
+    # before the best round was kept has every walk merged
+    outcomes = list(state.best_outcomes) or list(fresh)
     for i, o in zip(included, fresh, strict=True):
         outcomes[i] = o
     merged = tm.sum_maps([outcomes[i].map_common() for i in included])
