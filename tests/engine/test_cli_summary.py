@@ -90,7 +90,7 @@ def test_run_json_summary_is_the_written_maps_and_the_filters_figures(tmp_path, 
 
 def test_run_text_summary_says_the_same_in_words(tmp_path, capsys, walks):
     argv = ["run", walks["paths"][0], "--particles", "150", "--seed", "5", "--map-out", tmp_path / "m.json"]
-    argv += ["--scale-sigma-frac", "0.02"]
+    argv += ["--self-calibrate", "--scale-sigma-frac", "0.02"]
     code, text, _ = _main(capsys, *argv)
     assert code == 0
     _, js, _ = _main(capsys, *argv, "--json")
@@ -113,11 +113,11 @@ def test_run_text_summary_says_the_same_in_words(tmp_path, capsys, walks):
     assert lines[5].startswith("learnt odometry errors: heading noise ")
     assert lines[5].endswith(f"stride scale {100 * c['scale_error_frac']:+.2f} %")
     assert lines[6].startswith("wall time: ") and lines[6].endswith(" s")
-    # without a scale error in the model (a walk alone, by default) there is no scale estimate to report
-    _, js, _ = _main(capsys, *argv[:-2], "--json")
+    # without a scale error in the model there is no scale estimate to report
+    _, js, _ = _main(capsys, *argv[:-2], "--scale-sigma-frac", "0", "--json")
     doc = json.loads(js)
     assert doc["odometry"] is None and doc["calibration"]["scale_error_frac"] is None
-    _, text, _ = _main(capsys, *argv[:-2])
+    _, text, _ = _main(capsys, *argv[:-2], "--scale-sigma-frac", "0")
     assert text.splitlines()[4].endswith("stride scale not observed (a walk alone; a prior map observes it)")
 
 

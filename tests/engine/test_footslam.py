@@ -461,21 +461,23 @@ def test_self_calibration_learns_the_heading_noise_and_drift_of_the_walk():
 
 def test_scale_spread_only_with_a_prior_map_unless_given():
     """A walk alone does not observe its stride scale (its map scaled about the start explains the
-    revisits as well), so by default its particles keep the measured scale; with a prior map they draw
-    it with PRIOR_SCALE_SIGMA_FRAC; an explicit scale_sigma_frac is used as given."""
+    revisits as well), so with scale_sigma_frac null its particles keep the measured scale; with a
+    prior map they draw it with PRIOR_SCALE_SIGMA_FRAC; an explicit scale_sigma_frac is used as given."""
     from app.engine.footslam.params import PRIOR_SCALE_SIGMA_FRAC
 
     meas, truth = _loop_walk(laps=1, seed=1)
     prior = TransitionMap.from_path(truth)
-    alone = FootSlam(meas, _params(n_particles=4000), seed=3)
+    alone = FootSlam(meas, _params(n_particles=4000, scale_sigma_frac=None), seed=3)
     assert np.all(alone._sc == 0.0)
-    with_prior = FootSlam(meas, _params(n_particles=4000), seed=3, prior_map=prior)
+    with_prior = FootSlam(meas, _params(n_particles=4000, scale_sigma_frac=None), seed=3, prior_map=prior)
     assert np.std(with_prior._sc) == pytest.approx(PRIOR_SCALE_SIGMA_FRAC, rel=0.05)
     given = FootSlam(meas, _params(n_particles=4000, scale_sigma_frac=0.05), seed=3)
     assert np.std(given._sc) == pytest.approx(0.05, rel=0.05)
-    assert FootSlamParams().scale_sigma(False) == 0.0 and FootSlamParams().scale_sigma(True) == 0.02
+    auto = FootSlamParams(scale_sigma_frac=None)
+    assert auto.scale_sigma(False) == 0.0 and auto.scale_sigma(True) == 0.02
     assert FootSlamParams(scale_sigma_frac=0.0).scale_sigma(True) == 0.0
+    assert FootSlamParams().scale_sigma(False) == 0.02  # the default draws it
     # the best path of a walk alone is then at the measured scale: error-free otherwise, it is the DR path
-    p = _params(n_particles=1, heading_rw_sigma_rad=0.0, step_noise_sigma_m=0.0)
+    p = _params(n_particles=1, heading_rw_sigma_rad=0.0, step_noise_sigma_m=0.0, scale_sigma_frac=None)
     res = run_footslam(meas, p, seed=0)
     np.testing.assert_allclose(res.best_path[1:, :2], np.cumsum(meas, axis=0), atol=1e-9)

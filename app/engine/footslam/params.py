@@ -39,9 +39,8 @@ def _sorted_unique(steps: tuple[int, ...]) -> tuple[int, ...]:
 
 @dataclass(frozen=True, config=pt.CONFIG)
 class FootSlamParams:
-    """The FootSLAM particle filter's parameters (paper section 2). The error model's levels were tuned
-    on the office simulator (footslam_accuracy.py); self-calibration and the scale spread on the tuning
-    buildings of footslam_calibration.py (bench/RESULTS.md)."""
+    """The FootSLAM particle filter's parameters (paper section 2). Error model defaults were tuned on
+    the office simulator (``app.engine.sim``; bench/RESULTS.md, footslam_accuracy.py)."""
 
     LABEL: ClassVar[str] = "FootSLAM"
 
@@ -93,11 +92,11 @@ class FootSlamParams:
         Annotated[Real, Ge(0), Le(0.5)] | None,
         Field(
             description="standard deviation of the stride scale-factor error, drawn once per particle, as "
-            "a fraction of a step; null (the default): 0 for a walk alone, whose map does not observe its "
-            "stride scale (a map scaled about the start explains the revisits as well), and 0.02 with a "
-            "prior map (Turbo FeetSLAM rounds), which fixes the scale"
+            "a fraction of a step; null: 0 for a walk alone, whose map does not observe its stride scale "
+            "(a map scaled about the start explains the revisits as well), and 0.02 with a prior map "
+            "(Turbo FeetSLAM rounds), which fixes the scale (bench/RESULTS.md, footslam_calibration.py)"
         ),
-    ] = None
+    ] = 0.02
     step_noise_sigma_m: Annotated[
         Real,
         Ge(0),
@@ -109,10 +108,11 @@ class FootSlamParams:
         Field(
             description="learn the odometry errors: each particle carries its own heading-noise factor "
             "(log-uniform within heading_rw_prior_factor of heading_rw_sigma_rad), heading drift and "
-            "stride scale error, kept by resampling and spread by Liu-West shrinkage (on by default: "
-            "measured on the calibration bench's buildings, bench/RESULTS.md)"
+            "stride scale error, kept by resampling and spread by Liu-West shrinkage (off by default: "
+            "better on the calibration bench's buildings, but it turned one office walk's whole map; "
+            "bench/RESULTS.md)"
         ),
-    ] = True
+    ] = False
     heading_rw_prior_factor: Annotated[
         Real,
         Ge(1),
@@ -124,11 +124,11 @@ class FootSlamParams:
         Ge(0),
         Le(0.05),
         Field(
-            description="self-calibration: standard deviation of the heading drift prior, rad per step (0, "
-            "the default: a drawn drift turns the later map more than it corrects a real one; "
+            description="self-calibration: standard deviation of the heading drift prior, rad per step (0 "
+            "measured better: a drawn drift turns the later map more than it corrects a real one; "
             "bench/RESULTS.md)"
         ),
-    ] = 0.0
+    ] = math.radians(0.01)
     calibration_shrinkage: Annotated[
         Real,
         Gt(0),
