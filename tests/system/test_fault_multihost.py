@@ -343,7 +343,9 @@ def test_turbo_job_survives_a_cut_link_and_a_killed_worker(cluster):
         for job_id in (cut_job, killed_job):  # both were taken over after their lease expired
             assert by_id[job_id].attempts == 2, by_id[job_id].message
             assert _worker_pid(by_id[job_id].worker_id) == survivor
-        assert "heartbeat of job" in logs[cut]  # the cut worker noticed its database was gone
+        # the cut worker noticed its database was gone: in its job's heartbeat or, when the cut came
+        # between heartbeats (a loaded machine), in its next query, which the connection refused
+        assert "heartbeat of job" in logs[cut] or "accepting TCP/IP connections" in logs[cut]
 
         # the same job run by one process, the engine directly: the very same result
         direct = direct_future.result(timeout=max(60.0, deadline - time.monotonic()))
