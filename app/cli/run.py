@@ -224,7 +224,9 @@ def summary(res, params, args, written: list[dict], wall_time_s: float, fork) ->
 def scale_text(scale_error_frac: float | None) -> str:
     """The learnt stride scale error in words (None: a walk alone, whose map does not observe it)."""
     if scale_error_frac is None:
-        return "not observed (a walk alone; a prior map observes it)"
+        from app.engine.footslam.filter import SCALE_NOT_OBSERVED
+
+        return SCALE_NOT_OBSERVED
     return f"{100 * scale_error_frac:+.2f} %"
 
 

@@ -376,40 +376,24 @@ def _result_writer(job, walk_ids, res: turbo.TurboResult, consumed):
 
     def write(session: Session) -> dict:
         drop_artifacts(session, list(consumed), PRIOR_ARTIFACT)
-        merged = map_service.add_map(
-            session,
-            res.merged_map,
-            site_id=job.site_id,
-            name=f"Turbo FeetSLAM job {job.id} (merged)",
-            origin="job",
-            job_id=job.id,
-            role="merged",
-        )
+
+        def add(tmap, name: str, role: str):
+            return map_service.add_map(
+                session, tmap, site_id=job.site_id, name=name, origin="job", job_id=job.id, role=role
+            )
+
+        merged = add(res.merged_map, f"Turbo FeetSLAM job {job.id} (merged)", "merged")
         per_walk = {}
         for wid, tmap in zip(walk_ids, walk_maps, strict=True):
-            row = map_service.add_map(
-                session,
-                tmap,
-                site_id=job.site_id,
-                name=f"walk {wid} in the common frame",
-                origin="job",
-                job_id=job.id,
-                role=f"walk {wid}",
-            )
-            per_walk[str(wid)] = row.id
+            per_walk[str(wid)] = add(tmap, f"walk {wid} in the common frame", f"walk {wid}").id
         put_artifact(session, job.id, "paths", _paths_doc(walk_ids, res))
         last_id = merged.id
         if res.result_round != res.rounds[-1].round and res.last_round_map is not None:
             # the result is an earlier round's (it had the lowest merged map entropy): the last
             # round's own map is kept under its round's role
-            last_id = map_service.add_map(
-                session,
-                res.last_round_map,
-                site_id=job.site_id,
-                name=f"Turbo FeetSLAM job {job.id}, round {res.rounds[-1].round} (merged)",
-                origin="job",
-                job_id=job.id,
-                role=f"round-{res.rounds[-1].round}",
+            last = res.rounds[-1].round
+            last_id = add(
+                res.last_round_map, f"Turbo FeetSLAM job {job.id}, round {last} (merged)", f"round-{last}"
             ).id
         round_maps = [*_round_map_ids(session, job.id), last_id]
         return _result_doc(walk_ids, res, round_maps, {"merged": merged.id, "walks": per_walk})

@@ -16,6 +16,7 @@ from annotated_types import Ge, Gt, Le, Lt
 
 from app.db.models import ACTIVE_STATUSES, JobStatus
 from app.engine.alignment_params import AlignParams
+from app.engine.footslam.filter import SCALE_NOT_OBSERVED
 from app.engine.footslam.params import FootSlamParams
 from app.engine.imu.params import ZuptParams
 from app.engine.params import field_infos
@@ -628,7 +629,7 @@ def footslam_summary(result: dict) -> str:
             f"{math.degrees(cal['heading_rw_sigma_rad']):.3f} deg/step, drift "
             f"{math.degrees(cal['heading_drift_rad_per_step']):+.4f} deg/step, stride scale "
             + (
-                "not observed (a walk alone; a prior map observes it)"
+                SCALE_NOT_OBSERVED
                 if cal.get("scale_error_frac") is None
                 else f"{100 * cal['scale_error_frac']:+.2f} %"
             )

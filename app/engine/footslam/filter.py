@@ -122,6 +122,8 @@ class FootSlamResult:
 # -- the filter ---------------------------------------------------------------------------------------------
 #: the per-step noise from a walk's own sigmas stays within these factors of the parameters
 WALK_SIGMA_RANGE = (0.25, 4.0)
+#: how a result says that the particles did not draw a stride scale (:meth:`FootSlam.calibration`)
+SCALE_NOT_OBSERVED = "not observed (a walk alone; a prior map observes it)"
 #: a stride the IMU pipeline flagged (re-detected stance, split, still long) gets this much more
 FLAGGED_NOISE_FACTOR = 2.0
 
