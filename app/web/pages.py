@@ -21,16 +21,19 @@ from sqlalchemy.orm import Session
 from app.api.deps import IdPath, SessionDep
 from app.db.models import Job, JobStatus
 from app.services import maps as map_service
+from app.services import site_map as site_map_service
 from app.services import sites as site_service
 from app.services import walks as walk_service
 from app.services.errors import NotFoundError, ServiceError
-from app.web import data, html, views
+from app.web import data, html, site_map_views, views
 
 router = APIRouter(include_in_schema=False)
 
 Units = Annotated[Literal["bits", "nats"], Query(description="bits (default) or nats")]
 Shade = Annotated[Literal["visits", "map_entropy", "step_entropy"], Query(description="hexagon shading")]
 LIST_LIMIT = 200
+#: the site map page plots at most this many versions (the newest)
+VERSIONS_LIMIT = 500
 #: pages go to the browser compressed when they are at least this big
 GZIP_MIN_BYTES = 4096
 CSP = (
@@ -100,8 +103,11 @@ def site_html(session: Session, site_id: int, units: str) -> str:
         views.run_turbo_form(walks),
         views.align_form(maps),
     ]
+    site_summary = site_map_views.summary(_site_map(session, site.id), units, site.map_joining)
+    site_map_link = html.link(f"/sites/{site.id}/map?units={units}", "its versions and contributions")
     body = (
         f'<p class="lead">{html.esc(site.description)}</p>'
+        f"<section><h2>Site map</h2>{site_summary}<p>{site_map_link}</p></section>"
         f"<section><h2>Walks</h2>{views.walks_table(walks)}{views.more(len(walks), n_walks, 'walks')}"
         f'<div class="forms">{"".join(forms)}</div>'
         "</section>"
@@ -115,6 +121,57 @@ def site_html(session: Session, site_id: int, units: str) -> str:
 @router.get("/sites/{site_id}")
 def site_page(request: Request, session: SessionDep, site_id: IdPath, units: Units = "bits") -> Response:
     return _html(request, lambda: site_html(session, site_id, units))
+
+
+def _site_map(session: Session, site_id: int) -> dict | None:
+    try:
+        return site_map_service.get_site_map(session, site_id)
+    except site_map_service.NoSiteMapError:
+        return None
+
+
+def _newest(fetch, site_id: int, limit: int) -> tuple[list[dict], int]:
+    """The newest ``limit`` items of an oldest-first paginated site listing, oldest first."""
+    _, total = fetch(site_id, 1, 0)
+    return fetch(site_id, limit, max(0, total - limit))
+
+
+def site_map_html(request: Request, session: Session, site_id: int, units: str, shade: str) -> str:
+    site = site_service.get_site(session, site_id)
+    current = _site_map(session, site_id)
+    versions, n_versions = _newest(
+        lambda s, lim, off: site_map_service.list_versions(session, s, lim, off), site_id, VERSIONS_LIMIT
+    )
+    contribs, n_contribs = _newest(
+        lambda s, lim, off: site_map_service.list_contributions(session, s, lim, off), site_id, LIST_LIMIT
+    )
+    held = sum(c["status"] in ("held", "failed") for c in contribs)
+    body = site_map_views.summary(current, units, site.map_joining)
+    body += site_map_views.actions(site_id, current is not None, held)
+    if current is not None:
+        row = map_service.get_map(session, current["map_id"])
+        figures = _figures(session, row, units)
+        switch = views.units_switch(f"/sites/{site_id}/map", units, shade=shade)
+        if row.n_hexes > views.PAGE_SVG_MAX_HEXES:
+            body += views.map_raster(row.id, row.n_hexes, figures, units, shade, switch)
+        else:
+            layer, overlay, svg = drawn_map(request, session, row, units, shade)
+            body += views.map_section(row.id, layer, svg, overlay, figures, units, shade, switch)
+    body += (
+        f"<section><h2>Versions</h2>{site_map_views.history(versions, units)}"
+        f"{views.more(len(versions), n_versions, 'versions')}</section>"
+        f"<section><h2>Contributions</h2>{site_map_views.contributions(contribs)}"
+        f"{views.more(len(contribs), n_contribs, 'contributions')}</section>"
+    )
+    crumbs = [(f"/sites/{site.id}", site.name), (f"/sites/{site.id}/map", "map")]
+    return html.page(f"Site {site.name}: map", body, crumbs)
+
+
+@router.get("/sites/{site_id}/map")
+def site_map_page(
+    request: Request, session: SessionDep, site_id: IdPath, units: Units = "bits", shade: Shade = "visits"
+) -> Response:
+    return _html(request, lambda: site_map_html(request, session, site_id, units, shade))
 
 
 # -- login ----------------------------------------------------------------------------------------------

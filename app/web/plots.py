@@ -221,3 +221,25 @@ def line_plot(
             )
     out.append("</svg>")
     return "".join(out)
+
+
+def index_plot(
+    x: np.ndarray,
+    y: np.ndarray,
+    name: str,
+    colour: str,
+    *,
+    title: str,
+    x_label: str,
+    y_label: str,
+    plot_id: str,
+) -> str:
+    """One series against a whole-number index (round, version), each point marked."""
+    return line_plot(
+        [Series(name, x, y, colour, markers=True)],
+        title=title,
+        x_label=x_label,
+        integer_x=True,
+        y_label=y_label,
+        plot_id=plot_id,
+    )

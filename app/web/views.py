@@ -35,7 +35,7 @@ from app.web.html import (
     table,
     when,
 )
-from app.web.plots import Series, VLine, line_plot
+from app.web.plots import Series, VLine, index_plot, line_plot
 from app.web.scale import make_frame
 from app.web.svg_map import (
     OVERLAY_OPACITY,
@@ -761,30 +761,36 @@ def rounds_section(rounds: list[dict], units: str, series_units: str = "bits") -
         for x, hh, rr, dd in zip(rounds, h, rate, rel, strict=True)
     ]
     plots = [
-        line_plot(
-            [Series("map entropy", r, h, "#1f78b4", markers=True)],
+        index_plot(
+            r,
+            h,
+            "map entropy",
+            "#1f78b4",
             title="Merged map entropy per round (eq. 26)",
             x_label="round",
-            integer_x=True,
             y_label=f"map entropy ({units})",
             plot_id="plot-round-map-entropy",
         ),
-        line_plot(
-            [Series("step entropy rate", r, rate, "#33a02c", markers=True)],
+        index_plot(
+            r,
+            rate,
+            "step entropy rate",
+            "#33a02c",
             title="Merged map step entropy rate per round (eq. 32)",
             x_label="round",
-            integer_x=True,
             y_label=f"step entropy rate ({units})",
             plot_id="plot-round-step-entropy-rate",
         ),
     ]
     if np.isfinite(rel).any():
         plots.append(
-            line_plot(
-                [Series("relative map entropy", r, rel, "#e31a1c", markers=True)],
+            index_plot(
+                r,
+                rel,
+                "relative map entropy",
+                "#e31a1c",
                 title="Change between rounds: d(merged_r || merged_r-1) (eq. 35/37)",
                 x_label="round",
-                integer_x=True,
                 y_label=f"relative map entropy ({units})",
                 plot_id="plot-round-relative",
             )

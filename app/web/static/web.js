@@ -160,6 +160,26 @@ const ACTIONS = {
   },
 };
 
+// the buttons outside forms, by their data-action
+const BUTTONS = {
+  async logout() {
+    await api(SESSION, { method: "DELETE" });
+    location.assign(LOGIN);
+  },
+  async "rebuild-site-map"(button) {
+    const job = await postJson(`/v1/sites/${button.dataset.siteId}/map/rebuild`, {});
+    location.assign(`/jobs/${job.id}`);
+  },
+  async "join-site-map"(button) {
+    const queued = await postJson(`/v1/sites/${button.dataset.siteId}/map/join`, {});
+    flash(`${queued.contribution_ids.length} contributions queued to join`, "info");
+  },
+  async "cancel-job"(button) {
+    await api(`/v1/jobs/${button.dataset.jobId}/cancel`, { method: "POST" });
+    flash("cancel requested", "info");
+  },
+};
+
 function initForms(root) {
   for (const form of root.querySelectorAll("form[data-action]")) {
     form.addEventListener("submit", async (event) => {
@@ -174,24 +194,14 @@ function initForms(root) {
       }
     });
   }
-  for (const button of root.querySelectorAll("button[data-action=logout]")) {
+  // a button runs its action once at a time; a failed action says why and lets it be pressed again
+  for (const button of root.querySelectorAll("button[data-action]")) {
+    const action = BUTTONS[button.dataset.action];
+    if (!action) continue;
     button.addEventListener("click", async () => {
       button.disabled = true;
       try {
-        await api(SESSION, { method: "DELETE" });
-        location.assign(LOGIN);
-      } catch (err) {
-        flash(err.message);
-        button.disabled = false;
-      }
-    });
-  }
-  for (const button of root.querySelectorAll("button[data-action=cancel-job]")) {
-    button.addEventListener("click", async () => {
-      button.disabled = true;
-      try {
-        await api(`/v1/jobs/${button.dataset.jobId}/cancel`, { method: "POST" });
-        flash("cancel requested", "info");
+        await action(button);
       } catch (err) {
         flash(err.message);
         button.disabled = false;
