@@ -286,12 +286,26 @@ class MapPage(Page):
     items: list[MapOut]
 
 
+class LevelEntropy(BaseModel):
+    level: int = Field(description="the level (0: the start floor)")
+    height_m: float | None = Field(description="its floor height above the start floor, where known")
+    cells: int = Field(description="its prisms: hexagons with eight faces (six sides, up, down)")
+    map_entropy: float = Field(description="eq. 26 over the level's prisms, alpha on all eight faces")
+    step_entropy_rate: float = Field(description="eq. 32 over the level's prisms")
+
+
 class MapEntropy(BaseModel):
     map_id: int
-    hexes: int
-    map_entropy: float = Field(description="eq. 26: mean Dirichlet entropy of the hexagons")
-    step_entropy_rate: float = Field(description="eq. 32")
+    hexes: int = Field(description="the cells eq. 26 averages over: hexagons, or a multi-level map's prisms")
+    map_entropy: float = Field(
+        description="eq. 26: mean Dirichlet entropy of the hexagons (of a multi-level map: of every prism "
+        "of the building over its eight faces)"
+    )
+    step_entropy_rate: float = Field(description="eq. 32 (of a multi-level map: the walk over the prisms)")
     units: Units
+    levels: list[LevelEntropy] | None = Field(
+        default=None, description="a multi-level map's figures per level (absent for a 2-D map)"
+    )
 
 
 class HexEntropy(BaseModel):
@@ -392,6 +406,12 @@ class JobPath(BaseModel):
     x_m: list[float]
     y_m: list[float]
     heading_rad: list[float]
+    z_m: list[float] | None = Field(
+        default=None, description="a walk through floors: the measured height of each pose (absent in 2-D)"
+    )
+    level: list[int] | None = Field(
+        default=None, description="a walk through floors: the level of each pose (absent in 2-D)"
+    )
 
 
 class WalkPath(BaseModel):

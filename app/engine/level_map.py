@@ -71,6 +71,18 @@ class LevelMap:
         """One level and no vertical transition: a 2-D map (six faces)."""
         return len(self.levels) <= 1 and not any(len(c) for _, c in self.up.values())
 
+    def folded(self) -> TransitionMap:
+        """The levels summed onto one plane (the vertical faces dropped): the map the 2-D operations
+        (alignment eq. 35/37, merges, Turbo FeetSLAM) see until they work per level (issue 22 item 4)."""
+        maps = list(self.levels.values())
+        if len(maps) <= 1:
+            return maps[0] if maps else TransitionMap.empty()
+        qr = np.concatenate([m.qr for m in maps])
+        keys, inverse = np.unique(hex_keys(qr[:, 0], qr[:, 1]), return_inverse=True)
+        counts = np.zeros((len(keys), 6))
+        np.add.at(counts, inverse, np.concatenate([m.counts for m in maps]))
+        return TransitionMap(tm.keys_to_qr(keys), counts, maps[0].hex_radius_m, maps[0].alpha)
+
     @property
     def alpha(self) -> float:
         return next(iter(self.levels.values())).alpha if self.levels else 0.0

@@ -112,10 +112,8 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
         prior_id = job.inputs.get("prior_map_id")
         prior = map_service.load_map(session, prior_id) if prior_id else None
     report_progress(0.0, f"FootSLAM on walk {job.inputs['walk_id']}: {walk.n_steps} steps")
-    # folded onto one plane: the service stores 2-D maps (multi-level maps over the API: issue 22 item 5)
-    fs = FootSlam(
-        walk, params, job.inputs.get("seed", 0), prior, job.inputs.get("prior_weight", 1.0), levels=False
-    )
+    # a walk through floors (dz_m) keeps each level apart (3-D FootSLAM) and makes multi-level maps
+    fs = FootSlam(walk, params, job.inputs.get("seed", 0), prior, job.inputs.get("prior_weight", 1.0))
     for status in fs:
         report_progress(
             0.98 * status.step / status.n_steps, f"step {status.step}/{status.n_steps}, ESS {status.ess:.0f}"
@@ -127,21 +125,31 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
     if is_cancelled():
         raise JobInterrupted()
     report_progress(0.99, "checking the best map for a fork (a turned copy of a corridor)")
-    fork = forks.check_fork(res.best_map, cancelled=is_cancelled)
+    multi = res.level_map is not None
+    fork = forks.check_fork(
+        fs.split_levels(res.best_map).folded() if multi else res.best_map, cancelled=is_cancelled
+    )
+
+    def add(session: Session, tmap, name: str, role: str):
+        """A map of the run: as it is for a 2-D walk; split into its levels (format 2) otherwise."""
+        got = map_service.measured(fs.split_levels(tmap)) if multi else None
+        return map_service.add_map(
+            session,
+            tmap if got is None else got.tmap,
+            site_id=job.site_id,
+            name=f"FootSLAM walk {job.inputs['walk_id']} ({name})",
+            origin="job",
+            job_id=job.id,
+            role=role,
+            map_file=None if got is None else got.text,
+            figures=None if got is None else got.figures,
+            cells=None if got is None else got.cells,
+        )
 
     def write(session: Session) -> dict:
         made = {}
         for role, tmap in (("accumulated", res.accumulated_map), ("best", res.best_map)):
-            row = map_service.add_map(
-                session,
-                tmap,
-                site_id=job.site_id,
-                name=f"FootSLAM walk {job.inputs['walk_id']} ({role})",
-                origin="job",
-                job_id=job.id,
-                role=role,
-            )
-            made[role] = row
+            made[role] = add(session, tmap, role, role)
         if job.site_id is not None and job.parent_id is None:  # a finished walk joins its site's map
             site_map.contribute(
                 session,
@@ -152,15 +160,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
                 source_job_id=job.id,
             )
         for step, tmap in sorted(res.snapshots.items()):
-            map_service.add_map(
-                session,
-                tmap,
-                site_id=job.site_id,
-                name=f"FootSLAM walk {job.inputs['walk_id']} (snapshot at step {step})",
-                origin="job",
-                job_id=job.id,
-                role=f"snapshot-{step}",
-            )
+            add(session, tmap, f"snapshot at step {step}", f"snapshot-{step}")
         add_artifact(session, job.id, "ess", _ess_artifact(res, params.n_particles))
         path = res.best_path
         add_artifact(
@@ -172,6 +172,12 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
                 "x_m": path[:, 0].tolist(),
                 "y_m": path[:, 1].tolist(),
                 "heading_rad": path[:, 2].tolist(),
+                # a walk through floors: each pose's measured height and level (app/engine/levels.py)
+                **(
+                    {"z_m": res.levels.height_m.tolist(), "level": res.levels.level.tolist()}
+                    if multi and res.levels is not None
+                    else {}
+                ),
             },
         )
         series = res.entropy_series

@@ -13,6 +13,7 @@ import math
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.stats
@@ -20,7 +21,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, defer
 
 from app.db.models import ACTIVE_STATUSES, Job, Map, SiteMapVersion
-from app.engine import entropy, transition_map
+from app.engine import entropy, level_map, transition_map
+from app.engine.level_map import LevelMap
 from app.engine.transition_map import MapFormatError, MapMismatchError, TransitionMap
 from app.services import cpu, scope, site_map
 from app.services.common import get_or_404, paginate
@@ -93,7 +95,12 @@ def _raw_figures(tmap: TransitionMap) -> dict | None:
 def _checked(figures: dict | None) -> dict | None:
     if figures is None:
         return None
-    return {units: _finite(values, "the map's entropy") for units, values in figures.items()}
+    for units in UNITS:
+        _finite(figures[units], "the map's entropy")
+    for lv in figures.get("levels", []):
+        for units in UNITS:
+            _finite(lv[units], f"level {lv['level']}'s entropy")
+    return figures
 
 
 def compute_figures(tmap: TransitionMap) -> dict | None:
@@ -101,10 +108,71 @@ def compute_figures(tmap: TransitionMap) -> dict | None:
     return _checked(_raw_figures(tmap))
 
 
-def _parse_measured(data: bytes | str, max_hexes: int | None) -> tuple[TransitionMap, str, dict | None]:
-    """Parse, re-serialise and measure a map file: the CPU-heavy part of an upload (run in cpu's pool)."""
-    tmap = transition_map.loads(data, max_hexes)
-    return tmap, transition_map.dumps(tmap), _raw_figures(tmap)
+def level_figures(lmap: LevelMap) -> dict:
+    """The figures of a multi-level map: the building's (eqs. 26, 32 over every prism's eight faces,
+    app/engine/level_map.py) in bits and nats, and under ``levels`` each level's, with its height and
+    number of cells."""
+    out: dict = {}
+    with np.errstate(all="ignore"):
+        for units in UNITS:
+            out[units] = {
+                "map_entropy": float(lmap.map_entropy(None, units)),
+                "step_entropy_rate": float(lmap.step_entropy_rate(None, units)),
+            }
+        out["levels"] = [
+            {
+                "level": L,
+                "height_m": lmap.heights_m.get(L),
+                "cells": int(len(lmap.prisms(L)[0])),
+                **{
+                    units: {
+                        "map_entropy": float(lmap.map_entropy(L, units)),
+                        "step_entropy_rate": float(lmap.step_entropy_rate(L, units)),
+                    }
+                    for units in UNITS
+                },
+            }
+            for L in sorted(lmap.levels)
+        ]
+    return out
+
+
+@dataclass(frozen=True)
+class Parsed:
+    """An uploaded or made map ready to store: the 2-D map the 2-D operations read (a multi-level map
+    folded onto one plane), its file text, figures and cell count (prisms of a multi-level map)."""
+
+    tmap: TransitionMap
+    text: str
+    figures: dict | None
+    cells: int
+
+
+def measured(lmap: LevelMap) -> Parsed:
+    """A map as stored: a 2-D map as a version-1 file with its six-face figures, exactly as before;
+    a multi-level one as a version-2 file with the building's and each level's figures."""
+    if lmap.is_2d:
+        tmap = lmap.folded()
+        return Parsed(tmap, transition_map.dumps(tmap), _raw_figures(tmap), tmap.n_hexes)
+    return Parsed(lmap.folded(), level_map.dumps(lmap), level_figures(lmap), lmap.n_prisms())
+
+
+def _parse_measured(data: bytes | str, max_hexes: int | None) -> Parsed:
+    """Parse, re-serialise and measure a map file (version 1 or 2): the CPU-heavy part of an upload
+    (run in cpu's pool)."""
+    return measured(level_map.loads(data, max_hexes))
+
+
+def read_stored(text: str) -> TransitionMap:
+    """The 2-D map of a stored file: version 1 as it is, version 2 folded onto one plane."""
+    return level_map.loads(text).folded()
+
+
+def stored_levels(row: Map) -> LevelMap | None:
+    """The levels of a stored multi-level map (None for a 2-D map)."""
+    if not (row.figures or {}).get("levels"):
+        return None
+    return level_map.loads(row.map_file)
 
 
 def parse_map(data: bytes | str, max_hexes: int | None = None) -> TransitionMap:
@@ -126,16 +194,17 @@ def add_map(
     role: str = "",
     map_file: str | None = None,
     figures: dict | None = None,
+    cells: int | None = None,
 ) -> Map:
     """Stage a map row (file text and figures, computed unless given) in ``session`` and flush it to
-    get its id; no commit."""
+    get its id; no commit. ``cells``: the prisms of a multi-level map (default: ``tmap``'s hexagons)."""
     row = Map(
         site_id=site_id,
         name=name,
         origin=origin,
         job_id=job_id,
         role=role,
-        n_hexes=tmap.n_hexes,
+        n_hexes=tmap.n_hexes if cells is None else cells,
         hex_radius_m=tmap.hex_radius_m,
         alpha=tmap.alpha,
         map_file=map_file if map_file is not None else transition_map.dumps(tmap),
@@ -158,11 +227,18 @@ def upload_map(
     elif not scope.is_global():
         raise ForbiddenError("only a global key can store a map of no site; give a site_id")
     try:
-        tmap, text, figures = cpu.run(_parse_measured, data, max_hexes)
+        got = cpu.run(_parse_measured, data, max_hexes)
     except MapFormatError as exc:
         raise InvalidInputError(f"invalid map file: {exc}", field="file") from None
     row = add_map(
-        session, tmap, site_id=site_id, name=name, origin="uploaded", map_file=text, figures=figures
+        session,
+        got.tmap,
+        site_id=site_id,
+        name=name,
+        origin="uploaded",
+        map_file=got.text,
+        figures=got.figures,
+        cells=got.cells,
     )
     if site_id is not None:  # an accepted contribution to its site's map (app/services/site_map.py)
         site_map.contribute(session, site_id, "map", row.id)
@@ -219,7 +295,7 @@ def load_map(session: Session, map_id: int, cache: MapCache | None = None, field
     hit = cache.get(key) if cache is not None else None
     if hit is None:
         row = get_map(session, map_id, field)
-        hit = (row.site_id, cpu.run(transition_map.loads, row.map_file))
+        hit = (row.site_id, cpu.run(read_stored, row.map_file))
         if cache is not None:
             cache.put(key, hit)
     site_id, tmap = hit
@@ -234,13 +310,25 @@ def map_entropy_figures(session: Session, map_id: int, units: str) -> dict:
     if row.figures is None:
         raise InvalidInputError(f"map {map_id} has no hexagons; its entropy is undefined (eq. 26)")
     fig = row.figures[units]
-    return {
+    out = {
         "map_id": map_id,
         "hexes": row.n_hexes,
         "map_entropy": fig["map_entropy"],
         "step_entropy_rate": fig["step_entropy_rate"],
         "units": units,
     }
+    if row.figures.get("levels"):
+        out["levels"] = [
+            {
+                "level": lv["level"],
+                "height_m": lv["height_m"],
+                "cells": lv["cells"],
+                "map_entropy": lv[units]["map_entropy"],
+                "step_entropy_rate": lv[units]["step_entropy_rate"],
+            }
+            for lv in row.figures["levels"]
+        ]
+    return out
 
 
 def hex_entropies(

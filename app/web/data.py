@@ -57,9 +57,10 @@ def stored_map(session: Session, map_id: int) -> TransitionMap:
     """A stored map read from its file text without validating it again (it was validated when it was
     stored): 3-4x faster than ``transition_map.loads`` at 20,000 hexagons. Other format versions go
     through the full reader."""
-    doc = json.loads(map_service.get_map(session, map_id).map_file)
+    text = map_service.get_map(session, map_id).map_file
+    doc = json.loads(text)
     if (doc.get("format"), doc.get("version")) != (tm.FORMAT_NAME, tm.FORMAT_VERSION):
-        return tm.from_json_dict(doc)
+        return map_service.read_stored(text)
     hexes = doc["hexes"]
     qr = np.array([(h["q"], h["r"]) for h in hexes], np.int64).reshape(-1, 2)
     counts = np.array([h["counts"] for h in hexes], np.float64).reshape(-1, 6)

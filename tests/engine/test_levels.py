@@ -205,8 +205,6 @@ def test_3d_error_free_filter_counts_each_level_apart_and_the_vertical_faces():
 
 def test_2d_walks_are_unchanged_with_or_without_a_flat_height_column():
     """Regression on fixed seeds: the figures and best path of 332d7c1, before levels existed."""
-    import hashlib
-
     from app.engine.footslam import FootSlamParams, run_footslam
     from app.engine.sim import simulate_office
     from app.engine.walk import Walk
@@ -221,7 +219,18 @@ def test_2d_walks_are_unchanged_with_or_without_a_flat_height_column():
         assert float(s["step_entropy_rate_bits"][-1]) == 2.435394506051752
         assert r.accumulated_map.n_hexes == 552
         assert float(r.log_evidence_nats) == 19.420777198672617
-        assert hashlib.sha256(r.best_path.tobytes()).hexdigest()[:16] == "9567187cc90404d6"
+        # the path to 1e-9: its last bits follow the CPU numba compiles for (FMA), 332d7c1's sha did not
+        # hold on another machine while every figure above did
+        assert r.best_particle == 1659
+        np.testing.assert_allclose(
+            r.best_path[-1], [23.853763410230645, -1.770019709528521, 0.16005624878295865], rtol=0, atol=1e-9
+        )
+        np.testing.assert_allclose(
+            r.best_path.sum(0),
+            [-3665.3622429226903, -1623.1795091743331, -249.5749547377099],
+            rtol=1e-12,
+            atol=0,
+        )
 
 
 # -- map format version 2 and the command line ------------------------------------------------------------
