@@ -36,6 +36,7 @@ from app.engine.transition_map import TransitionMap
 from app.services import jobs as job_service
 from app.services import maps as map_service
 from app.services import scope
+from app.services.errors import InvalidInputError
 from app.services.maps import MapCache
 from app.services.usage import MAP_INPUT_KEYS
 from app.web import colours
@@ -71,7 +72,20 @@ def map_layer(session: Session, map_id: int, units: str) -> HexLayer:
     """The drawable layer of a stored map: its hexagons and counts, and per-hexagon entropies in
     ``units``: eq. 28 and eq. 31 (with its sum, erratum 4), the values of
     ``GET /v1/maps/{id}/hex-entropies`` computed as arrays (no per-hexagon dicts: 10x faster at 20k)."""
-    tmap = stored_map(session, map_id)
+    return layer_of(stored_map(session, map_id), units)
+
+
+def level_layer(session: Session, row: Map, level: int, units: str) -> HexLayer:
+    """The drawable layer of one level of a stored multi-level map (its horizontal hexagons)."""
+    lmap = map_service.stored_levels(row)
+    if lmap is None or level not in lmap.levels:
+        have = ", ".join(str(L) for L in sorted(lmap.levels)) if lmap is not None else "none (a 2-D map)"
+        raise InvalidInputError(f"map {row.id} has no level {level}; its levels: {have}", field="level")
+    return layer_of(lmap.levels[level], units)
+
+
+def layer_of(tmap: TransitionMap, units: str) -> HexLayer:
+    """A map's hexagons and counts with their entropies eq. 28 and eq. 31 in ``units``."""
     return HexLayer(
         qr=tmap.qr,
         counts=tmap.counts,
@@ -140,6 +154,27 @@ def map_overlay(session: Session, row: Map) -> MapOverlay:
         here = (float(xy[step, 0]), float(xy[step, 1]))
         return MapOverlay((MapPath(f"best path to step {step}", xy[: step + 1], colours.BEST_PATH),), here)
     return MapOverlay()
+
+
+def level_overlay(session: Session, row: Map, overlay: MapOverlay, level: int) -> MapOverlay:
+    """The overlay of one level: each path's runs of poses on that level (the path artifact's
+    ``level``), the current position only if it is there."""
+    path = job_artifacts(session, row.job_id).get("path") if row.job_id is not None else None
+    pose_levels = np.asarray((path or {}).get("level") or [], np.int64)
+    runs = []
+    for p in overlay.paths:
+        on = pose_levels[: len(p.xy_m)] == level if len(pose_levels) >= len(p.xy_m) else np.zeros(0, bool)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+        runs += [
+            MapPath(p.label, p.xy_m[a:b], p.colour)
+            for a, b in zip(edges[::2], edges[1::2], strict=True)
+            if b - a > 1
+        ]
+    here = overlay.here_m
+    if here is not None and overlay.paths:
+        step = len(overlay.paths[0].xy_m) - 1
+        here = here if step < len(pose_levels) and pose_levels[step] == level else None
+    return MapOverlay(tuple(runs), here)
 
 
 def turbo_walk_ids(job: Job, paths: dict | None = None) -> list[str]:

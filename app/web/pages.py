@@ -30,6 +30,7 @@ from app.web import data, html, site_map_views, views
 router = APIRouter(include_in_schema=False)
 
 Units = Annotated[Literal["bits", "nats"], Query(description="bits (default) or nats")]
+Level = Annotated[int | None, Query(ge=-1000, le=1000, description="one level of a multi-level map")]
 Shade = Annotated[Literal["visits", "map_entropy", "step_entropy"], Query(description="hexagon shading")]
 LIST_LIMIT = 200
 #: the site map page plots at most this many versions (the newest)
@@ -235,26 +236,52 @@ def _crumbs(session: Session, site_id: int | None) -> list[tuple[str, str]]:
         return []
 
 
-def map_html(request: Request, session: Session, map_id: int, units: str, shade: str) -> str:
+def level_drawn(request: Request, session: Session, row, units: str, shade: str, level: int):
+    """(layer, overlay, svg) of one level of a multi-level map, cached like :func:`drawn_map`."""
+    cache = data.web_cache(request.app.state)
+    key = ("drawn-level", row.id, units, shade, level)
+    hit = cache.get(key)
+    if hit is None:
+        layer = data.level_layer(session, row, level, units)
+        overlay = data.level_overlay(session, row, layer_and_overlay(request, session, row, units)[1], level)
+        hit = (layer, overlay, views.map_svg(layer, overlay, shade))
+        cache.put(key, hit)
+    return hit
+
+
+def map_html(request: Request, session: Session, map_id: int, units: str, shade: str, level=None) -> str:
     row = map_service.get_map(session, map_id)
     job = session.get(Job, row.job_id) if row.job_id else None
-    switch = views.units_switch(f"/maps/{map_id}", units, shade=shade)
+    levels = (row.figures or {}).get("levels")
+    switch = views.units_switch(f"/maps/{map_id}", units, shade=shade, level=level)
     figures = _figures(session, row, units)
-    if row.n_hexes > views.PAGE_SVG_MAX_HEXES:
+    if level is not None:
+        layer, overlay, svg = level_drawn(request, session, row, units, shade, level)
+        (lv,) = [x for x in levels if x["level"] == level]
+        figures = lv[units]
+        section = views.map_section(map_id, layer, svg, overlay, figures, units, shade, switch)
+    elif row.n_hexes > views.PAGE_SVG_MAX_HEXES:
         section = views.map_raster(map_id, row.n_hexes, figures, units, shade, switch)
     else:
         layer, overlay, svg = drawn_map(request, session, row, units, shade)
         section = views.map_section(map_id, layer, svg, overlay, figures, units, shade, switch)
-    body = views.map_meta(row, job.kind if job else None) + section + views.downloads(map_id, units, shade)
+    picker = views.levels_section(map_id, levels, units, shade, level) if levels else ""
+    body = views.map_meta(row, job.kind if job else None) + picker + section
+    body += views.downloads(map_id, units, shade)
     title = f"Map {map_id}" + (f": {row.name}" if row.name else "")
     return html.page(title, body, [*_crumbs(session, row.site_id), (f"/maps/{map_id}", f"map {map_id}")])
 
 
 @router.get("/maps/{map_id}")
 def map_page(
-    request: Request, session: SessionDep, map_id: IdPath, units: Units = "bits", shade: Shade = "visits"
+    request: Request,
+    session: SessionDep,
+    map_id: IdPath,
+    units: Units = "bits",
+    shade: Shade = "visits",
+    level: Level = None,
 ) -> Response:
-    return _html(request, lambda: map_html(request, session, map_id, units, shade))
+    return _html(request, lambda: map_html(request, session, map_id, units, shade, level))
 
 
 # -- jobs -----------------------------------------------------------------------------------------------

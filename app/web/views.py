@@ -80,7 +80,7 @@ def map_viewer(layer: HexLayer, svg: str, overlay: MapOverlay, shade: str, capti
     )
     keys = "".join(
         f'<li><span class="swatch-line" style="background:{esc(p.colour)}"></span>{esc(p.label)}</li>'
-        for p in overlay.paths
+        for p in {p.label: p for p in overlay.paths}.values()  # a path drawn in runs: one key
     )
     keys = (
         f'<li><span class="swatch-hex" style="background:{colours.START_RED}"></span>'
@@ -139,6 +139,53 @@ def entropy_box(map_id: int, figures: dict | None, units: str, n_hexes: int, swi
     )
 
 
+def levels_section(map_id: int, levels: list[dict], units: str, shade: str, level: int | None) -> str:
+    """A multi-level map's level selector (the building folded onto one plane, or one level) and each
+    level's figures: eqs. 26 and 32 over its prisms' eight faces (app/engine/level_map.py)."""
+    picks = [
+        "<strong>all levels (folded)</strong>"
+        if level is None
+        else link(href(f"/maps/{map_id}", units=units, shade=shade), "all levels (folded)")
+    ]
+    for lv in levels:
+        L = lv["level"]
+        text = f"level {L}"
+        picks.append(
+            f"<strong>{text}</strong>"
+            if L == level
+            else link(href(f"/maps/{map_id}", units=units, shade=shade, level=L), text)
+        )
+    rows = [
+        (
+            str(lv["level"]),
+            "" if lv["height_m"] is None else f"{lv['height_m']:.2f}",
+            f"{lv['cells']:,}",
+            entropy_value(lv[units]["map_entropy"], units, f"level-map-entropy-{lv['level']}"),
+            entropy_value(lv[units]["step_entropy_rate"], units, f"level-step-entropy-rate-{lv['level']}"),
+        )
+        for lv in levels
+    ]
+    heads = ["level", "floor height (m)", "prisms", "map entropy", "step entropy rate"]
+    return (
+        f'<nav class="level-selector" data-level="{"" if level is None else level}">show: '
+        + " | ".join(picks)
+        + "</nav>"
+        + table(heads, rows, "levels")
+        + '<p class="note">Each level\'s cells are prisms with eight faces (six sides, up, down), the prior '
+        "alpha on each; the entropy box gives the building's figures over every prism, or the chosen "
+        "level's. The folded view draws all levels summed onto one plane, as the 2-D operations "
+        "(alignment, merges) read the map.</p>"
+    )
+
+
+def cells(row) -> str:
+    """A stored map's size: its hexagons, or a multi-level map's prisms and levels."""
+    levels = (row.figures or {}).get("levels")
+    if levels:
+        return f"{row.n_hexes:,} prisms on {len(levels)} levels"
+    return f"{row.n_hexes:,} hexagons"
+
+
 def map_meta(row, job_kind: str | None) -> str:
     origin = "uploaded"
     if row.origin == "job" and row.job_id is not None:
@@ -147,7 +194,7 @@ def map_meta(row, job_kind: str | None) -> str:
     site = link(f"/sites/{row.site_id}", f"site {row.site_id}") if row.site_id else "no site"
     return (
         '<p class="meta">'
-        f"{site}; {origin}; {row.n_hexes:,} hexagons of radius {row.hex_radius_m:g} m; "
+        f"{site}; {origin}; {cells(row)} of radius {row.hex_radius_m:g} m; "
         f"prior alpha {row.alpha:g}; created {when(row.created_at)}</p>"
     )
 

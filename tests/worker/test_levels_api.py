@@ -122,3 +122,43 @@ def test_a_multi_level_map_file_uploads_and_reads_back(client, site_id):
     bad["levels"][1]["level"] = 0
     r = client.post("/v1/maps", content=json.dumps(bad), headers={"content-type": "application/json"})
     assert r.status_code == 422 and "level 0 is listed twice" in r.json()["detail"]
+
+
+def test_map_page_selects_a_level_and_shows_each_levels_figures(client, worker, site_id, floors_walk):
+    """The map page of a multi-level map: a selector (all levels folded, or one level), a table of each
+    level's figures as the API gives them, one level drawn with its own hexagons and figures, and the
+    best path drawn only where it is on that level."""
+    from tests.web.test_web_pages import entropy_span, svg_elements
+
+    client.post("/v1/jobs", json={"kind": "footslam", "walk_id": floors_walk, "seed": 3,
+                                  "params": {"n_particles": 60}})  # fmt: skip
+    _run_all(worker)
+    (job,) = client.get("/v1/jobs", params={"kind": "footslam"}).json()["items"]
+    acc_id = client.get(f"/v1/jobs/{job['id']}").json()["result"]["maps"]["accumulated"]
+    lmap = lm.loads(client.get(f"/v1/maps/{acc_id}/file").text)
+    fig = client.get(f"/v1/maps/{acc_id}/entropy").json()
+    page = client.get(f"/maps/{acc_id}").text
+    assert (
+        'data-level=""' in page and f'href="/maps/{acc_id}?units=bits&amp;shade=visits&amp;level=1"' in page
+    )
+    for lv in fig["levels"]:
+        value, _, _ = entropy_span(page, f"level-map-entropy-{lv['level']}")
+        assert value == pytest.approx(lv["map_entropy"], rel=1e-12)
+    (svg,) = svg_elements(page, "hexmap")
+    n_drawn = sum(1 for e in svg.iter("{http://www.w3.org/2000/svg}path") if "data-q" in e.attrib)
+    assert n_drawn == lmap.folded().n_hexes
+    one = client.get(f"/maps/{acc_id}", params={"level": 1}).text
+    assert 'data-level="1"' in one
+    (svg,) = svg_elements(one, "hexmap")
+    drawn = {(int(e.attrib["data-q"]), int(e.attrib["data-r"])) for e in svg.iter("{http://www.w3.org/2000/svg}path")
+             if "data-q" in e.attrib}  # fmt: skip
+    assert drawn == {tuple(x) for x in lmap.levels[1].qr.tolist()}
+    value, _, _ = entropy_span(one, f"map-entropy-{acc_id}")
+    assert value == pytest.approx(fig["levels"][1]["map_entropy"], rel=1e-12)
+    # the path on level 1: the walk's poses there (two runs: after the lift, after the second lift)
+    path = client.get(f"/v1/jobs/{job['id']}/path").json()
+    lines = [e for e in svg.iter("{http://www.w3.org/2000/svg}polyline")]
+    on = sum(1 for k in path["level"] if k == 1)
+    assert sum(len(e.attrib["points"].split()) for e in lines) == on
+    bad = client.get(f"/maps/{acc_id}", params={"level": 7})
+    assert bad.status_code == 422 and "has no level 7; its levels: 0, 1" in bad.text
