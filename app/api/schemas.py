@@ -146,6 +146,57 @@ class SiteMapVersionPage(Page):
     items: list[SiteMapVersionOut]
 
 
+class SuggestionHex(BaseModel):
+    q: int
+    r: int
+
+
+class SuggestedArea(BaseModel):
+    """An area to walk: frontier or thinly walked hexagons of the site map, grouped."""
+
+    rank: int = Field(description="1: the highest expected gain")
+    kind: Literal["frontier", "thin"] = Field(
+        description="frontier: holds a visited hexagon whose eq. 18 probability of stepping into "
+        "unmapped hexagons is high; thin: hexagons of low total count"
+    )
+    x_m: float = Field(description="centre of the area (mean of its hexagon centres), site frame")
+    y_m: float = Field(description="centre of the area (mean of its hexagon centres), site frame")
+    expected_gain_bits: float = Field(
+        description="expected drop of the site map's map entropy (eq. 26) if each of its hexagons saw "
+        "`crossings` more crossings drawn from its Dirichlet-multinomial posterior predictive"
+    )
+    hexes: list[SuggestionHex]
+
+
+class SiteMapHex(BaseModel):
+    """One hexagon of the site map's entropy layer."""
+
+    q: int
+    r: int
+    entropy_bits: float = Field(description="eq. 28: entropy of Dir(C_i + alpha)")
+    total_count: float = Field(description="C_i, the sum of its six edge counts (fractional: eq. 9)")
+    expected_gain_bits: float = Field(
+        description="expected drop of the map entropy (eq. 26) for `crossings` more crossings of it"
+    )
+    kind: Literal["frontier", "thin"] | None = Field(description="null: neither frontier nor thin")
+
+
+class SiteMapSuggestions(BaseModel):
+    """Where to walk next: the site map's per-hexagon entropy layer (eq. 28) and the areas where more
+    walks would lower its map entropy (eq. 26) most (app/engine/suggestions.py has the definitions)."""
+
+    site_id: int
+    version: int = Field(description="the site map version these are of")
+    map_id: int
+    units: Literal["bits"]
+    hex_radius_m: float
+    crossings: int = Field(description="the k more crossings per hexagon the gains are for")
+    map_entropy_bits: float = Field(description="eq. 26 of the site map")
+    total_areas: int = Field(description="areas found, of which the first `limit` are listed")
+    areas: list[SuggestedArea] = Field(description="ranked by expected gain, highest first")
+    hexes: list[SiteMapHex] = Field(description="every hexagon of the site map, in (q, r) order")
+
+
 class RebuildRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Body, Query, Request, Response
 
 from app.api.auth import Admin, Contributor, GlobalAdmin, Reader
-from app.api.deps import IdPath, Limit, Offset, SessionDep, SettingsDep, forget_maps, problems
+from app.api.deps import IdPath, Limit, MapCacheDep, Offset, SessionDep, SettingsDep, forget_maps, problems
 from app.api.schemas import (
     JobOut,
     JoinQueued,
@@ -15,11 +15,13 @@ from app.api.schemas import (
     SiteCreate,
     SiteMapContributionPage,
     SiteMapOut,
+    SiteMapSuggestions,
     SiteMapVersionPage,
     SiteOut,
     SitePage,
     SiteUpdate,
 )
+from app.engine import suggestions
 from app.engine.merge import MergeParams
 from app.jobs.base import parse_params
 from app.services import site_map
@@ -61,6 +63,44 @@ def get_site_map(session: SessionDep, site_id: IdPath) -> SiteMapOut:
     bits, and the contributions in it with each one's transform into the site frame (the first
     contribution's frame). 404 for a site with no map yet, saying so."""
     return SiteMapOut.model_validate(site_map.get_site_map(session, site_id))
+
+
+@router.get("/{site_id}/map/suggestions", operation_id="getSiteMapSuggestions", responses=problems(404, 422))
+def get_site_map_suggestions(
+    session: SessionDep,
+    cache: MapCacheDep,
+    site_id: IdPath,
+    limit: Annotated[int, Query(ge=1, le=100, description="most areas listed")] = 10,
+    crossings: Annotated[
+        int,
+        Query(ge=1, le=100, description="k: more edge crossings per hexagon the expected gains are for"),
+    ] = suggestions.DEFAULT_CROSSINGS,
+    frontier_min_exit_prob: Annotated[
+        float,
+        Query(
+            ge=0,
+            le=1,
+            description="a visited hexagon next to unmapped ones is frontier when its eq. 18 probability "
+            "of stepping into them is at least this",
+        ),
+    ] = suggestions.DEFAULT_FRONTIER_MIN_EXIT_PROB,
+    thin_max_count: Annotated[
+        float, Query(ge=0, le=1e6, description="other hexagons are thin up to this total count C_i")
+    ] = suggestions.DEFAULT_THIN_MAX_COUNT,
+    area_radius_hexes: Annotated[
+        int, Query(ge=0, le=5, description="an area: a seed hexagon and the candidates this close to it")
+    ] = suggestions.DEFAULT_AREA_RADIUS_HEXES,
+) -> SiteMapSuggestions:
+    """Where to walk next (drawn on the map page): the current site map's per-hexagon entropy layer
+    (eq. 28, bits, with each hexagon's total count) and a ranked list of areas (frontier and thinly
+    walked hexagons) where more walks would lower the map entropy (eq. 26) most, each with its centre
+    in the site frame and its expected gain: the expected drop of eq. 26 if each of its hexagons saw
+    `crossings` more crossings drawn from its posterior predictive (Dirichlet-multinomial), computed
+    exactly. 404 for an unknown site and for a site with no map yet."""
+    body = site_map.map_suggestions(
+        session, site_id, limit, crossings, frontier_min_exit_prob, thin_max_count, area_radius_hexes, cache
+    )
+    return SiteMapSuggestions.model_validate(body)
 
 
 @router.get("/{site_id}/map/versions", operation_id="listSiteMapVersions", responses=problems(404, 422))

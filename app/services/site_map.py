@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -26,6 +27,7 @@ from app.db.models import (
     SiteMapContribution,
     SiteMapVersion,
 )
+from app.engine import suggestions
 from app.services import queue
 from app.services.common import paginate
 from app.services.errors import ConflictError, InvalidInputError, NotFoundError
@@ -320,3 +322,72 @@ def record(
         c.joined_at = now
     session.flush()
     return row
+
+
+# -- where to walk next (issue 21 item 3) -------------------------------------------------------------
+def map_suggestions(
+    session: Session,
+    site_id: int,
+    limit: int,
+    crossings: int,
+    frontier_min_exit_prob: float,
+    thin_max_count: float,
+    area_radius_hexes: int,
+    cache=None,
+) -> dict:
+    """The current site map's per-hexagon entropy layer (eq. 28) and its ``limit`` areas of highest
+    expected gain (app/engine/suggestions.py), in the site frame; 404 for an unknown site and for a
+    site with no map yet."""
+    from app.services import maps as map_service  # maps imports this module
+
+    get_site(session, site_id)
+    v = current_version(session, site_id)
+    if v is None:
+        raise NoSiteMapError(site_id)
+    tmap = map_service.load_map(session, v.map_id, cache)
+    if tmap.n_hexes == 0:
+        raise InvalidInputError(f"site {site_id}'s map (map {v.map_id}) has no hexagons to suggest walks in")
+    res = suggestions.suggest(tmap, crossings, frontier_min_exit_prob, thin_max_count, area_radius_hexes)
+    layer = res.layer
+    kinds = np.where(layer.frontier, "frontier", np.where(layer.thin, "thin", ""))
+    hexes = [
+        {
+            "q": int(q),
+            "r": int(r),
+            "entropy_bits": float(h),
+            "total_count": float(c),
+            "expected_gain_bits": float(g),
+            "kind": k or None,
+        }
+        for (q, r), h, c, g, k in zip(
+            layer.qr.tolist(),
+            layer.entropy_bits.tolist(),
+            layer.total_count.tolist(),
+            layer.expected_gain_bits.tolist(),
+            kinds.tolist(),
+            strict=True,
+        )
+    ]
+    areas = [
+        {
+            "rank": i + 1,
+            "kind": a.kind,
+            "x_m": a.x_m,
+            "y_m": a.y_m,
+            "expected_gain_bits": a.expected_gain_bits,
+            "hexes": [{"q": q, "r": r} for q, r in a.qr],
+        }
+        for i, a in enumerate(res.areas[:limit])
+    ]
+    return {
+        "site_id": site_id,
+        "version": v.version,
+        "map_id": v.map_id,
+        "units": "bits",
+        "hex_radius_m": tmap.hex_radius_m,
+        "crossings": crossings,
+        "map_entropy_bits": res.map_entropy_bits,
+        "total_areas": len(res.areas),
+        "areas": areas,
+        "hexes": hexes,
+    }
