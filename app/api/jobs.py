@@ -11,6 +11,7 @@ from app.api.deps import IdPath, IdQuery, Limit, Offset, SessionDep, SettingsDep
 from app.api.schemas import (
     TEXT_PATTERN,
     EntropySeries,
+    JobLocalization,
     JobOut,
     JobPage,
     JobPath,
@@ -98,7 +99,8 @@ def delete_job(request: Request, session: SessionDep, job_id: IdPath) -> Respons
 
 @router.get("/{job_id}/path", operation_id="getJobPath", responses=problems(404, 409, 422))
 def get_job_path(session: SessionDep, job_id: IdPath) -> JobPath:
-    """The best particle's path of a finished FootSLAM job."""
+    """The best particle's path of a finished FootSLAM job (in the walk's frame), or of a finished
+    localize job (in the site frame)."""
     return JobPath(job_id=job_id, **service.get_artifact(session, job_id, "path"))
 
 
@@ -113,3 +115,11 @@ def get_job_paths(session: SessionDep, job_id: IdPath) -> JobPaths:
 def get_job_entropy_series(session: SessionDep, job_id: IdPath) -> EntropySeries:
     """The map entropy series recorded while a FootSLAM job ran."""
     return EntropySeries(job_id=job_id, **service.get_artifact(session, job_id, "entropy_series"))
+
+
+@router.get("/{job_id}/localization", operation_id="getJobLocalization", responses=problems(404, 409, 422))
+def get_job_localization(session: SessionDep, job_id: IdPath) -> JobLocalization:
+    """The localised path of a finished localize job: the best particle's poses in the site frame, the
+    site map version it was localised on, and which poses lie in mapped hexagons (the confidence
+    figures are in the job's ``result``)."""
+    return JobLocalization(job_id=job_id, **service.get_artifact(session, job_id, "localization"))

@@ -445,6 +445,21 @@ class JobPath(BaseModel):
     heading_rad: list[float]
 
 
+class JobLocalization(BaseModel):
+    """The best particle's path of a finished localize job in the site frame (the site map's frame),
+    start included, and whether each pose lies in a hexagon the site map holds."""
+
+    job_id: int
+    site_id: int
+    site_map_version: int = Field(description="the site map version the walk was localised on")
+    map_id: int = Field(description="that version's map")
+    particle: int
+    x_m: list[float]
+    y_m: list[float]
+    heading_rad: list[float]
+    in_mapped_hex: list[bool]
+
+
 class WalkPath(BaseModel):
     """One walk's best path in the common frame, start included."""
 

@@ -640,6 +640,15 @@ class FootSlam:
             out[:, 0] -= self._level[: self.steps_done + 1] * self._level_dx
         return out
 
+    def position_spread_m(self) -> float:
+        """Weighted spread of the particles' current positions about their weighted mean, m:
+        sqrt(sum_m W_m |x_m - mean|^2) (a walk with several levels: within each level's own plane)."""
+        x = self._x.copy()
+        if self._level is not None:
+            x -= float(self._level[self.steps_done]) * self._level_dx
+        mx, my = float(np.dot(self._W, x)), float(np.dot(self._W, self._y))
+        return math.sqrt(max(float(np.dot(self._W, (x - mx) ** 2 + (self._y - my) ** 2)), 0.0))
+
     @property
     def best_particle(self) -> int:
         """Index of the particle with the highest current weight."""
