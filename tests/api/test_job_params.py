@@ -19,6 +19,7 @@ from app.engine.alignment_params import AlignParams, MapTransformParams
 from app.engine.footslam import FootSlam, FootSlamParams
 from app.engine.footslam import params as fs_params
 from app.engine.imu.params import ZuptParams
+from app.engine.localize import LocalizeParams
 from app.engine.params import ParamsError, field_infos
 from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
@@ -32,6 +33,7 @@ KIND_PARAMS = {
     "turbo_feetslam": TurboParams,
     "align": AlignParams,
     "transform_map": MapTransformParams,
+    "localize": LocalizeParams,
 }
 _BOUND_KEYS = {
     Ge: ("minimum", "ge"),

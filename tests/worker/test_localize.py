@@ -126,6 +126,8 @@ def test_localize_from_a_given_start_and_bad_requests(client, worker, site_id, b
     print(f"given start: localised mean {err.mean():.3f} max {err.max():.3f} m")
     assert err.mean() < 0.6 and err.max() < 1.5
     assert _site_state(client, site_id) == before
+    page = client.get(f"/jobs/{job['id']}")  # the job page shows its result (generic view)
+    assert page.status_code == 200 and "evidence_gain_per_step_nats" in page.text
     # bad requests: 4xx naming the problem, never 500
     for body, code, words in (
         ({"walk_id": 999}, 404, "walk 999 does not exist"),
