@@ -144,3 +144,33 @@ def test_a_map_walked_more_gains_less_and_bad_input():
         sg.suggest(tmap, area_radius_hexes=-1)
     with pytest.raises(ValueError, match="frontier_min_exit_prob"):
         sg.suggest(tmap, frontier_min_exit_prob=2.0)
+
+
+def test_an_areas_gain_is_the_expected_drop_of_the_map_entropy_monte_carlo():
+    """On the map of a simulated walk (app/engine/sim, "rooms", 200 steps): each of the best area's
+    hexagons sees k crossings drawn from its posterior predictive (p ~ Dir(u_i), x ~ Mult(k, p)), the
+    counts are added and the map entropy (eq. 26, app/engine/entropy.py) recomputed; over 3 000 draws
+    the mean drop agrees with the area's expected gain within 4 standard errors."""
+    from app.engine.sim.building_walks import simulate_building
+
+    sim = simulate_building("rooms", 4, 200)
+    tmap = TransitionMap.from_path(sim.truth.positions_m())
+    k = 4
+    res = sg.suggest(tmap, crossings=k)
+    area = res.areas[0]
+    rows = np.array(area.rows)
+    before = float(entropy.map_entropy(tmap))
+    assert before == pytest.approx(res.map_entropy_bits, rel=1e-12)
+    rng = np.random.default_rng(11)
+    drops = []
+    for _ in range(3000):
+        counts = tmap.counts.copy()
+        for i in rows:
+            counts[i] += rng.multinomial(k, rng.dirichlet(tmap.u()[i]))
+        drops.append(before - float(entropy.map_entropy_from_counts(counts, tmap.alpha)))
+    drops_a = np.array(drops)
+    se = drops_a.std(ddof=1) / math.sqrt(len(drops_a))
+    print(f"area of {len(rows)} hexagons: expected gain {area.expected_gain_bits:.5f} bits, "
+          f"Monte Carlo {drops_a.mean():.5f} +/- {se:.5f}")  # fmt: skip
+    assert abs(drops_a.mean() - area.expected_gain_bits) < 4 * se
+    assert area.expected_gain_bits > 0 and len(res.areas) >= 2
