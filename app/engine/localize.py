@@ -105,9 +105,9 @@ class LocalizeParams:
         Field(
             description="an aligned start: localising runs from this many of the alignment's best "
             "distinct candidates (a turned or shifted copy of a symmetric building can score nearly as "
-            "well); the run of highest log evidence is kept"
+            "well); the run of highest log evidence is kept (the path alignment gives at most 6)"
         ),
-    ] = 3
+    ] = 6
     alternative_margin_frac: Annotated[
         Real,
         Ge(0),

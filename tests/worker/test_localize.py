@@ -74,7 +74,10 @@ def test_localize_a_walk_on_the_site_map_without_changing_it(client, worker, sit
     stored = _map(client, before[2])
     assert stored.equals(site)  # the first contribution's frame: the site frame
 
-    job = _post(client, {"walk_id": walk_id, "params": PARAMS, "seed": 0})
+    # the start lies 66 m from the site frame's origin: a search within 90 m (the default, both maps'
+    # extents, is 130 m and takes twice as long), from the alignment's best 3 candidates
+    aligned = {**PARAMS, "max_shift_m": 90.0, "start_candidates": 3}
+    job = _post(client, {"walk_id": walk_id, "params": aligned, "seed": 0})
     _run_all(worker)
     done = client.get(f"/v1/jobs/{job['id']}").json()
     assert done["status"] == "succeeded", done
