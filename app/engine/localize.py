@@ -14,9 +14,15 @@ started in the site frame:
    rotations scoring within ``alternative_margin_frac`` of the best, at least one coarse step and at
    most ``start_heading_sigma_deg``), the position's ``start_position_sigma_m`` per axis (the grid's
    translations are sub-hexagon, but the own map's drift leaves metres).
-3. **The localising run.** FootSLAM of the walk placed at that start pose, particles spread by those
+   The alignment's best score alone can pick a turned or shifted copy of a nearly symmetric building,
+   so its best ``start_candidates`` distinct candidates (``PathAlignment.candidates``, each with its
+   own heading spread) are all tried.
+3. **The localising run.** FootSLAM of the walk placed at each start pose, particles spread by those
    sigmas, the site map as prior (as Turbo FeetSLAM's rounds >= 1 pass the other walks' maps:
-   :func:`app.engine.turbo.rounds.run`).
+   :func:`app.engine.turbo.rounds.run`), one seed for all (common random numbers); the run of highest
+   log evidence is kept, as Turbo's round 1 picks among its alternatives (tests/worker/
+   test_localize.py and CHANGELOG: at 1 000 particles the right start's run had 165 nats against at
+   most 129 for the others).
 
 The result: the best particle's path in the site frame, and how confident it is:
 
