@@ -113,6 +113,7 @@ ENDPOINTS = [
     ),
     # the world's joins are queued, not run: the site has no map yet (404 saying so)
     Endpoint("GET", "/v1/sites/{site_id}/map", "reader", lambda s: {"site_id": s.id}, 404),
+    Endpoint("GET", "/v1/sites/{site_id}/map/suggestions", "reader", lambda s: {"site_id": s.id}, 404),
     Endpoint("GET", "/v1/sites/{site_id}/map/versions", "reader", lambda s: {"site_id": s.id}),
     Endpoint("GET", "/v1/sites/{site_id}/map/contributions", "reader", lambda s: {"site_id": s.id}),
     Endpoint("POST", "/v1/sites/{site_id}/map/join", "contributor", lambda s: {"site_id": s.id}),
@@ -149,6 +150,8 @@ ENDPOINTS = [
     Endpoint("GET", "/v1/jobs/{job_id}/path", "reader", lambda s: {"job_id": s.job}),
     Endpoint("GET", "/v1/jobs/{job_id}/paths", "reader", lambda s: {"job_id": s.job}),
     Endpoint("GET", "/v1/jobs/{job_id}/entropy-series", "reader", lambda s: {"job_id": s.job}),
+    # a FootSLAM job has no localisation (a localize job's is tested in tests/worker/test_localize.py)
+    Endpoint("GET", "/v1/jobs/{job_id}/localization", "reader", lambda s: {"job_id": s.job}, 404),
     Endpoint("POST", "/v1/keys", "admin", lambda s: {"json": {"site_id": s.id, "role": "reader"}}, 201),
     Endpoint("GET", "/v1/keys", "admin", lambda s: {}, other_site="hidden"),
     Endpoint("GET", "/v1/keys/current", "reader", lambda s: {}, other_site=None),
