@@ -420,7 +420,13 @@ class JobOut(_Out):
         "and 'walks', one per walk: walk_id, round0_map_entropy_bits (its own round-0 map), "
         "last_round_log_evidence_nats (of the result round's runs), rotation_rad, tx_m, ty_m (its "
         "transform into the common frame), merged, not_merged_reason (a walk that shares no area with "
-        "the others is left out of the merge)"
+        "the others is left out of the merge). Localize: the path's frame ('site'), site_map_version and "
+        "map_id it was localised on, start (x_m, y_m, heading_rad) and start_from (given or aligned), "
+        "transform (aligned: the walk's frame into the site frame), start_candidates (each tried start "
+        "with its alignment score, bits, and its run's log evidence, nats) and chosen_candidate, and "
+        "the confidence: log_evidence_per_step_nats against own_log_evidence_per_step_nats (the walk "
+        "alone) and their difference evidence_gain_per_step_nats, end_spread_m (particles at the last "
+        "step), mapped_step_frac (poses in hexagons the site map holds)"
     )
     error: str | None
     attempts: int
