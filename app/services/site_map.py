@@ -329,10 +329,10 @@ def map_suggestions(
     session: Session,
     site_id: int,
     limit: int,
-    crossings: int,
-    frontier_min_exit_prob: float,
-    thin_max_count: float,
-    area_radius_hexes: int,
+    crossings: int = suggestions.DEFAULT_CROSSINGS,
+    frontier_min_exit_prob: float = suggestions.DEFAULT_FRONTIER_MIN_EXIT_PROB,
+    thin_max_count: float = suggestions.DEFAULT_THIN_MAX_COUNT,
+    area_radius_hexes: int = suggestions.DEFAULT_AREA_RADIUS_HEXES,
     cache=None,
 ) -> dict:
     """The current site map's per-hexagon entropy layer (eq. 28) and its ``limit`` areas of highest

@@ -25,6 +25,9 @@ NEVER_CROSSED = "#e4e4e4"
 START_RED = "#d7191c"
 #: best path of a FootSLAM job; the walks of a Turbo FeetSLAM job take PATH_COLOURS in order
 BEST_PATH = "#e66101"
+#: outlines of the areas suggested to walk next (site map page): frontier and thinly walked ones
+MARK_FRONTIER = "#ff00ff"
+MARK_THIN = "#00c8ff"
 PATH_COLOURS = ("#e66101", "#1b9e77", "#7570b3", "#e7298a", "#66a61e", "#a6761d", "#1f78b4", "#666666")
 
 # Anchors from light (high / few) to dark (low / many); bins are interpolated between them in sRGB.

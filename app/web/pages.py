@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from sqlalchemy.orm import Session
@@ -26,6 +27,7 @@ from app.services import sites as site_service
 from app.services import walks as walk_service
 from app.services.errors import NotFoundError, ServiceError
 from app.web import data, html, site_map_views, views
+from app.web.svg_map import MarkedArea, hex_map_svg
 
 router = APIRouter(include_in_schema=False)
 
@@ -33,6 +35,8 @@ Units = Annotated[Literal["bits", "nats"], Query(description="bits (default) or 
 Level = Annotated[int | None, Query(ge=-1000, le=1000, description="one level of a multi-level map")]
 Shade = Annotated[Literal["visits", "map_entropy", "step_entropy"], Query(description="hexagon shading")]
 LIST_LIMIT = 200
+#: the areas the site map page outlines and lists (GET /v1/sites/{id}/map/suggestions's default)
+SUGGESTED_AREAS = 10
 #: the site map page plots at most this many versions (the newest)
 VERSIONS_LIMIT = 500
 #: pages go to the browser compressed when they are at least this big
@@ -137,6 +141,28 @@ def _newest(fetch, site_id: int, limit: int) -> tuple[list[dict], int]:
     return fetch(site_id, limit, max(0, total - limit))
 
 
+def suggested_map(request: Request, session: Session, row, units: str, shade: str, areas: list[dict]):
+    """(layer, overlay, svg) of a site map version with its suggested areas outlined, cached per map."""
+    cache = data.web_cache(request.app.state)
+    key = ("drawn-suggested", row.id, units, shade)
+    hit = cache.get(key)
+    if hit is None:
+        layer, overlay = layer_and_overlay(request, session, row, units)
+        marks = [
+            MarkedArea(
+                np.array([(h["q"], h["r"]) for h in a["hexes"]], np.int64).reshape(-1, 2),
+                a["rank"],
+                a["kind"],
+                a["expected_gain_bits"],
+            )
+            for a in areas
+        ]
+        svg = hex_map_svg(layer, overlay.paths, here_m=overlay.here_m, shade=shade, marks=marks)
+        hit = (layer, overlay, svg)
+        cache.put(key, hit)
+    return hit
+
+
 def site_map_html(request: Request, session: Session, site_id: int, units: str, shade: str) -> str:
     site = site_service.get_site(session, site_id)
     current = _site_map(session, site_id)
@@ -151,13 +177,17 @@ def site_map_html(request: Request, session: Session, site_id: int, units: str, 
     body += site_map_views.actions(site_id, current is not None, held)
     if current is not None:
         row = map_service.get_map(session, current["map_id"])
+        areas = site_map_service.map_suggestions(
+            session, site_id, SUGGESTED_AREAS, cache=data.web_cache(request.app.state)
+        )["areas"]
         figures = _figures(session, row, units)
         switch = views.units_switch(f"/sites/{site_id}/map", units, shade=shade)
         if row.n_hexes > views.PAGE_SVG_MAX_HEXES:
             body += views.map_raster(row.id, row.n_hexes, figures, units, shade, switch)
         else:
-            layer, overlay, svg = drawn_map(request, session, row, units, shade)
+            layer, overlay, svg = suggested_map(request, session, row, units, shade, areas)
             body += views.map_section(row.id, layer, svg, overlay, figures, units, shade, switch)
+        body += f"<section><h2>Where to walk next</h2>{site_map_views.suggestions_table(areas)}</section>"
     body += (
         f"<section><h2>Versions</h2>{site_map_views.history(versions, units)}"
         f"{views.more(len(versions), n_versions, 'versions')}</section>"

@@ -190,3 +190,26 @@ def actions(site_id: int, has_map: bool, held: int) -> str:
             "the contributions came in no longer matters)</span>"
         )
     return f'<p class="site-map-actions">{"".join(parts)}</p>' if parts else ""
+
+
+def suggestions_table(areas: list[dict]) -> str:
+    """The ranked areas where more walks would lower the map entropy most (eq. 26), as outlined on the
+    map: magenta frontier, cyan thinly walked."""
+    rows = [
+        (
+            str(a["rank"]),
+            esc(a["kind"]),
+            f"({a['x_m']:.1f}, {a['y_m']:.1f})",
+            str(len(a["hexes"])),
+            entropy_value(a["expected_gain_bits"], "bits", f"suggestion-gain-{a['rank']}"),
+        )
+        for a in areas
+    ]
+    heads = ["rank", "kind", "centre in the site frame (m)", "hexagons", "expected drop of map entropy"]
+    return (
+        table(heads, rows, "site-map-suggestions")
+        + '<p class="note">Outlined on the map: magenta, frontier hexagons (walked, next to unmapped '
+        "ones that the map expects a walker to step into); cyan, thinly walked hexagons. The expected "
+        "drop is of the map entropy (eq. 26) if each hexagon of the area saw more crossings drawn from "
+        "its posterior predictive (Dirichlet-multinomial, eq. 18), computed exactly.</p>"
+    )

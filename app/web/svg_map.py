@@ -89,6 +89,16 @@ def centres_of(qr: np.ndarray, hex_radius_m: float) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class MarkedArea:
+    """Hexagons outlined over the map (a suggested area to walk): (n, 2) axial (q, r), rank and kind."""
+
+    qr: np.ndarray
+    rank: int
+    kind: str
+    gain_bits: float
+
+
+@dataclass(frozen=True, eq=False)
 class MapPath:
     """A walked path drawn over the map: positions (n, 2) in metres, its colour and legend label."""
 
@@ -146,6 +156,9 @@ def map_css() -> str:
         "vector-effect:non-scaling-stroke;pointer-events:none}",
         f".hexmap .here{{fill:{colours.START_RED};stroke:#fff;stroke-width:1.5px;"
         "vector-effect:non-scaling-stroke;pointer-events:none}",
+        f".hexmap .mark path{{fill:none;stroke:{colours.MARK_FRONTIER};stroke-width:2.5px;"
+        "vector-effect:non-scaling-stroke;pointer-events:none}",
+        f".hexmap .mark-thin path{{stroke:{colours.MARK_THIN}}}",
     ]
     for mode in SHADES:
         prefix = SHADE_PREFIX[mode]
@@ -174,11 +187,13 @@ def hex_map_svg(
     detail: bool = True,
     frame: Frame | None = None,
     label: str = "hexagon transition map",
+    marks: Sequence[MarkedArea] = (),
 ) -> str:
     """The map as one ``<svg>`` element (also a standalone SVG document: namespace and style inline).
 
     ``start_qr`` is drawn red where the map holds it; ``here_m`` (a current position, Fig. 11) as a red
-    dot; ``detail`` adds the counts and entropies to every hexagon (hover box); ``frame`` (for use
+    dot; ``detail`` adds the counts and entropies to every hexagon (hover box); ``marks`` outlines
+    areas (``<g class="mark" data-rank data-kind>``, one path per hexagon); ``frame`` (for use
     outside the page; the pages size the map by CSS and draw their own scale bar) sets width and height
     and adds the scale bar and axes.
     """
@@ -230,6 +245,21 @@ def hex_map_svg(
             f'<circle class="start-ring" cx="{start_m[0]:.3f}" cy="{start_m[1]:.3f}" '
             f'r="{2.2 * layer.hex_radius_m:.3f}"/>'
         )
+    if marks:
+        out.append(f'<g class="marks" transform="scale({sx:.7f} {sy:.7f})">')
+        for m in marks:
+            mx, my = hex_units(m.qr)
+            out.append(
+                f'<g class="mark mark-{_attr(m.kind)}" data-rank="{m.rank}" data-kind="{_attr(m.kind)}" '
+                f'data-gain-bits="{m.gain_bits!r}"><title>area {m.rank} ({_attr(m.kind)}): '
+                f"{fmt_entropy(m.gain_bits)} bits expected gain</title>"
+            )
+            out += [
+                f'<path d="{hex_path_d(x, y)}" data-q="{q}" data-r="{r}"/>'
+                for x, y, (q, r) in zip(mx.tolist(), my.tolist(), m.qr.tolist(), strict=True)
+            ]
+            out.append("</g>")
+        out.append("</g>")
     if paths or here_m is not None:
         out.append('<g class="paths">')
         for p in paths:

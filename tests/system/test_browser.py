@@ -616,3 +616,64 @@ def test_a_cancelled_turbo_job_shows_its_finished_rounds_and_links_its_children(
     merged = done["result"]["maps"]["merged"]
     assert page.locator(f"#job-results a[href^='/maps/{merged}']").count() >= 1
     _shot(page, "11-turbo-cancelled")
+
+
+def test_the_site_map_page_plots_its_versions_and_rebuilds_from_its_button(server, admin_key, api, page):
+    """Three office maps and a corridor of another building uploaded to a site (automatic joining by
+    the server's worker): the site map page shows version 3, plots the three versions' figures as the
+    API gives them, lists the corridor as not merged, and its rebuild button queues a rebuild whose
+    job page it opens; the finished rebuild is version 4 (issue 21)."""
+    from tests.engine.test_alignment import _corridor, _corridor_walk
+    from tests.engine.test_merge import office_maps
+
+    site = api.post("/v1/sites", json={"name": "site map page"}).json()["id"]
+    corridor = tm.TransitionMap.from_path(_corridor_walk(_corridor(3), np.random.default_rng(5)))
+    for tmap in [*office_maps()[:3], corridor]:
+        r = api.post("/v1/maps", params={"site_id": site}, content=tm.dumps(tmap),
+                     headers={"content-type": "application/json"})  # fmt: skip
+        assert r.status_code == 201, r.text
+    deadline = time.monotonic() + 120
+    while True:
+        items = api.get(f"/v1/sites/{site}/map/contributions").json()["items"]
+        if all(c["status"] in ("merged", "not_merged") for c in items):
+            break
+        assert time.monotonic() < deadline, items
+        time.sleep(0.2)
+    versions = api.get(f"/v1/sites/{site}/map/versions").json()["items"]
+    assert [v["version"] for v in versions] == [1, 2, 3]
+
+    page.goto(f"{server}/sites/{site}/map")
+    if "/login" in page.url:
+        log_in(page, server, admin_key, f"/sites/{site}/map")
+    assert page.get_attribute("#site-map-summary", "data-version") == "3"
+    plot = page.locator("svg#plot-version-map-entropy")
+    assert plot.is_visible()
+    points = plot.locator("polyline.series").first.get_attribute("points").split()
+    assert len(points) == 3  # one per version
+    rows = page.locator("table.site-map-contributions tbody tr")
+    assert rows.count() == 4
+    assert "not_merged" in page.inner_text("table.site-map-contributions")
+    # the suggested areas outlined on the map, as many as the API lists
+    areas = api.get(f"/v1/sites/{site}/map/suggestions").json()["areas"]
+    assert page.locator("svg.hexmap g.mark").count() == len(areas) > 0
+    assert page.locator("table.site-map-suggestions tbody tr").count() == len(areas)
+    assert page.locator("svg.hexmap g.mark path").first.is_visible()
+    _shot(page, "12-site-map")
+    _shot(page, "12-site-map-suggestions", "div.map-viewer")
+    _shot(page, "12-site-map-history", "div.plots")
+    page.click("button[data-action=rebuild-site-map]")
+    page.wait_for_url(re.compile(r".*/jobs/\d+$"), timeout=30_000)
+    job_id = int(page.url.rsplit("/", 1)[1])
+    assert api.get(f"/v1/jobs/{job_id}").json()["kind"] == "site_map_rebuild"
+    deadline = time.monotonic() + 120
+    while api.get(f"/v1/jobs/{job_id}").json()["status"] != "succeeded":
+        assert time.monotonic() < deadline, api.get(f"/v1/jobs/{job_id}").json()
+        time.sleep(0.2)
+    page.goto(f"{server}/sites/{site}/map")
+    assert page.get_attribute("#site-map-summary", "data-version") == "4"
+    assert (
+        len(
+            page.locator("svg#plot-version-map-entropy polyline.series").first.get_attribute("points").split()
+        )
+        == 4
+    )

@@ -89,6 +89,23 @@ def test_site_map_page_plots_every_version_and_lists_every_contribution(client, 
     assert not_merged["reason"] and html.escape(not_merged["reason"], quote=True) in contrib_table
     assert f'data-action="rebuild-site-map" data-site-id="{site_id}"' in page
 
+    # where to walk next: the API's ranked areas, outlined on the map and listed with their gains
+    areas = client.get(f"/v1/sites/{site_id}/map/suggestions").json()["areas"]
+    assert areas
+    marks = [
+        g for g in hexmap.iter("{http://www.w3.org/2000/svg}g") if "mark" in g.attrib.get("class", "").split()
+    ]
+    assert [int(g.attrib["data-rank"]) for g in marks] == [a["rank"] for a in areas]
+    for g, a in zip(marks, areas, strict=True):
+        assert g.attrib["data-kind"] == a["kind"]
+        drawn = {
+            (int(p.attrib["data-q"]), int(p.attrib["data-r"]))
+            for p in g.iter("{http://www.w3.org/2000/svg}path")
+        }
+        assert drawn == {(h["q"], h["r"]) for h in a["hexes"]}
+        value, _, _ = entropy_span(page, f"suggestion-gain-{a['rank']}")
+        assert value == pytest.approx(a["expected_gain_bits"], rel=1e-12)
+
 
 def test_manual_joining_offers_the_join_button_with_the_held_count(client, worker, site_id, maps):
     r = client.patch(f"/v1/sites/{site_id}", json={"map_joining": "manual"})
