@@ -248,16 +248,12 @@ def hex_map_svg(
     if marks:
         out.append(f'<g class="marks" transform="scale({sx:.7f} {sy:.7f})">')
         for m in marks:
-            mx, my = hex_units(m.qr)
             out.append(
                 f'<g class="mark mark-{_attr(m.kind)}" data-rank="{m.rank}" data-kind="{_attr(m.kind)}" '
                 f'data-gain-bits="{m.gain_bits!r}"><title>area {m.rank} ({_attr(m.kind)}): '
                 f"{fmt_entropy(m.gain_bits)} bits expected gain</title>"
             )
-            out += [
-                f'<path d="{hex_path_d(x, y)}" data-q="{q}" data-r="{r}"/>'
-                for x, y, (q, r) in zip(mx.tolist(), my.tolist(), m.qr.tolist(), strict=True)
-            ]
+            out += _hex_paths(m.qr)
             out.append("</g>")
         out.append("</g>")
     if paths or here_m is not None:
@@ -310,21 +306,24 @@ def overlay_svg(
         frame_background(frame),
     ]
     for m in maps:
-        xu, yu = hex_units(m.qr)
         out.append(
             f'<g class="overlay-map" data-role="{_attr(m.role)}" data-label="{_attr(m.label)}" '
             f'data-hexes="{len(m.qr)}" fill="{m.colour}" fill-opacity="{OVERLAY_OPACITY}" '
             f'transform="scale({sx:.7f} {sy:.7f})">'
         )
-        out += [
-            f'<path d="M{x} {y - 2}l1 1v2l-1 1-1-1v-2z" data-q="{q}" data-r="{r}"/>'
-            for x, y, q, r in zip(
-                xu.tolist(), yu.tolist(), m.qr[:, 0].tolist(), m.qr[:, 1].tolist(), strict=True
-            )
-        ]
+        out += _hex_paths(m.qr)
         out.append("</g>")
     out += [frame_svg(frame), "</svg>"]
     return "".join(out)
+
+
+def _hex_paths(qr: np.ndarray) -> list[str]:
+    """One outline ``<path>`` per hexagon (n, 2) (q, r) with its data-q/data-r, in the scaled group."""
+    xu, yu = hex_units(qr)
+    return [
+        f'<path d="{hex_path_d(x, y)}" data-q="{q}" data-r="{r}"/>'
+        for x, y, (q, r) in zip(xu.tolist(), yu.tolist(), np.asarray(qr).tolist(), strict=True)
+    ]
 
 
 def _view_box(vb, exact: bool) -> str:
