@@ -199,6 +199,32 @@ def _extent_m(xy: np.ndarray) -> float:
     return float(np.max(np.hypot(xy[:, 0], xy[:, 1]))) if len(xy) else 0.0
 
 
+def localising_run(
+    walk: Walk,
+    site_map: TransitionMap,
+    start: tuple[float, float, float],
+    heading_sigma_rad: float,
+    params: LocalizeParams,
+    seed: int,
+    progress: Callable[[float, str], None] | None = None,
+    cancelled: CancelCheck = None,
+    band: tuple[float, float, str] = (0.0, 1.0, "localising"),
+):
+    """Step 3 of the module docstring from one start pose (x_m, y_m, heading_rad, site frame): FootSLAM
+    of the walk placed there, its particles spread by ``start_position_sigma_m`` and
+    ``heading_sigma_rad``, the site map as prior (eq. 18); ``progress`` goes from ``band``'s first
+    fraction to its second, with its message. Returns (FootSlamResult, end spread m)."""
+    placed = walk.with_start(float(start[0]), float(start[1]), float(wrap_rad(start[2])))
+    run_params = replace(
+        params.footslam,
+        initial_position_sigma_m=params.start_position_sigma_m,
+        initial_heading_sigma_rad=float(heading_sigma_rad),
+    )
+    fs = FootSlam(placed, run_params, seed, site_map, params.prior_weight, levels=False)
+    got = _run(fs, progress, *band, cancelled)
+    return got, fs.position_spread_m()
+
+
 def localize(
     walk: Walk,
     site_map: TransitionMap,
@@ -259,21 +285,19 @@ def localize(
     # (the highest log evidence, as Turbo FeetSLAM's round 1 picks among its alternatives)
     runs = []
     for i, (pose, _, _, sigma) in enumerate(starts):
-        placed = walk.with_start(pose[0], pose[1], float(wrap_rad(pose[2])))
-        run_params = replace(
-            fsp, initial_position_sigma_m=params.start_position_sigma_m, initial_heading_sigma_rad=sigma
-        )
-        fs = FootSlam(placed, run_params, loc_seed, site_map, params.prior_weight, levels=False)
         lo = 0.5 + 0.48 * i / len(starts)
-        got = _run(
-            fs,
+        got, spread = localising_run(
+            walk,
+            site_map,
+            pose,
+            sigma,
+            params,
+            loc_seed,
             progress,
-            lo,
-            lo + 0.48 / len(starts),
-            f"localising from start {i + 1}/{len(starts)}",
             cancelled,
+            (lo, lo + 0.48 / len(starts), f"localising from start {i + 1}/{len(starts)}"),
         )
-        runs.append((float(got.log_evidence_nats), i, got, fs.position_spread_m()))
+        runs.append((float(got.log_evidence_nats), i, got, spread))
     best = max(runs, key=lambda run: (run[0], -run[1]))
     _, chosen, res_loc, spread_m = best
     start, transform, score, heading_sigma = starts[chosen]

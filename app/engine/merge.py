@@ -31,6 +31,7 @@ from app.engine.hexgrid import hex_to_point
 from app.engine.params import Int, Real
 from app.engine.transition_map import TransitionMap
 from app.engine.turbo.model import Transform, TurboParams
+from app.engine.turbo.rounds import own_heading_sigma_deg
 
 _TURBO = TurboParams()
 
@@ -99,6 +100,9 @@ class Joined:
     shared_hexes: int = 0
     per_shared_hex_bits: float | None = None
     reason: str | None = None
+    #: a walk's path alignment: the heading spread its rotation profile leaves, deg
+    #: (:func:`app.engine.turbo.rounds.own_heading_sigma_deg`); None for a map aligned alone
+    heading_sigma_deg: float | None = None
 
     @property
     def merged(self) -> bool:
@@ -139,6 +143,8 @@ def align_to(
         t = Transform(res.rotation_rad, res.tx_m, res.ty_m)
         moved = TransitionMap.from_path(t.apply_points(own), merged.hex_radius_m, merged.alpha)
         score = float(res.score)
+        profile = replace(_TURBO, rotation_step_deg=params.rotation_step_deg)
+        heading_sigma_deg = own_heading_sigma_deg(res, res.rotation_rad, score, profile)
     else:
         found = alignment.align_maps(
             c.map, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift, cancelled=cancelled
@@ -146,6 +152,7 @@ def align_to(
         t = Transform(found.rotation_rad, found.tx_m, found.ty_m)
         moved = t.apply_map(c.map)
         score = float(found.score)
+        heading_sigma_deg = None
     shared = int(np.isin(moved.keys, merged.keys).sum())
     per_hex = score / max(shared, 1) / math.sqrt(max(n_merged, 1))
     if shared < params.min_shared_hexes or per_hex > params.max_shared_relative_entropy_bits:
@@ -154,8 +161,8 @@ def align_to(
             f"entropy {per_hex:.2f} bits per shared hexagon and sqrt(contributions merged) (merged from "
             f"{params.min_shared_hexes} hexagons and up to {params.max_shared_relative_entropy_bits:g} bits)"
         )
-        return Joined(None, shared, per_hex, reason)
-    return Joined(t, shared, per_hex)
+        return Joined(None, shared, per_hex, reason, heading_sigma_deg)
+    return Joined(t, shared, per_hex, heading_sigma_deg=heading_sigma_deg)
 
 
 def entropy_order(maps: Sequence[TransitionMap]) -> list[int]:

@@ -12,6 +12,7 @@ mid-join leaves the job to another, never half a version.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -20,10 +21,13 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.db.models import Map, SiteMapContribution
+from app.db.models import Job, Map, SiteMapContribution
 from app.engine import alignment_params as ap
 from app.engine import entropy
 from app.engine import merge as engine_merge
+from app.engine import transition_map as tm
+from app.engine.footslam import FootSlamParams
+from app.engine.localize import LocalizeParams, localising_run
 from app.engine.merge import Contribution, MergeParams
 from app.engine.transition_map import MapMismatchError, TransitionMap
 from app.engine.turbo.model import Transform
@@ -41,8 +45,9 @@ from app.jobs.base import (
 )
 from app.services import maps as map_service
 from app.services import site_map as site_maps
-from app.services.artifacts import artifact_data
-from app.services.errors import InvalidInputError
+from app.services import walks as walk_service
+from app.services.artifacts import add_artifact, artifact_data
+from app.services.errors import InvalidInputError, NotFoundError
 from app.services.site_map import Outcome
 
 #: most maps in one merge_maps job
@@ -62,14 +67,56 @@ class _Item:
 
 
 def _path_of(session: Session, source_job_id: int | None) -> np.ndarray | None:
-    """The best path (n, 2) of the FootSLAM job that made a walk's map, in the map's frame."""
+    """The best path (n, 3) x_m, y_m, heading_rad of the FootSLAM job that made a walk's map, in the
+    map's frame."""
     if source_job_id is None:
         return None
     data = artifact_data(session, source_job_id, "path")
     if not data:
         return None
-    xy = np.stack([np.asarray(data["x_m"], np.float64), np.asarray(data["y_m"], np.float64)], 1)
-    return xy if len(xy) >= 2 else None
+    poses = np.stack([np.asarray(data[k], np.float64) for k in ("x_m", "y_m", "heading_rad")], 1)
+    return poses if len(poses) >= 2 else None
+
+
+@dataclass(frozen=True)
+class _Located:
+    """A walk localised on the site map before it joins: its run's map and best path (site frame)."""
+
+    tmap: TransitionMap
+    path: np.ndarray
+    particle: int
+    log_evidence_per_step_nats: float
+    end_spread_m: float
+
+
+def _locate(
+    walk, fs_params: dict, seed: int, base: TransitionMap, own_path, joined, is_cancelled
+) -> _Located:
+    """FootSLAM of a walk with the site map as prior (eq. 18), from the start its own path's alignment
+    gives, with the spread that alignment leaves (issue 21 item 2; app/engine/localize.py step 3):
+    the one FootSLAM run a walk's join adds to the walk's own."""
+    t = joined.transform
+    (pose,) = t.apply_poses(own_path[:1])
+    params = LocalizeParams(footslam=FootSlamParams.from_dict(fs_params))
+    sigma_deg = (
+        joined.heading_sigma_deg if joined.heading_sigma_deg is not None else params.start_heading_sigma_deg
+    )
+    res, spread = localising_run(
+        walk,
+        base,
+        (float(pose[0]), float(pose[1]), float(pose[2])),
+        math.radians(sigma_deg),
+        params,
+        seed,
+        cancelled=is_cancelled,
+    )
+    return _Located(
+        res.accumulated_map,
+        res.best_path,
+        int(res.best_particle),
+        res.log_evidence_nats / max(res.steps_done, 1),
+        spread,
+    )
 
 
 def _figures(tmap: TransitionMap, previous: TransitionMap | None) -> dict:
@@ -151,6 +198,13 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         else:
             tmap = map_service.load_map(session, map_id)
             path = _path_of(session, c.source_job_id) if c.kind == "walk" else None
+        source = session.get(Job, c.source_job_id) if c.source_job_id is not None else None
+        walk = None
+        if c.kind == "walk" and c.walk_id is not None and source is not None and base is not None:
+            try:
+                walk = walk_service.load_walk(session, c.walk_id)
+            except NotFoundError:  # deleted since its FootSLAM run: joins with its own map as it is
+                walk = None
     if status in ("merged", "not_merged"):  # joined already (by a merge_maps job): nothing to do
 
         def unchanged(session: Session) -> dict:
@@ -161,6 +215,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         raise JobInterrupted()
     item = _Item(cid, map_id or 0, tmap, path, skip)
     new_map: TransitionMap | None = None
+    located: _Located | None = None
     if base is None:
         if skip is None and tmap.n_hexes == 0:
             skip = "the map has no hexagons"
@@ -173,6 +228,12 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         report_progress(0.1, f"aligning contribution {cid} to version {expected} of the site map")
         merged, ((_, joined),), _ = _merge([item], base, n_base, MergeParams(), is_cancelled)
         new_map = merged if joined.merged else None
+        if joined.merged and walk is not None and path is not None and source is not None:
+            report_progress(0.2, f"localising walk {c.walk_id} on the site map (FootSLAM, eq. 18)")
+            located = _locate(
+                walk, source.params, int(source.inputs.get("seed", 0)) + 1, base, path, joined, is_cancelled
+            )
+            new_map = tm.sum_maps([base, located.tmap])
     figures = None
     if joined.merged:
         figures = _figures(new_map if new_map is not None else tmap, base)
@@ -195,6 +256,19 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
             new_version = {"map_id": version_map_id, "change": "contribution_added", "job_id": job.id}
             new_version |= figures or {}
         row = site_maps.record(session, site_id, expected, [_outcome(cid, joined)], new_version)
+        if located is not None:  # the walk's path in the site frame, as the localising run found it
+            p = located.path
+            add_artifact(
+                session,
+                job.id,
+                "path",
+                {
+                    "particle": located.particle,
+                    "x_m": p[:, 0].tolist(),
+                    "y_m": p[:, 1].tolist(),
+                    "heading_rad": p[:, 2].tolist(),
+                },
+            )
         return {
             "contribution_id": cid,
             "status": "merged" if joined.merged else "not_merged",
@@ -203,6 +277,12 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
             "map_id": row.map_id if row is not None else None,
             "transform": _transform_dict(joined),
             "shared_hexes": joined.shared_hexes,
+            "localized": None
+            if located is None
+            else {
+                "log_evidence_per_step_nats": located.log_evidence_per_step_nats,
+                "end_spread_m": located.end_spread_m,
+            },
             **(figures or {}),
         }
 

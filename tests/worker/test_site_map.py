@@ -246,6 +246,18 @@ def test_a_finished_footslam_walk_joins_with_its_path(client, worker, site_id, m
         Transform(**c["transform"]), Transform(0.7), _map(client, c["map_id"])
     )
     assert rot_err < 3.0 and pos_err < 1.0, (rot_err, pos_err)
+    # localised before it joined: FootSLAM with the site map as prior from that alignment (one run);
+    # its path is in the site frame (the building's here) and the version is the site map plus its map
+    join = client.get(f"/v1/jobs/{c['join_job_id']}").json()
+    assert join["result"]["localized"]["end_spread_m"] < 2.0
+    path = client.get(f"/v1/jobs/{c['join_job_id']}/path").json()
+    truth = _office_walk(_office(0), np.random.default_rng(31), noise_m=0.0)
+    err = np.hypot(np.array(path["x_m"]) - truth[:, 0], np.array(path["y_m"]) - truth[:, 1])
+    assert err.mean() < 0.4 and err.max() < 1.0, (err.mean(), err.max())  # measured 0.14 / 0.35 m
+    # the version is the first map plus the localised run's map: every count of the first map is in it
+    version_map = _map(client, current["map_id"])
+    rows = version_map.lookup(maps[0].qr)
+    assert (rows >= 0).all() and (version_map.counts[rows] >= maps[0].counts - 1e-9).all()
 
 
 def test_joins_of_a_site_wait_for_each_other_and_a_dead_workers_join_is_finished(
