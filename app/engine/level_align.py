@@ -38,10 +38,10 @@ class LevelAlignment:
     scores_bits: dict[int, float]
 
 
-def moved(lmap: LevelMap, t: Transform, level_offset: int = 0) -> LevelMap:
+def moved(lmap: LevelMap, t: Transform, level_offset: int = 0, height_offset_m: float = 0.0) -> LevelMap:
     """A multi-level map moved by ``t`` in the plane (each level re-discretised as
-    :meth:`TransitionMap.transformed`; each vertical face to the hexagon its centre moves into) and its
-    levels renumbered by ``level_offset``."""
+    :meth:`TransitionMap.transformed`; each vertical face to the hexagon its centre moves into), its
+    levels renumbered by ``level_offset`` and its floor heights raised by ``height_offset_m``."""
     levels = {L + level_offset: t.apply_map(m) for L, m in lmap.levels.items()}
     up = {}
     for L, (qr, counts) in lmap.up.items():
@@ -52,7 +52,7 @@ def moved(lmap: LevelMap, t: Transform, level_offset: int = 0) -> LevelMap:
         summed = np.zeros(len(keys))
         np.add.at(summed, inverse, counts)
         up[L + level_offset] = (tm.keys_to_qr(keys), summed)
-    heights = {L + level_offset: h for L, h in lmap.heights_m.items()}
+    heights = {L + level_offset: h + height_offset_m for L, h in lmap.heights_m.items()}
     return LevelMap(levels, up, heights)
 
 

@@ -90,3 +90,28 @@ def test_merge_levels_sums_matched_levels_and_vertical_faces(building):
         np.testing.assert_array_equal(got_qr, qr[order])
         np.testing.assert_allclose(got_c, 2 * c[order])
     assert m.heights_m == building.heights_m
+
+
+def test_cli_align_of_two_multi_level_maps_reports_the_level_offset(building, tmp_path, capsys):
+    import json
+
+    from app.cli import main as cli_main
+    from app.engine import level_map as lm
+
+    p = _renumbered(building, Transform(0.4, 6.0, -3.5), -1, 1)
+    (tmp_path / "p.json").write_text(lm.dumps(p))
+    (tmp_path / "q.json").write_text(lm.dumps(building))
+    out = tmp_path / "aligned.json"
+    argv = ["align", str(tmp_path / "p.json"), str(tmp_path / "q.json"), "--max-shift-m", "30"]
+    assert cli_main([*argv, "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["levels"]["level_offset"] == 1
+    assert doc["levels"]["height_offset_m"] == pytest.approx(building.heights_m[1], abs=1e-9)
+    aligned = lm.loads(out.read_text())
+    assert sorted(aligned.levels) == sorted(building.levels)
+    for L, h in building.heights_m.items():
+        assert aligned.heights_m[L] == pytest.approx(h, abs=1e-9)
+    # moved back onto the building (moved twice by 0.4 rad: each move re-discretises, 5.1.1)
+    assert relative_prism_entropy_bits(aligned, building) < 0.8 * relative_prism_entropy_bits(p, building)
+    assert cli_main(argv) == 0
+    assert "P's level L is Q's level L +1" in capsys.readouterr().out
