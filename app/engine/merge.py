@@ -46,11 +46,17 @@ class MergeParams:
         Real,
         Ge(MIN_ROTATION_STEP_DEG),
         Le(90),
-        Field(
-            description="rotation step of each alignment, deg (a map alone: every step over the full "
-            "circle; a walk's path: refined to 0.5 deg about the best)"
-        ),
+        Field(description="rotation step of a map aligned alone, deg (every step over the full circle)"),
     ] = 1.0
+    path_rotation_step_deg: Annotated[
+        Real,
+        Ge(MIN_ROTATION_STEP_DEG),
+        Le(90),
+        Field(
+            description="coarse rotation step of a walk's path alignment, deg, refined to 0.5 deg about "
+            "the best candidates (as Turbo FeetSLAM's round 0)"
+        ),
+    ] = _TURBO.rotation_step_deg
     max_shift_m: Annotated[
         Annotated[Real, Gt(0), Le(500)] | None,
         Field(description="largest translation searched, m; null: large enough for both maps' extents"),
@@ -138,12 +144,16 @@ def align_to(
     shift = params.max_shift_m or min(500.0, extent + _map_extent_m(merged) + 2.0)
     if own is not None:
         res = alignment.align_path(
-            own, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift, cancelled=cancelled
+            own,
+            merged,
+            rotation_step_deg=params.path_rotation_step_deg,
+            max_shift_m=shift,
+            cancelled=cancelled,
         )
         t = Transform(res.rotation_rad, res.tx_m, res.ty_m)
         moved = TransitionMap.from_path(t.apply_points(own), merged.hex_radius_m, merged.alpha)
         score = float(res.score)
-        profile = replace(_TURBO, rotation_step_deg=params.rotation_step_deg)
+        profile = replace(_TURBO, rotation_step_deg=params.path_rotation_step_deg)
         heading_sigma_deg = own_heading_sigma_deg(res, res.rotation_rad, score, profile)
     else:
         found = alignment.align_maps(
