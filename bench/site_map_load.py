@@ -9,8 +9,10 @@ for site 2), walked by many simulated walkers of 60-150 steps. A client works on
 site k mod 2) and, every ``--upload-interval-s``, uploads either a walk (POST /v1/walks, then a
 FootSLAM job of it with few particles: its map joins the site map when the job ends) or a finished map
 (POST /v1/maps: an error-free map of a walker's true path in its own walk frame); in between it reads
-the site map, its versions and its contributions. After ``--duration-s`` the clients stop, the queue is
-left to drain, and the database is checked (directly, not through the API):
+the site map, its versions and its contributions. A tenth of the map uploads (``--foreign-fraction``)
+are maps of the other site's building: not merged, unless one of them came first and started the map.
+After ``--duration-s`` the clients stop, the queue is left to drain, and the database is checked
+(directly, not through the API):
 
 - every accepted map upload and every accepted walk's FootSLAM job is one contribution, and each
   contribution is in exactly one version (merged) or listed as not merged with its reason (lost: any
@@ -90,7 +92,7 @@ def make_site_data(kind: str, seed: int, walkers_per_length: int) -> SiteData:
 class Processes:
     """The server and worker processes of one run; stopped (only these, by their pid) on close."""
 
-    def __init__(self, url: str, folder: Path, lease_s: float = 10.0):
+    def __init__(self, url: str, folder: Path, lease_s: float = 10.0, worker_nice: int = 0):
         self.url, self.folder = url, folder
         self.env = dict(
             os.environ,
@@ -98,6 +100,7 @@ class Processes:
             FEETSLAM_LEASE_S=str(lease_s),
             FEETSLAM_HEARTBEAT_S="0.5",
             FEETSLAM_POLL_INTERVAL_S="0.1",
+            FEETSLAM_WORKER_NICE=str(worker_nice),
         )
         self.procs: list[subprocess.Popen] = []
         self.base_url = ""
@@ -184,11 +187,13 @@ def _client(
     key: str,
     site_id: int,
     data: SiteData,
+    foreign: SiteData,
     tally: Tally,
     stop_at: float,
     seed: int,
     upload_interval_s: float,
     walk_fraction: float,
+    foreign_fraction: float,
     n_particles: int,
 ) -> None:
     import httpx
@@ -218,7 +223,8 @@ def _client(
                             with tally.lock:
                                 tally.footslam_jobs[r.json()["id"]] = site_id
                 else:
-                    body = data.maps[rng.randrange(len(data.maps))]
+                    pool = foreign.maps if rng.random() < foreign_fraction else data.maps
+                    body = pool[rng.randrange(len(pool))]
                     r = c.post(
                         "/v1/maps",
                         params={"site_id": site_id},
@@ -388,7 +394,9 @@ def run(
     workers: int = 3,
     upload_interval_s: float = 8.0,
     walk_fraction: float = 0.3,
+    foreign_fraction: float = 0.1,
     n_particles: int = 50,
+    worker_nice: int = 0,
     walkers_per_length: int = 6,
     drain_timeout_s: float = 900.0,
     seed: int = 2026,
@@ -399,7 +407,7 @@ def run(
     data = [make_site_data(kind, s, walkers_per_length) for kind, s in SITE_BUILDINGS]
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
-        procs = Processes(url, Path(tmp))
+        procs = Processes(url, Path(tmp), worker_nice=worker_nice)
         try:
             procs.serve()
             procs.workers(workers)
@@ -418,10 +426,14 @@ def run(
             threads = [
                 threading.Thread(
                     target=_client,
-                    args=(procs.base_url, keys[k % 2], sites[k % 2], data[k % 2], tally, stop_at, seed + k),
+                    args=(procs.base_url, keys[k % 2], sites[k % 2], data[k % 2], data[1 - k % 2]),
                     kwargs={
+                        "tally": tally,
+                        "stop_at": stop_at,
+                        "seed": seed + k,
                         "upload_interval_s": upload_interval_s,
                         "walk_fraction": walk_fraction,
+                        "foreign_fraction": foreign_fraction,
                         "n_particles": n_particles,
                     },
                     daemon=True,
@@ -444,6 +456,8 @@ def run(
         "database": url.split(":", 1)[0].split("+")[0],
         "clients": clients,
         "workers": workers,
+        "worker_nice": worker_nice,
+        "upload_interval_s": upload_interval_s,
         "duration_s": duration_s,
         "wall_s": round(wall_s, 1),
         "drain_s": round(drain_s, 1),
@@ -493,7 +507,15 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=3)
     ap.add_argument("--upload-interval-s", type=float, default=8.0, help="per client, mean")
     ap.add_argument("--walk-fraction", type=float, default=0.3)
+    ap.add_argument("--foreign-fraction", type=float, default=0.1, help="map uploads of the other building")
     ap.add_argument("--n-particles", type=int, default=50)
+    ap.add_argument(
+        "--worker-nice",
+        type=int,
+        default=0,
+        help="the workers' niceness (the service's default is 10: on a machine shared with other work at "
+        "niceness 0 the joins then get only the CPU it leaves)",
+    )
     ap.add_argument("--drain-timeout-s", type=float, default=900.0)
     ap.add_argument("--postgres-url", default="postgresql+psycopg://postgres@127.0.0.1:5432/feetslam_h2")
     args = ap.parse_args()
@@ -503,7 +525,9 @@ def main() -> int:
         "workers": args.workers,
         "upload_interval_s": args.upload_interval_s,
         "walk_fraction": args.walk_fraction,
+        "foreign_fraction": args.foreign_fraction,
         "n_particles": args.n_particles,
+        "worker_nice": args.worker_nice,
         "drain_timeout_s": args.drain_timeout_s,
     }
     if args.db == "postgres":
