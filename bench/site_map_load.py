@@ -364,6 +364,11 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
                     (c["reason"] or "").split(":")[0] for c in cs if c["status"] == "not_merged"
                 )
                 joins = [j for j in jobs.values() if j["kind"] == "site_map_join" and j["site_id"] == s]
+                took = [
+                    (j["finished_at"] - j["started_at"]).total_seconds()
+                    for j in joins
+                    if j["finished_at"] is not None and j["started_at"] is not None
+                ]
                 per_site[str(s)] = {
                     "contributions": len(cs),
                     "versions": len(vs),
@@ -373,6 +378,8 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
                     "hexes": hexes,
                     "join_jobs": len(joins),
                     "joins_retried": sum(1 for j in joins if j["attempts"] > 1 or j["last_error"]),
+                    "join_s_mean": round(float(np.mean(took)), 2) if took else None,
+                    "join_s_max": round(float(np.max(took)), 2) if took else None,
                 }
     finally:
         engine.dispose()
