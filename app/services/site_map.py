@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import func, select
+from sqlalchemy import exists, func, select
 from sqlalchemy.orm import Session
 
 from app.db.base import utcnow
@@ -262,13 +262,19 @@ def list_contributions(
         .where(SiteMapContribution.site_id == site_id)
         .order_by(SiteMapContribution.id)
     )
-    if status is not None and status != "failed":
+    # "failed" is derived: pending, with a join job that ended without joining it (contribution_status);
+    # filtered in the query, so that the page and its total hold only contributions in that state
+    join_ended = exists().where(
+        Job.id == SiteMapContribution.join_job_id, Job.status.in_((JobStatus.FAILED, JobStatus.CANCELLED))
+    )
+    if status == "failed":
+        stmt = stmt.where(SiteMapContribution.status == "pending", join_ended)
+    elif status == "pending":
+        stmt = stmt.where(SiteMapContribution.status == "pending", ~join_ended)
+    elif status is not None:
         stmt = stmt.where(SiteMapContribution.status == status)
     items, total = paginate(session, stmt, limit, offset)
-    out = _with_jobs(session, items)
-    if status == "failed":  # derived from the join job: filtered after the page is read
-        out = [c for c in out if c["status"] == "failed"]
-    return out, total
+    return _with_jobs(session, items), total
 
 
 # -- for the join jobs (app/jobs/site_map_join.py, app/jobs/merge_maps.py) ---------------------------

@@ -444,3 +444,25 @@ def test_a_contribution_whose_join_was_cancelled_is_failed_and_joins_again(clien
     now = client.get(f"/v1/sites/{site_id}/map").json()
     assert now["version"] == 1 and now["map_id"] == a and now["contributions"][0]["status"] == "merged"
     assert client.post(f"/v1/sites/{site_id}/map/join").json()["contribution_ids"] == []
+
+
+def test_contributions_by_status_failed_and_pending_page_and_count_only_their_own(client, site_id, maps):
+    """?status=failed lists (and counts) only the contributions whose join job failed or was cancelled,
+    ?status=pending only those still waiting for theirs (it listed the failed ones too, and the failed
+    page's total counted every pending one)."""
+    for m in maps[:3]:
+        _upload(client, m, site_id)
+    items = client.get(f"/v1/sites/{site_id}/map/contributions").json()["items"]
+    for c in items[:2]:
+        assert client.post(f"/v1/jobs/{c['join_job_id']}/cancel").status_code == 200
+    url = f"/v1/sites/{site_id}/map/contributions"
+    failed = client.get(url, params={"status": "failed"}).json()
+    assert failed["total"] == 2 and [c["id"] for c in failed["items"]] == [c["id"] for c in items[:2]]
+    assert all(c["status"] == "failed" for c in failed["items"])
+    page = client.get(url, params={"status": "failed", "limit": 1, "offset": 1}).json()
+    assert page["total"] == 2 and [c["id"] for c in page["items"]] == [items[1]["id"]]
+    pending = client.get(url, params={"status": "pending"}).json()
+    assert pending["total"] == 1 and [(c["id"], c["status"]) for c in pending["items"]] == [
+        (items[2]["id"], "pending")
+    ]
+    assert client.get(url).json()["total"] == 3
