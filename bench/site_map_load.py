@@ -20,7 +20,9 @@ After ``--duration-s`` the clients stop, the queue is left to drain, and the dat
 - each site's versions are 1..n, each made by one join that added its one contribution (version 1 is
   the founder's map itself), and each version's map equals the previous version's plus the added
   contribution's map moved by its recorded transform (replayed here with the engine);
-- no response was a 5xx, and no request got an answer other than the one expected.
+- no response was a 5xx, and no request got an answer other than the one expected;
+- what the clients read holds together: a site's current version never goes back, a page of versions
+  is 1, 2, .., and a page of contributions of one status holds only that status.
 
 Prints one JSON report per run: accepted uploads, contributions, versions, merged, not merged (by
 reason), lost, 5xx, the replay's mismatches, wall time, drain time and the load average. PostgreSQL:
@@ -171,6 +173,8 @@ class Tally:
     requests: Counter = field(default_factory=Counter)
     status_5xx: list[str] = field(default_factory=list)
     unexpected: list[str] = field(default_factory=list)
+    #: reads that contradict themselves or an earlier read (a version going back, gaps, wrong status)
+    inconsistent: list[str] = field(default_factory=list)
 
     def saw(self, what: str, r, expected: tuple[int, ...]) -> bool:
         with self.lock:
@@ -199,6 +203,7 @@ def _client(
     import httpx
 
     rng = random.Random(seed)
+    seen_version = 0
     headers = {"Authorization": f"Bearer {key}"}
     with httpx.Client(base_url=base_url, timeout=60, headers=headers) as c:
         time.sleep(rng.uniform(0, upload_interval_s))  # the clients' uploads spread over the interval
@@ -237,16 +242,27 @@ def _client(
                 while time.monotonic() < min(next_upload, stop_at):
                     what = rng.choice(("map", "versions", "contributions"))
                     if what == "map":
-                        tally.saw("get_site_map", c.get(f"/v1/sites/{site_id}/map"), (200, 404))
+                        r = c.get(f"/v1/sites/{site_id}/map")
+                        if tally.saw("get_site_map", r, (200, 404)) and r.status_code == 200:
+                            now = r.json()["version"]
+                            if now < seen_version:  # a reader never sees the site map go back
+                                tally.inconsistent.append(f"version {now} after {seen_version}")
+                            seen_version = max(seen_version, now)
                     elif what == "versions":
                         r = c.get(f"/v1/sites/{site_id}/map/versions", params={"limit": 20})
-                        tally.saw("get_versions", r, (200,))
+                        if tally.saw("get_versions", r, (200,)):
+                            numbers = [v["version"] for v in r.json()["items"]]
+                            if numbers != list(range(1, len(numbers) + 1)):
+                                tally.inconsistent.append(f"versions {numbers}")
                     else:
                         status = rng.choice(("merged", "not_merged", "pending", "failed"))
                         r = c.get(
                             f"/v1/sites/{site_id}/map/contributions", params={"status": status, "limit": 20}
                         )
-                        tally.saw("get_contributions", r, (200,))
+                        if tally.saw("get_contributions", r, (200,)):
+                            other = [x["id"] for x in r.json()["items"] if x["status"] != status]
+                            if other or r.json()["total"] < len(r.json()["items"]):
+                                tally.inconsistent.append(f"?status={status}: {other}, {r.json()['total']}")
                     time.sleep(rng.uniform(0.05, 0.3))
             except httpx.HTTPError as exc:
                 with tally.lock:
@@ -478,6 +494,8 @@ def run(
         "status_5xx": len(tally.status_5xx),
         "first_5xx": tally.status_5xx[:3],
         "unexpected": len(tally.unexpected),
+        "inconsistent_reads": len(tally.inconsistent),
+        "first_inconsistent": tally.inconsistent[:3],
         "first_unexpected": tally.unexpected[:3],
         "server_traceback": logs_5xx,
         "worker_tracebacks": worker_tracebacks,
@@ -545,7 +563,8 @@ def main() -> int:
             report = run(f"sqlite:///{tmp}/site_map_load.db", **kwargs)
     print(json.dumps(report, indent=2))
     ok = report["lost"] == 0 and report["status_5xx"] == 0 and report["n_problems"] == 0
-    return 0 if ok and report["unexpected"] == 0 and report["jobs_still_active"] == 0 else 1
+    ok = ok and report["unexpected"] == 0 and report["inconsistent_reads"] == 0
+    return 0 if ok and report["jobs_still_active"] == 0 else 1
 
 
 if __name__ == "__main__":
