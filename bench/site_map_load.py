@@ -199,6 +199,7 @@ def _client(
     walk_fraction: float,
     foreign_fraction: float,
     n_particles: int,
+    walk_first: bool = False,
 ) -> None:
     import httpx
 
@@ -207,10 +208,11 @@ def _client(
     headers = {"Authorization": f"Bearer {key}"}
     with httpx.Client(base_url=base_url, timeout=60, headers=headers) as c:
         time.sleep(rng.uniform(0, upload_interval_s))  # the clients' uploads spread over the interval
+        first = True
         while time.monotonic() < stop_at:
             next_upload = time.monotonic() + upload_interval_s * rng.uniform(0.5, 1.5)
             try:
-                if rng.random() < walk_fraction:
+                if (first and walk_first) or rng.random() < walk_fraction:
                     csv = data.walks[rng.randrange(len(data.walks))]
                     r = c.post("/v1/walks", data={"site_id": site_id}, files={"file": ("w.csv", csv)})
                     if tally.saw("upload_walk", r, (201,)):
@@ -267,6 +269,7 @@ def _client(
             except httpx.HTTPError as exc:
                 with tally.lock:
                     tally.unexpected.append(f"connection: {type(exc).__name__}: {exc}")
+            first = False
             time.sleep(max(0.0, min(next_upload, stop_at) - time.monotonic()))
 
 
@@ -458,6 +461,7 @@ def run(
                         "walk_fraction": walk_fraction,
                         "foreign_fraction": foreign_fraction,
                         "n_particles": n_particles,
+                        "walk_first": k == 0,  # so that a short run has a walk too
                     },
                     daemon=True,
                 )

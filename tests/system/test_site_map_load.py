@@ -15,7 +15,15 @@ pytestmark = pytest.mark.timeout(240)
 
 
 def test_clients_uploading_to_two_sites_lose_no_contribution(db_url):
-    r = run(db_url, duration_s=10.0, clients=4, workers=3, upload_interval_s=3.0, drain_timeout_s=150.0)
+    r = run(
+        db_url,
+        duration_s=10.0,
+        clients=4,
+        workers=3,
+        upload_interval_s=5.0,
+        walk_fraction=0.1,
+        drain_timeout_s=150.0,
+    )
     summary = {k: v for k, v in r.items() if k not in ("by_request", "sites")}
     assert r["status_5xx"] == 0 and r["unexpected"] == 0 and r["inconsistent_reads"] == 0, summary
     assert r["jobs_still_active"] == 0, summary

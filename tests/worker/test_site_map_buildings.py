@@ -98,6 +98,7 @@ def test_four_maps_of_one_building_merge_within_1_m_and_3_deg_of_the_truth(clien
             true = frames[j].compose(frames[i].inverse())
             rot, pos = relative_errors(found, true, maps[i])
             worst_rot, worst_pos = max(worst_rot, rot), max(worst_pos, pos)
+    print(f"worst relative transform error {worst_rot:.2f} deg, {worst_pos:.2f} m")  # shown with -s
     assert worst_rot < 3.0 and worst_pos < 1.0, (worst_rot, worst_pos)
     # the version's map is the four maps, each moved once by its recorded transform, summed
     moved = tm.sum_maps([maps[0]] + [t.apply_map(m) for t, m in zip(recorded[1:], maps[1:], strict=True)])
