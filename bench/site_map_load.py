@@ -430,6 +430,7 @@ def run(
     """One run against a fresh, empty database ``url``: a server and ``workers`` worker processes."""
     import httpx
 
+    t_start = time.monotonic()
     data = [make_site_data(kind, s, walkers_per_length) for kind, s in SITE_BUILDINGS]
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
@@ -448,6 +449,7 @@ def run(
                     keys.append(admin.post("/v1/keys", json=body).json()["key"])
             tally = Tally()
             t0 = time.monotonic()
+            setup_s = t0 - t_start
             stop_at = t0 + duration_s
             threads = [
                 threading.Thread(
@@ -476,9 +478,13 @@ def run(
             drain_s, still_active = _drain(url, drain_timeout_s)
             logs_5xx = "Traceback" in procs.log("serve.log")
             worker_tracebacks = sum(procs.log(f"worker-{k}.log").count("Traceback") for k in range(workers))
+            t_stop = time.monotonic()
         finally:
             procs.close()
+    stop_s = time.monotonic() - t_stop
+    t_check = time.monotonic()
     report = check(url, tally, sites)
+    check_s = time.monotonic() - t_check
     return {
         "database": url.split(":", 1)[0].split("+")[0],
         "clients": clients,
@@ -488,6 +494,9 @@ def run(
         "duration_s": duration_s,
         "wall_s": round(wall_s, 1),
         "drain_s": round(drain_s, 1),
+        "setup_s": round(setup_s, 1),  # the uploads simulated, the server and workers started
+        "stop_s": round(stop_s, 1),
+        "check_s": round(check_s, 1),
         "jobs_still_active": still_active,
         "requests": sum(tally.requests.values()),
         "by_request": dict(tally.requests),
