@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import socket
@@ -68,6 +69,8 @@ class SiteData:
     kind: str
     walks: list[bytes]
     maps: list[str]
+    #: map k's frame -> the building frame (the truth of where map k belongs)
+    map_truth: list = field(default_factory=list)
 
 
 def make_site_data(kind: str, seed: int, walkers_per_length: int) -> SiteData:
@@ -78,7 +81,7 @@ def make_site_data(kind: str, seed: int, walkers_per_length: int) -> SiteData:
     from app.engine.walk_files import walk_to_csv
 
     rng = np.random.default_rng(seed)
-    walks, maps = [], []
+    walks, maps, truth = [], [], []
     for n_steps in STEP_COUNTS:
         for sim in simulate_building_walkers(kind, seed, n_steps, walkers_per_length, split="tuning"):
             walks.append(walk_to_csv(sim.walk).encode())
@@ -87,7 +90,8 @@ def make_site_data(kind: str, seed: int, walkers_per_length: int) -> SiteData:
             t = Transform(0.0, *(float(v) for v in rng.uniform(-3, 3, 2)))
             xy = t.apply_points(sim.truth_in_walk_frame().positions_m())
             maps.append(tm.dumps(TransitionMap.from_path(xy)))
-    return SiteData(kind, walks, maps)
+            truth.append(Transform(sim.start_pose[2], *sim.start_pose[:2]).compose(t.inverse()))
+    return SiteData(kind, walks, maps, truth)
 
 
 # -- processes -------------------------------------------------------------------------------------------
@@ -169,6 +173,8 @@ class Tally:
     lock: threading.Lock = field(default_factory=threading.Lock)
     maps: dict[int, int] = field(default_factory=dict)  # accepted map id -> site
     walks: dict[int, int] = field(default_factory=dict)  # accepted walk id -> site
+    #: accepted map id -> its frame's transform into the site's building (None: the other building's)
+    map_truth: dict[int, object] = field(default_factory=dict)
     footslam_jobs: dict[int, int] = field(default_factory=dict)  # accepted FootSLAM job id -> site
     requests: Counter = field(default_factory=Counter)
     status_5xx: list[str] = field(default_factory=list)
@@ -230,8 +236,10 @@ def _client(
                             with tally.lock:
                                 tally.footslam_jobs[r.json()["id"]] = site_id
                 else:
-                    pool = foreign.maps if rng.random() < foreign_fraction else data.maps
-                    body = pool[rng.randrange(len(pool))]
+                    own = rng.random() >= foreign_fraction
+                    pool = data if own else foreign
+                    k = rng.randrange(len(pool.maps))
+                    body = pool.maps[k]
                     r = c.post(
                         "/v1/maps",
                         params={"site_id": site_id},
@@ -241,6 +249,7 @@ def _client(
                     if tally.saw("upload_map", r, (201,)):
                         with tally.lock:
                             tally.maps[r.json()["id"]] = site_id
+                            tally.map_truth[r.json()["id"]] = pool.map_truth[k] if own else None
                 while time.monotonic() < min(next_upload, stop_at):
                     what = rng.choice(("map", "versions", "contributions"))
                     if what == "map":
@@ -379,6 +388,7 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
                         problems.append(f"site {s} version {v['version']}: its map is not the replayed merge")
                     previous = stored
                     hexes = int(stored.n_hexes)
+                placed = _placement(conn, merged, tally.map_truth)
                 reasons = Counter(
                     (c["reason"] or "").split(":")[0] for c in cs if c["status"] == "not_merged"
                 )
@@ -399,6 +409,7 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
                     "joins_retried": sum(1 for j in joins if j["attempts"] > 1 or j["last_error"]),
                     "join_s_mean": round(float(np.mean(took)), 2) if took else None,
                     "join_s_max": round(float(np.max(took)), 2) if took else None,
+                    **placed,
                 }
     finally:
         engine.dispose()
@@ -410,6 +421,48 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
         "problems": problems[:20],
         "n_problems": len(problems),
     }
+
+
+def _placement(conn, merged: list, truth: dict) -> dict:
+    """How well the merged map contributions are placed: each one's recorded transform relative to the
+    first merged map of the site's own building, against the truth (error deg, mean error m over the
+    map's hexagons); and how many maps of the other building were merged (each one misplaced)."""
+    from sqlalchemy import select
+
+    from app.db.models import Map
+    from app.engine import transition_map as tm
+    from app.engine.hexgrid import hex_to_point
+    from app.engine.turbo.model import Transform, wrap_rad
+
+    own = sorted(
+        (c for c in merged if c["kind"] == "map" and truth.get(c["map_id"]) is not None),
+        key=lambda c: c["version"],
+    )
+    maps = [c for c in merged if c["kind"] == "map" and c["map_id"] in truth]
+    foreign = sum(1 for c in maps if truth[c["map_id"]] is None)
+    out: dict = {"foreign_maps_merged": foreign, "own_maps_merged": len(own)}
+    if len(own) < 2:
+        return out
+    ref = own[0]
+    r_ref = Transform(ref["rotation_rad"], ref["tx_m"], ref["ty_m"])
+    rot_err, pos_err = [], []
+    for c in own[1:]:
+        found = r_ref.inverse().compose(Transform(c["rotation_rad"], c["tx_m"], c["ty_m"]))
+        true = truth[ref["map_id"]].inverse().compose(truth[c["map_id"]])
+        tmap = tm.loads(conn.scalar(select(Map.map_file).where(Map.id == c["map_id"])))
+        x, y = hex_to_point(tmap.qr[:, 0], tmap.qr[:, 1], tmap.hex_radius_m)
+        pts = np.stack([x, y], 1)
+        d = found.apply_points(pts) - true.apply_points(pts)
+        rot_err.append(abs(math.degrees(float(wrap_rad(found.rotation_rad - true.rotation_rad)))))
+        pos_err.append(float(np.hypot(d[:, 0], d[:, 1]).mean()))
+    ok = sum(1 for a, b in zip(rot_err, pos_err, strict=True) if a < 3.0 and b < 1.0)
+    out |= {
+        "own_maps_within_1m_3deg_of_the_first": f"{ok}/{len(rot_err)}",
+        "own_maps_rotation_error_deg_median": round(float(np.median(rot_err)), 2),
+        "own_maps_position_error_m_median": round(float(np.median(pos_err)), 2),
+        "own_maps_turned_over_90deg": sum(1 for a in rot_err if a > 90.0),
+    }
+    return out
 
 
 # -- one run ---------------------------------------------------------------------------------------------
