@@ -38,7 +38,13 @@ def rowcount(result: Result[Any]) -> int:
 
 
 def paginate(session: Session, stmt: Select, limit: int, offset: int) -> tuple[list, int]:
-    """One page of ``stmt`` (already ordered) and the total number of rows it selects."""
+    """One page of ``stmt`` (already ordered, selecting one entity) and the total number of rows it
+    selects, counted by the same statement (``count(*) OVER ()``): a page and its total are of one
+    snapshot. As two statements, a row added between them under PostgreSQL's read committed gave a
+    page with more items than its total (bench/site_map_load.py under load). A page past the end
+    has no row to carry the count: then it is counted on its own."""
+    rows = session.execute(stmt.add_columns(func.count().over()).limit(limit).offset(offset)).all()
+    if rows:
+        return [row[0] for row in rows], int(rows[0][-1])
     total = session.scalar(select(func.count()).select_from(stmt.order_by(None).subquery()))
-    items = list(session.scalars(stmt.limit(limit).offset(offset)))
-    return items, int(total or 0)
+    return [], int(total or 0)
