@@ -1,7 +1,7 @@
 """A page and its total are of one snapshot: a row committed by another connection while the list is
-read is in both or in neither (the load bench saw a page of 12 contributions with a total of 11 on
-PostgreSQL, whose read committed gives each statement its own snapshot, when count and page were two
-statements)."""
+read is in both or in neither (the load bench saw a page of pending contributions with more items than
+its total, 11, on PostgreSQL, whose read committed gives each statement its own snapshot, when count
+and page were two statements)."""
 
 from __future__ import annotations
 
