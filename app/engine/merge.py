@@ -54,9 +54,10 @@ class MergeParams:
         Le(90),
         Field(
             description="coarse rotation step of a walk's path alignment, deg, refined to 0.5 deg about "
-            "the best candidates (as Turbo FeetSLAM's round 0)"
+            "the best candidates (2 deg, Turbo's, halves a join's alignment but placed walks worse: "
+            "bench/RESULTS.md, site_map_walks.py)"
         ),
-    ] = _TURBO.rotation_step_deg
+    ] = 1.0
     max_shift_m: Annotated[
         Annotated[Real, Gt(0), Le(500)] | None,
         Field(description="largest translation searched, m; null: large enough for both maps' extents"),
