@@ -381,8 +381,15 @@ def check(url: str, tally: Tally, site_ids: list[int]) -> dict:
                         if v["version"] == 1 and (v["map_id"] != c["map_id"] or c["rotation_rad"] != 0.0):
                             problems.append(f"site {s} version 1 is not its founder's map")
                     else:
-                        t = Transform(c["rotation_rad"], c["tx_m"], c["ty_m"])
-                        expected = tm.sum_maps([previous, t.apply_map(own)])
+                        located = ((job or {}).get("result") or {}).get("localized") or {}
+                        if located.get("map_id") is not None:  # a walk localised before it joined
+                            own = tm.loads(
+                                conn.scalar(select(Map.map_file).where(Map.id == located["map_id"]))
+                            )
+                            expected = tm.sum_maps([previous, own])
+                        else:
+                            t = Transform(c["rotation_rad"], c["tx_m"], c["ty_m"])
+                            expected = tm.sum_maps([previous, t.apply_map(own)])
                     if expected is None or not stored.equals(expected):
                         replay_mismatches += 1
                         problems.append(f"site {s} version {v['version']}: its map is not the replayed merge")

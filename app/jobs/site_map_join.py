@@ -199,6 +199,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
             tmap = map_service.load_map(session, map_id)
             path = _path_of(session, c.source_job_id) if c.kind == "walk" else None
         source = session.get(Job, c.source_job_id) if c.source_job_id is not None else None
+        c_walk_id = c.walk_id
         walk = None
         if c.kind == "walk" and c.walk_id is not None and source is not None and base is not None:
             try:
@@ -229,7 +230,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         merged, ((_, joined),), _ = _merge([item], base, n_base, MergeParams(), is_cancelled)
         new_map = merged if joined.merged else None
         if joined.merged and walk is not None and path is not None and source is not None:
-            report_progress(0.2, f"localising walk {c.walk_id} on the site map (FootSLAM, eq. 18)")
+            report_progress(0.2, f"localising walk {c_walk_id} on the site map (FootSLAM, eq. 18)")
             located = _locate(
                 walk, source.params, int(source.inputs.get("seed", 0)) + 1, base, path, joined, is_cancelled
             )
@@ -256,7 +257,17 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
             new_version = {"map_id": version_map_id, "change": "contribution_added", "job_id": job.id}
             new_version |= figures or {}
         row = site_maps.record(session, site_id, expected, [_outcome(cid, joined)], new_version)
-        if located is not None:  # the walk's path in the site frame, as the localising run found it
+        located_map_id = None
+        if located is not None:  # the walk's map and path in the site frame, as the localising run found them
+            located_map_id = map_service.add_map(
+                session,
+                located.tmap,
+                site_id=site_id,
+                name=f"walk {c_walk_id} localised on site {site_id}'s map, version {expected}",
+                origin="job",
+                job_id=job.id,
+                role="localized",
+            ).id
             p = located.path
             add_artifact(
                 session,
@@ -280,6 +291,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
             "localized": None
             if located is None
             else {
+                "map_id": located_map_id,
                 "log_evidence_per_step_nats": located.log_evidence_per_step_nats,
                 "end_spread_m": located.end_spread_m,
             },

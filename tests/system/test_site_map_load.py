@@ -3,7 +3,8 @@ serve` and three `feetslam worker` processes, on SQLite and on PostgreSQL (bench
 the 60 s, 16-client figures come from the bench). After the queue drains, every accepted contribution
 is in exactly one version or listed as not merged with its reason, nothing is lost, no response was a
 5xx, each site's versions are 1..n with one contribution added each, and each version's map is the
-previous version's plus the added map moved by its recorded transform."""
+previous version's plus the added map moved by its recorded transform (a walk localised before it
+joined: plus its localised map)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from bench.site_map_load import run
 
 #: a join takes 2-6 s of CPU (a walk's, by its path, several times a map's); on the shared 2-core machine
 #: at load 10 the workers get a fifth of a core each, and 8 contributions then took 130 s to drain
-pytestmark = pytest.mark.timeout(600)
+#: exclusive: its server and three workers would take the cores from the timing tests beside it
+pytestmark = [pytest.mark.timeout(600), pytest.mark.exclusive]
 
 
 def test_clients_uploading_to_two_sites_lose_no_contribution(db_url):
