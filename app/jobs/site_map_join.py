@@ -374,13 +374,14 @@ def merge_prepare(session: Session, req: MergeMapsRequest, limits: JobLimits) ->
 
 
 def merge_handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
-    """Merge the listed maps; into the site map (a new version) when its current map is listed."""
+    """Merge the listed maps: into the site map (a new version) when its current map is listed; as the
+    site map's first version when the site has no map yet; else into a new map of the site."""
     params = MergeParams.from_dict(job.params)
     map_ids = [int(m) for m in job.inputs["map_ids"]]
     site_id = job.site_id
     with session_factory() as session:
         current = site_maps.current_version(session, site_id) if site_id is not None else None
-        into_site = current is not None and current.map_id in map_ids
+        into_site = site_id is not None and (current is None or current.map_id in map_ids)
         expected = current.version if current is not None else 0
         site_map_id = current.map_id if into_site and current is not None else None
         base = map_service.load_map(session, current.map_id) if into_site and current is not None else None

@@ -203,7 +203,7 @@ def test_merge_maps_without_the_site_map_makes_a_map_and_checks_its_input(client
     empty = _upload(client, TransitionMap.empty(), site_id)
     r = client.post("/v1/jobs", json={"kind": "merge_maps", "map_ids": [a, empty]})
     assert r.status_code == 422 and "no hexagons" in r.json()["detail"]
-    # two maps of a manual site with no map yet: merged into a new map in the lower-entropy one's frame
+    # two maps of a manual site with no map yet: its first version, in the lower-entropy one's frame
     d, e = (_upload(client, m, other) for m in maps[2:])
     r = client.post("/v1/jobs", json={"kind": "merge_maps", "map_ids": [d, e]})
     assert r.status_code == 202, r.text
@@ -212,13 +212,17 @@ def test_merge_maps_without_the_site_map_makes_a_map_and_checks_its_input(client
     _run_all(worker)
     job = client.get(f"/v1/jobs/{r.json()['id']}").json()
     res = job["result"]
-    assert job["status"] == "succeeded" and res["site_map_version"] is None
+    assert job["status"] == "succeeded" and res["site_map_version"] == 1
     expected = merge.merge_maps([merge.Contribution(maps[2]), merge.Contribution(maps[3])])
     assert _map(client, res["maps"]["merged"]).equals(expected.merged)
     assert res["figures"]["map_entropy_bits"] == pytest.approx(float(entropy.map_entropy(expected.merged)))
-    assert client.get(f"/v1/maps/{res['maps']['merged']}").json()["role"] == "merged"
-    assert client.get(f"/v1/sites/{other}/map/versions").json()["total"] == 0
-    assert client.get(f"/v1/sites/{other}/map/contributions", params={"status": "held"}).json()["total"] == 3
+    assert client.get(f"/v1/maps/{res['maps']['merged']}").json()["role"] == "site_map"
+    (version,) = client.get(f"/v1/sites/{other}/map/versions").json()["items"]
+    assert version["map_id"] == res["maps"]["merged"] and version["change"] == "maps_merged"
+    merged_ids = {c["map_id"] for c in client.get(f"/v1/sites/{other}/map").json()["contributions"]}
+    assert merged_ids == {d, e}
+    held = client.get(f"/v1/sites/{other}/map/contributions", params={"status": "held"}).json()
+    assert held["total"] == 1 and held["items"][0]["map_id"] == c  # not listed: still held
 
 
 def test_a_finished_footslam_walk_joins_with_its_path(client, worker, site_id, maps):
