@@ -203,7 +203,14 @@ def dumps(lmap: LevelMap) -> str:
 
 def loads(text: str | bytes, max_hexes: int | None = None) -> LevelMap:
     """A v2 document as a LevelMap, or a v1 document as the one-level map; raises
-    :class:`~app.engine.transition_map.MapFormatError` naming the first problem."""
+    :class:`~app.engine.transition_map.MapFormatError` naming the first problem (also when it lists more
+    than ``max_hexes`` hexagons and vertical faces, checked before any is read, as
+    :func:`app.engine.transition_map.loads` does)."""
+    if max_hexes is not None:  # a bound before parsing: a too-large document costs no memory
+        raw = text.encode() if isinstance(text, str) else text
+        listed = raw.count(b'"counts"') + raw.count(b'"count"')
+        if listed > max_hexes:
+            raise tm.MapFormatError(tm._too_many(listed, max_hexes))
     try:
         doc = jsondoc.loads(text)
     except jsondoc.JsonTooDeepError as exc:

@@ -341,3 +341,18 @@ def test_levels_false_folds_the_walk_onto_one_plane_as_before():
     np.testing.assert_array_equal(folded.best_path, flat.best_path)
     layered = run_footslam(Walk(steps[:, 0], steps[:, 1], dz_m=dz), p, seed=4)
     assert sorted(layered.level_map.levels) == [0, 1]
+
+
+def test_a_v2_document_over_the_hexagon_bound_is_refused_before_it_is_parsed():
+    """As version 1 (transition_map.loads): an oversized upload costs no parse. The document below is
+    not even valid JSON after its entries, so a parse would name that instead."""
+    from app.engine import level_map as lm
+    from app.engine.transition_map import MapFormatError
+
+    entry = '{"q": 0, "r": 0, "counts": [0, 0, 0, 0, 0, 0]},'
+    face = '{"level": 0, "q": 0, "r": 0, "count": 1},'
+    doc = '{"format": "feetslam-hexmap", "version": 2, "levels": [' + entry * 3 + "], " + face * 2 + "!!!"
+    with pytest.raises(MapFormatError, match="lists 5 hexagons; this service takes at most 4"):
+        lm.loads(doc, max_hexes=4)
+    with pytest.raises(MapFormatError, match="not valid JSON"):
+        lm.loads(doc, max_hexes=5)
