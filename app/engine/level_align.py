@@ -48,12 +48,17 @@ def moved(lmap: LevelMap, t: Transform, level_offset: int = 0, height_offset_m: 
         x, y = hexgrid.hex_to_point(qr[:, 0], qr[:, 1], _radius(lmap))
         xy = t.apply_points(np.stack([x, y], 1))
         q, r = hexgrid.point_to_hex(xy[:, 0], xy[:, 1], _radius(lmap))
-        keys, inverse = np.unique(hex_keys(q, r), return_inverse=True)
-        summed = np.zeros(len(keys))
-        np.add.at(summed, inverse, counts)
-        up[L + level_offset] = (tm.keys_to_qr(keys), summed)
+        up[L + level_offset] = _summed_faces(np.stack([q, r], 1), counts)
     heights = {L + level_offset: h + height_offset_m for L, h in lmap.heights_m.items()}
     return LevelMap(levels, up, heights)
+
+
+def _summed_faces(qr: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertical faces (qr (n, 2), counts (n,)) with the counts of a hexagon listed twice added, sorted."""
+    keys, inverse = np.unique(hex_keys(qr[:, 0], qr[:, 1]), return_inverse=True)
+    summed = np.zeros(len(keys))
+    np.add.at(summed, inverse, counts)
+    return tm.keys_to_qr(keys), summed
 
 
 def _radius(lmap: LevelMap) -> float:
@@ -128,10 +133,7 @@ def merge_levels(maps: list[LevelMap]) -> LevelMap:
     out_levels = {L: tm.sum_maps(ms) for L, ms in levels.items()}
     out_up = {}
     for L, pairs in up.items():
-        qr = np.concatenate([f[0] for f in pairs])
-        c = np.concatenate([f[1] for f in pairs])
-        keys, inverse = np.unique(hex_keys(qr[:, 0], qr[:, 1]), return_inverse=True)
-        summed = np.zeros(len(keys))
-        np.add.at(summed, inverse, c)
-        out_up[L] = (tm.keys_to_qr(keys), summed)
+        out_up[L] = _summed_faces(
+            np.concatenate([f[0] for f in pairs]), np.concatenate([f[1] for f in pairs])
+        )
     return LevelMap(out_levels, out_up, heights)

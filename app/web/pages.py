@@ -163,6 +163,17 @@ def suggested_map(request: Request, session: Session, row, units: str, shade: st
     return hit
 
 
+def _suggested_areas(request: Request, session: Session, site_id: int, map_id: int) -> list[dict]:
+    """The ranked areas to walk next of the site map's current map, cached per map (maps never change)."""
+    cache = data.web_cache(request.app.state)
+    key = ("suggested-areas", map_id)
+    hit = cache.get(key)
+    if hit is None:
+        hit = site_map_service.map_suggestions(session, site_id, SUGGESTED_AREAS, cache=cache)["areas"]
+        cache.put(key, hit)
+    return hit
+
+
 def site_map_html(request: Request, session: Session, site_id: int, units: str, shade: str) -> str:
     site = site_service.get_site(session, site_id)
     current = _site_map(session, site_id)
@@ -177,9 +188,7 @@ def site_map_html(request: Request, session: Session, site_id: int, units: str, 
     body += site_map_views.actions(site_id, current is not None, held)
     if current is not None:
         row = map_service.get_map(session, current["map_id"])
-        areas = site_map_service.map_suggestions(
-            session, site_id, SUGGESTED_AREAS, cache=data.web_cache(request.app.state)
-        )["areas"]
+        areas = _suggested_areas(request, session, site_id, row.id)
         figures = _figures(session, row, units)
         switch = views.units_switch(f"/sites/{site_id}/map", units, shade=shade)
         if row.n_hexes > views.PAGE_SVG_MAX_HEXES:
