@@ -96,9 +96,10 @@ def test_align_maps_brute_force_stops_between_cells(walked_map):
 
 
 def test_align_path_stops(walked_map):
-    """The path search (Turbo FeetSLAM's round-0 merge): tens of seconds, cancelled after 1 s."""
+    """The path search (Turbo FeetSLAM's round-0 merge): 1.1-1.5 s of CPU here, cancelled after 0.3 s
+    (after 1 s it sometimes finished first)."""
     xy, q = walked_map
-    cancel = CancelAfter(1.0)
+    cancel = CancelAfter(0.3)
     raised = _run_until_cancelled(lambda: alignment.align_path(xy, q, cancelled=cancel), cancel)
     cancel.check_stopped(raised)
 
@@ -183,7 +184,9 @@ def test_imu_conversion_looks_every_chunk_and_stops(long_imu_csv, parser):
     from app.engine.imu import imu_io, zupt
 
     csv = long_imu_csv if parser == "fast" else long_imu_csv.replace("\n", "\r\n")
-    never = CancelAfter(float("inf"))
+    # the parse and ZUPT run in this thread alone: its CPU time, not the process's, which also counts
+    # threads an earlier test of this process left (CI once saw a 2.27 s first gap, the others 0.13-0.18)
+    never = CancelAfter(float("inf"), time.thread_time)
     rec = imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=never)
     steps, _ = zupt.process_recording(rec, None, cancelled=never)
     assert rec.n_samples == len(csv.splitlines()) - 1 == 8 * 9800 and len(steps.t_s) > 100
@@ -194,7 +197,7 @@ def test_imu_conversion_looks_every_chunk_and_stops(long_imu_csv, parser):
     np.testing.assert_array_equal(plain.accel_mps2, rec.accel_mps2)
     np.testing.assert_array_equal(plain.t_s, rec.t_s)
 
-    cancel = CancelAfter(0.05)  # the parse takes 0.2-0.4 s of CPU: stop it well inside
+    cancel = CancelAfter(0.05, time.thread_time)  # the parse takes 0.2-0.4 s of CPU: stop it well inside
     raised = _run_until_cancelled(lambda: imu_io.parse_imu_csv(csv, **IMU_COLUMNS, cancelled=cancel), cancel)
     assert cancel.true_at is not None and cancel.calls[-1] == cancel.true_at  # not asked again
     assert raised - cancel.true_at < MAX_AFTER_S and len(cancel.calls) < len(never.calls)

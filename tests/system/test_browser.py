@@ -27,6 +27,7 @@ from app.engine.sim import simulate_office
 from app.engine.walk_files import walk_to_csv
 from app.web import colours
 from app.web.samples import disc_map
+from tests import speed
 
 # one xdist group: the module shares one server (its log in ARTIFACTS) and one Chromium
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(600), pytest.mark.xdist_group("browser")]
@@ -44,7 +45,8 @@ CHROMIUM_ARGS = [
 ]
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts" / "browser"
-#: the issue's budget for a 20,000-hexagon map page: server generation + browser load and paint
+#: the issue's budget for a 20,000-hexagon map page: server generation + browser load and paint, on the
+#: quiet machine (scaled by tests/speed.py's slowdown on a slower one)
 RENDER_BUDGET_S = 2.0
 KEY_LINE = re.compile(r"^admin key: (fs_\S+)$", re.M)
 TWO_FRAMES = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
@@ -499,7 +501,9 @@ def test_a_20000_hexagon_map_page_renders_within_two_seconds(server, admin_key, 
             f" HTML {f['html_bytes']:,} bytes, {f['wire_bytes']:,} on the wire"
         )
     best = min(f["total_s"] for f in figures)
-    assert best < RENDER_BUDGET_S, figures
+    budget_s = RENDER_BUDGET_S * speed.slowdown()  # the budget is the quiet machine's (tests/speed.py)
+    print(f"budget {budget_s:.2f} s ({RENDER_BUDGET_S} s on the quiet machine)")
+    assert best < budget_s, figures
 
     # still usable: a wheel step answers within a frame or two, hover shows a hexagon
     box = page.locator(".map-canvas").bounding_box()

@@ -23,6 +23,7 @@ import pytest
 from app.cli.serve import KEY_LINE_PREFIX
 from app.engine.sim import simulate_office
 from app.engine.walk_files import walk_to_csv
+from tests import speed
 from tests.helpers import random_walk_steps, steps_csv
 
 REPO = Path(__file__).resolve().parents[2]
@@ -340,5 +341,9 @@ def test_healthz_stays_fast_while_a_50_mb_upload_is_parsed(procs, tmp_path):
     assert answer["status"] == 422 and "FEETSLAM_MAX_MAP_HEXES" in answer["detail"]  # 950,000 hexagons
     assert len(latencies) >= 10  # the polls overlapped the upload and its parsing (0.5-2 s)
     # under 100 ms but for scheduling noise: this 2-core machine also runs curl, the parsing process
-    # and the tests (one poll in ~100 took 0.17-0.23 s in quiet runs, none over; it was 2.8 s before)
-    assert float(np.percentile(latencies, 95)) < 0.1 and max(latencies) < 0.5, sorted(latencies)[-5:]
+    # and the tests (one poll in ~100 took 0.17-0.23 s in quiet runs, none over; it was 2.8 s before;
+    # a CI machine running the whole suite ~2x slower saw 0.54 s): 0.5 s on the quiet machine
+    worst = sorted(latencies)[-5:]
+    budget_s = 0.5 * speed.slowdown()
+    assert float(np.percentile(latencies, 95)) < 0.1, worst
+    assert max(latencies) < budget_s, (worst, budget_s)

@@ -14,8 +14,7 @@ from bench.site_map_load import run
 
 #: a join takes 2-6 s of CPU (a walk's, by its path, several times a map's); on the shared 2-core machine
 #: at load 10 the workers get a fifth of a core each, and 8 contributions then took 130 s to drain
-#: exclusive: its server and three workers would take the cores from the timing tests beside it
-pytestmark = [pytest.mark.timeout(600), pytest.mark.exclusive]
+pytestmark = pytest.mark.timeout(600)
 
 
 def test_clients_uploading_to_two_sites_lose_no_contribution(db_url):
