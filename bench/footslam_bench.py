@@ -77,7 +77,7 @@ def main() -> int:
     print(f"time split: step kernel {t['step']:.2f} s, resampling {t['resample']:.2f} s, "
           f"collection {t['collect']:.2f} s, entropy series + snapshots {t['metrics']:.2f} s "
           f"({100 * t['metrics'] / filt:.1f}% of the filter's {filt:.2f} s, stride "
-          f"{params.entropy_stride_steps})")  # fmt: skip
+          f"{params.stride_steps(args.steps)})")  # fmt: skip
     print(f"resamplings: {len(res.resample_steps)}; collections: {stats['collections']}; "
           f"leaves copied {stats['leaves_copied']}, nodes copied {stats['nodes_copied']}")  # fmt: skip
     print(f"pools: {stats['pool_bytes'] / 2**20:.0f} MiB ({stats['leaves_allocated']} leaves, "

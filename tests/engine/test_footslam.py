@@ -270,6 +270,24 @@ def test_entropy_series_starts_unvisited_and_falls_when_the_loop_is_revisited():
     assert s["hexes"][-1] == res.accumulated_map.n_hexes
 
 
+@pytest.mark.parametrize(
+    ("n_steps", "stride"), [(1400, 40), (10_000, 40), (10_001, 41), (12_600, 51), (20_000, 80)]
+)
+def test_the_default_series_stride_is_40_steps_and_keeps_250_points_on_long_walks(n_steps, stride):
+    p = FootSlamParams()
+    assert p.entropy_stride_steps is None and p.stride_steps(n_steps) == stride
+    assert FootSlamParams(entropy_stride_steps=7).stride_steps(n_steps) == 7
+    assert n_steps // stride <= 250
+
+
+def test_a_long_walks_series_has_its_points_at_the_default_stride():
+    rng = np.random.default_rng(3)
+    meas = rng.normal(0.0, 0.4, size=(12_600, 2))  # a random walk about the start
+    res = run_footslam(meas, FootSlamParams(n_particles=8), seed=1)
+    steps = res.entropy_series["step"]
+    np.testing.assert_array_equal(steps, np.append(np.arange(0, 12_600, 51), 12_600))
+
+
 # -- parameters and inputs ----------------------------------------------------------------------------------
 def test_params_from_dict_validate_and_name_the_field():
     p = FootSlamParams.from_dict({"n_particles": 50, "alpha": 1, "snapshot_steps": [5, 3, 5]})

@@ -28,8 +28,9 @@ Its map structure (per-particle roots, shared copy-on-write nodes and leaves, th
 
 The entropy time series (map entropy eq. 26/28 and step entropy rate eq. 32 of the accumulated map
 eq. 9, in bits, see erratum 1 of the reference README) is computed every ``entropy_stride_steps``
-steps (default 40: one point costs a few filter steps, so the series stays a small share of the
-filter's time; bench/RESULTS.md, footslam_bench.py), at step 0 (the unvisited start hexagon:
+steps (default 40, coarser on walks over 10 000 steps: :meth:`FootSlamParams.stride_steps`; one point
+costs a few filter steps, so the series stays a small share of the filter's time; bench/RESULTS.md,
+footslam_bench.py), at step 0 (the unvisited start hexagon:
 -7.0403 bits and log2 6 bits) and at the last step; snapshots
 (Fig. 11) likewise at the requested steps. Weights used: the normalised weights after the step's
 update, before resampling.
@@ -580,7 +581,7 @@ class FootSlam:
     def _observe(self, k: int) -> None:
         """Entropy series point and snapshot at step k, if due."""
         p = self.params
-        want_series = k % p.entropy_stride_steps == 0 or k == self.n_steps
+        want_series = k % p.stride_steps(self.n_steps) == 0 or k == self.n_steps
         want_snap = k in p.snapshot_steps
         if not (want_series or want_snap):
             return

@@ -20,6 +20,12 @@ from app.engine.walk import MAX_STEP_M, MAX_STEPS
 
 #: Most particles of one filter (memory and time grow with them: :func:`estimate`).
 MAX_PARTICLES = 200_000
+#: The entropy series' default stride, steps, up to SERIES_STRIDE_STEPS x SERIES_POINTS steps; on longer
+#: walks the stride grows so that the series keeps SERIES_POINTS points (each point reads the whole
+#: accumulated map, whose size grows with the walk: at a fixed stride the last fifth of a 20 000-step
+#: walk cost 1.24x the first).
+SERIES_STRIDE_STEPS = 40
+SERIES_POINTS = 250
 #: Most snapshot steps of one run (each snapshot is a whole accumulated map).
 MAX_SNAPSHOTS = 100
 #: The largest weight of a prior map's counts in eq. 18 (a run's prior_weight is > 0 and at most this).
@@ -170,15 +176,14 @@ class FootSlamParams:
         "systematic"
     )
     entropy_stride_steps: Annotated[
-        Int,
-        Ge(1),
-        Le(MAX_STEPS),
+        Annotated[Int, Ge(1), Le(MAX_STEPS)] | None,
         Field(
             description="the entropy time series is computed every this many steps (and at step 0 and the "
-            "last "
-            "step); each point costs a few filter steps"
+            "last step); each point costs a few filter steps, more as the map grows; null: every "
+            f"{SERIES_STRIDE_STEPS} steps, or every n_steps / {SERIES_POINTS} steps on a walk longer than "
+            f"{SERIES_STRIDE_STEPS * SERIES_POINTS} steps"
         ),
-    ] = 40
+    ] = None
     snapshot_steps: Annotated[
         tuple[Annotated[Int, Ge(0), Le(MAX_STEPS)], ...],
         MaxLen(MAX_SNAPSHOTS),
@@ -187,6 +192,14 @@ class FootSlamParams:
             description="steps at which to keep a snapshot of the accumulated map (0 = before the first step)"
         ),
     ] = ()
+
+    def stride_steps(self, n_steps: int) -> int:
+        """The entropy series' stride for a walk of ``n_steps``: ``entropy_stride_steps``, or by default
+        :data:`SERIES_STRIDE_STEPS`, coarser on long walks so that the series keeps about
+        :data:`SERIES_POINTS` points and the per-step cost stays flat (bench/RESULTS.md, footslam_bench.py)."""
+        if self.entropy_stride_steps is not None:
+            return int(self.entropy_stride_steps)
+        return max(SERIES_STRIDE_STEPS, -(-int(n_steps) // SERIES_POINTS))
 
     def scale_sigma(self, has_prior: bool) -> float:
         """The stride scale spread a run uses: ``scale_sigma_frac``, or when it is null
@@ -244,7 +257,7 @@ def estimate(params: FootSlamParams, n_steps: int, longest_step_m: float = MAX_S
     particles = n * (_BYTES_PER_PARTICLE + _BYTES_PER_PARTICLE_STEP * n_steps)
     walk = n_steps * 10 * 8  # steps, headings, the mean path, ESS and series rows
     memory = _BYTES_FIXED + particles + walk + crossing_buffers + snapshot_bytes
-    points = n_steps // params.entropy_stride_steps + 2 + len(params.snapshot_steps)
+    points = n_steps // params.stride_steps(n_steps) + 2 + len(params.snapshot_steps)
     particle_steps = n * (n_steps + _STEPS_PER_SERIES_POINT * points)
     seconds = particle_steps / PARTICLE_STEPS_PER_S + _SECONDS_PER_STEP * n_steps
     return JobEstimate(
