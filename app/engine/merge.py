@@ -58,6 +58,16 @@ class MergeParams:
             "bench/RESULTS.md, site_map_walks.py)"
         ),
     ] = 1.0
+    path_coarse_sub_cells: Annotated[
+        Int,
+        Ge(1),
+        Le(4),
+        Field(
+            description="sub-lattice pre-shifts per axis of a walk's path at every coarse rotation (the "
+            "fine pass uses 4 x 4 about the best candidates); 2 gave the same placements at 2.5-3x "
+            "the alignment's time (bench/RESULTS.md, site_map_joins.py)"
+        ),
+    ] = 1
     max_shift_m: Annotated[
         Annotated[Real, Gt(0), Le(500)] | None,
         Field(description="largest translation searched, m; null: large enough for both maps' extents"),
@@ -110,6 +120,8 @@ class Joined:
     #: a walk's path alignment: the heading spread its rotation profile leaves, deg
     #: (:func:`app.engine.turbo.rounds.own_heading_sigma_deg`); None for a map aligned alone
     heading_sigma_deg: float | None = None
+    #: the best alignment found, merged or not (where a contribution left out would have gone)
+    best_transform: Transform | None = None
 
     @property
     def merged(self) -> bool:
@@ -149,6 +161,7 @@ def align_to(
             merged,
             rotation_step_deg=params.path_rotation_step_deg,
             max_shift_m=shift,
+            coarse_sub_cells=params.path_coarse_sub_cells,
             cancelled=cancelled,
         )
         t = Transform(res.rotation_rad, res.tx_m, res.ty_m)
@@ -172,8 +185,8 @@ def align_to(
             f"entropy {per_hex:.2f} bits per shared hexagon and sqrt(contributions merged) (merged from "
             f"{params.min_shared_hexes} hexagons and up to {params.max_shared_relative_entropy_bits:g} bits)"
         )
-        return Joined(None, shared, per_hex, reason, heading_sigma_deg)
-    return Joined(t, shared, per_hex, heading_sigma_deg=heading_sigma_deg)
+        return Joined(None, shared, per_hex, reason, heading_sigma_deg, t)
+    return Joined(t, shared, per_hex, heading_sigma_deg=heading_sigma_deg, best_transform=t)
 
 
 def entropy_order(maps: Sequence[TransitionMap]) -> list[int]:

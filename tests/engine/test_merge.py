@@ -82,6 +82,11 @@ def test_a_map_of_another_building_is_not_merged_and_says_why(maps, merged):
     assert "shares no area" in out.outcomes[0].reason
     assert out.outcomes[0].per_shared_hex_bits > merge.MergeParams().max_shared_relative_entropy_bits
     assert out.merged.equals(merged.merged)  # the base is unchanged
+    # where its best alignment would have put it: that alignment's overlap is the one reported
+    best = out.outcomes[0].best_transform
+    assert best is not None
+    moved = best.apply_map(corridor)
+    assert int(np.isin(moved.keys, merged.merged.keys).sum()) == out.outcomes[0].shared_hexes
 
 
 def test_joining_a_base_keeps_its_frame_and_a_path_aligns_the_walk(maps):
@@ -92,7 +97,7 @@ def test_joining_a_base_keeps_its_frame_and_a_path_aligns_the_walk(maps):
     walk_map = TransitionMap.from_path(own)
     out = merge.merge_maps([merge.Contribution(walk_map, own)], base=base, base_contributions=1)
     (joined,) = out.outcomes
-    assert joined.merged and out.order == [0]
+    assert joined.merged and out.order == [0] and joined.best_transform == joined.transform
     rot_err, pos_err = transform_errors(joined.transform, truth(1), walk_map)  # frame 0 is the building's
     assert rot_err < 3.0 and pos_err < 1.0, (rot_err, pos_err)
     assert out.merged.equals(tm.sum_maps([base, joined.transform.apply_map(walk_map)]))

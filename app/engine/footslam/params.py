@@ -196,7 +196,8 @@ class FootSlamParams:
     def stride_steps(self, n_steps: int) -> int:
         """The entropy series' stride for a walk of ``n_steps``: ``entropy_stride_steps``, or by default
         :data:`SERIES_STRIDE_STEPS`, coarser on long walks so that the series keeps about
-        :data:`SERIES_POINTS` points and the per-step cost stays flat (bench/RESULTS.md, footslam_bench.py)."""
+        :data:`SERIES_POINTS` points and the per-step cost stays flat (bench/RESULTS.md,
+        footslam_bench.py)."""
         if self.entropy_stride_steps is not None:
             return int(self.entropy_stride_steps)
         return max(SERIES_STRIDE_STEPS, -(-int(n_steps) // SERIES_POINTS))

@@ -1,0 +1,167 @@
+"""A site map's walk joins done in process, as the service's join job does them (issue 21 item 2), on
+the office and on the generated buildings: placement, cost and who was left out, per building.
+
+    .venv/bin/python bench/site_map_joins.py [--set tuning|validation] [--buildings 4] [--walks 5]
+        [--steps 600] [--particles 10000] [--office-seed N] [--merge-param key=value ...] [--json PATH]
+
+Per building: ``--walks`` walkers (:func:`~app.engine.sim.simulate_building_walkers`; the tuning set
+is office seed 7 (or ``--office-seed``, odd ones) and building seeds 1000.., the validation set office
+seed 8 (even ones) and seeds 2000..; the building families in turn). Each walk's own FootSLAM run,
+then, as ``app/jobs/site_map_join.py``: the first walk's map founds the site map; every other walk's
+own path is aligned to the site map (:func:`app.engine.merge.align_to`, eq. 35/37, with
+``MergeParams`` and the ``--merge-param`` changes) and, if it fits, localised by one FootSLAM run with
+the site map as prior (eq. 18) from that pose (:func:`app.engine.localize.localising_run`), whose map
+is added to the site map.
+
+Figures: every merged walk's site-frame path (the founder's own path, the others' localised paths)
+fitted to the truth by **one** rigid transform, mean distance per walk; the join's cost as (alignment +
+localising run) over the walk's own run, wall times measured here, one after the other; the final site
+map's entropy (eq. 26); the walks left out with their scores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from app.engine import entropy, merge
+from app.engine import transition_map as tm
+from app.engine.footslam import FootSlamParams, run_footslam
+from app.engine.localize import LocalizeParams, localising_run
+from app.engine.rigid_fit import rigid_fit_2d
+from app.engine.sim import simulate_building_walkers, simulate_office
+from app.engine.sim.buildings import family_of
+
+SETS = {"tuning": (7, 1000), "validation": (8, 2000)}
+
+
+def _buildings(which: str, n: int, walks: int, steps: int, office_seed: int | None = None):
+    """(name, walks, truths in one building frame) for the office and ``n - 1`` generated buildings."""
+    default_office, first = SETS[which]
+    office_seed = default_office if office_seed is None else office_seed
+    sim = simulate_office(steps, office_seed, n_walkers=walks)
+    out = [
+        (f"office {office_seed}", [w.walk for w in sim.walkers], [w.truth.positions_m() for w in sim.walkers])
+    ]
+    for seed in range(first, first + n - 1):
+        kind = family_of(seed)
+        sims = simulate_building_walkers(kind, seed, steps, walks)
+        out.append((f"{kind} {seed}", [s.walk for s in sims], [s.truth.positions_m() for s in sims]))
+    return out
+
+
+def _fit(paths, truths) -> list[float]:
+    fit = rigid_fit_2d(np.vstack(paths), np.vstack(truths))
+    out, k = [], 0
+    for t in truths:
+        d = fit.fitted_m[k : k + len(t)] - t
+        out.append(float(np.hypot(d[:, 0], d[:, 1]).mean()))
+        k += len(t)
+    return out
+
+
+def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int) -> dict:
+    """Join the walks one by one into a site map; the figures of the module docstring."""
+    site = None
+    paths, fitted_truths, rows = [], [], []
+    for i, walk in enumerate(walks):
+        t0 = time.perf_counter()
+        own = run_footslam(walk, fsp, seed=seed * 100 + i)
+        own_s = time.perf_counter() - t0
+        if site is None:
+            site = own.accumulated_map
+            paths.append(own.best_path[:, :2])
+            fitted_truths.append(truths[i])
+            rows.append({"walk": i, "merged": True, "own_s": own_s, "founds": True})
+            continue
+        t0 = time.perf_counter()
+        joined = merge.align_to(merge.Contribution(own.accumulated_map, own.best_path), site, len(paths), mp)
+        align_s = time.perf_counter() - t0
+        row = {"walk": i, "own_s": own_s, "align_s": align_s, "shared": joined.shared_hexes,
+               "per_hex_bits": joined.per_shared_hex_bits}  # fmt: skip
+        if joined.transform is None:
+            moved = joined.best_transform.apply_points(own.best_path[:, :2])
+            rows.append({**row, "merged": False, "reason": joined.reason, "moved": moved, "truth": truths[i]})
+            continue
+        (pose,) = joined.transform.apply_poses(own.best_path[:1])
+        sigma_deg = joined.heading_sigma_deg if joined.heading_sigma_deg is not None else 3.0
+        t0 = time.perf_counter()
+        res, _ = localising_run(
+            walk, site, tuple(float(v) for v in pose), math.radians(sigma_deg),
+            LocalizeParams(footslam=fsp), seed * 100 + 50 + i,
+        )  # fmt: skip
+        loc_s = time.perf_counter() - t0
+        site = tm.sum_maps([site, res.accumulated_map])
+        paths.append(res.best_path[:, :2])
+        fitted_truths.append(truths[i])
+        rows.append({**row, "merged": True, "localise_s": loc_s, "join_runs": (align_s + loc_s) / own_s})
+    fit = rigid_fit_2d(np.vstack(paths), np.vstack(fitted_truths))
+    errors = _fit(paths, fitted_truths)
+    for row, e, path, truth in zip(
+        [r for r in rows if r["merged"]], errors, paths, fitted_truths, strict=True
+    ):
+        row["error_m"] = e
+        row["alone_m"] = rigid_fit_2d(path, truth).mean_error_m  # its shape: fitted by itself
+    for row in rows:  # a walk left out: its own path where its best alignment put it, by the same fit
+        if not row["merged"]:
+            c, s = math.cos(fit.rotation_rad), math.sin(fit.rotation_rad)
+            xy = row.pop("moved") @ np.array([[c, s], [-s, c]]) + fit.translation_m
+            row["would_be_error_m"] = float(np.hypot(*(xy - row.pop("truth")).T).mean())
+    return {"rows": rows, "map_entropy_bits": float(entropy.map_entropy(site)), "hexes": site.n_hexes}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", choices=sorted(SETS), default="tuning")
+    ap.add_argument("--buildings", type=int, default=4)
+    ap.add_argument("--walks", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--particles", type=int, default=10000)
+    ap.add_argument("--office-seed", type=int, default=None, help="another office seed than the set's")
+    ap.add_argument("--merge-param", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    changes = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.merge_param)}
+    mp = merge.MergeParams.from_dict({**merge.MergeParams().to_dict(), **changes})
+    fsp = FootSlamParams(n_particles=args.particles)
+    print(f"set {args.set}, {args.buildings} buildings x {args.walks} walks x {args.steps} steps, "
+          f"{args.particles} particles, merge params {changes or 'default'}")  # fmt: skip
+    out, all_err, all_cost, left = [], [], [], 0
+    for b, (name, walks, truths) in enumerate(
+        _buildings(args.set, args.buildings, args.walks, args.steps, args.office_seed)
+    ):
+        got = join_building(walks, truths, fsp, mp, seed=b + 1)
+        got["building"] = name
+        out.append(got)
+        for r in got["rows"]:
+            state = "founds" if r.get("founds") else ("merged" if r["merged"] else "LEFT OUT")
+            extra = "" if r.get("founds") else (
+                f" align {r['align_s']:.2f} s, shared {r['shared']}, {r['per_hex_bits']:.2f} bits/hex"
+            )  # fmt: skip
+            if r["merged"] and not r.get("founds"):
+                extra += f", localise {r['localise_s']:.2f} s, join {r['join_runs']:.2f} runs"
+                all_cost.append(r["join_runs"])
+            if r["merged"]:
+                extra += f", error {r['error_m']:.2f} m (alone {r['alone_m']:.2f})"
+                all_err.append(r["error_m"])
+            else:
+                left += 1
+                extra += f", would be {r['would_be_error_m']:.2f} m off"
+            print(f"  {name:12s} walk {r['walk']}: {state:8s} own {r['own_s']:.2f} s{extra}")
+        errs = [r["error_m"] for r in got["rows"] if r["merged"]]
+        print(f"  {name:12s} mean error {np.mean(errs):.2f} m, worst {max(errs):.2f} m, "
+              f"site map {got['map_entropy_bits']:.3f} bits, {got['hexes']} hexes")  # fmt: skip
+    print(f"overall: mean error {np.mean(all_err):.2f} m, worst {max(all_err):.2f} m, walks left out "
+          f"{left}, join cost {min(all_cost):.2f}-{max(all_cost):.2f} runs "
+          f"(median {np.median(all_cost):.2f})")  # fmt: skip
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
