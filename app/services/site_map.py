@@ -195,14 +195,8 @@ def _with_jobs(session: Session, rows: list[SiteMapContribution]) -> list[dict]:
     return [contribution_dict(r, jobs.get(r.join_job_id) if r.join_job_id else None) for r in rows]
 
 
-def _version_dict(session: Session, v: SiteMapVersion, site_id: int) -> dict:
-    rows = list(
-        session.scalars(
-            select(SiteMapContribution)
-            .where(SiteMapContribution.site_id == site_id, SiteMapContribution.version == v.version)
-            .order_by(SiteMapContribution.id)
-        )
-    )
+def _version_dict(v: SiteMapVersion, rows: list[SiteMapContribution]) -> dict:
+    """One version with what changed: ``rows`` are the contributions it decided (id order)."""
     return {
         "version": v.version,
         "map_id": v.map_id,
@@ -251,7 +245,15 @@ def list_versions(session: Session, site_id: int, limit: int, offset: int) -> tu
     get_site(session, site_id)
     stmt = select(SiteMapVersion).where(SiteMapVersion.site_id == site_id).order_by(SiteMapVersion.version)
     items, total = paginate(session, stmt, limit, offset)
-    return [_version_dict(session, v, site_id) for v in items], total
+    decided: dict[int, list[SiteMapContribution]] = {v.version: [] for v in items}
+    if decided:  # one query for the page's versions, not one per version
+        for r in session.scalars(
+            select(SiteMapContribution)
+            .where(SiteMapContribution.site_id == site_id, SiteMapContribution.version.in_(list(decided)))
+            .order_by(SiteMapContribution.id)
+        ):
+            decided[r.version].append(r)
+    return [_version_dict(v, decided[v.version]) for v in items], total
 
 
 def list_contributions(

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from sqlalchemy import event
 
 from app.engine import entropy, merge
 from app.engine import transition_map as tm
@@ -66,8 +67,23 @@ def test_unknown_site_and_a_site_without_a_map_are_404(client, site_id):
     assert page["total"] == 0 and page["items"] == []
 
 
+def _statements(engine, fn) -> int:
+    """How many SQL statements ``fn()`` sends through ``engine``."""
+    seen = []
+
+    def count(*_args):
+        seen.append(1)
+
+    event.listen(engine, "before_cursor_execute", count)
+    try:
+        fn()
+    finally:
+        event.remove(engine, "before_cursor_execute", count)
+    return len(seen)
+
+
 def test_each_uploaded_map_makes_a_version_and_a_foreign_map_is_not_merged(
-    client, worker, site_id, maps, foreign
+    client, worker, site_id, maps, foreign, engine
 ):
     """Four maps of one office in four frames, uploaded one by one (automatic joining): versions 1-4;
     each version's figures are the engine's of the merge computed here; the transforms into the site
@@ -114,6 +130,11 @@ def test_each_uploaded_map_makes_a_version_and_a_foreign_map_is_not_merged(
         assert v["change"] == "contribution_added" and len(v["added"]) == 1
     # more walking of the same building lowers the map entropy (eq. 26): each pair-of-laps adds counts
     assert versions[-1]["map_entropy_bits"] < versions[0]["map_entropy_bits"]
+    # a page of versions costs the same statements for one version as for four (no query per version)
+    url = f"/v1/sites/{site_id}/map/versions"
+    one = _statements(engine, lambda: client.get(url, params={"limit": 1}).raise_for_status())
+    four = _statements(engine, lambda: client.get(url, params={"limit": 4}).raise_for_status())
+    assert one == four, (one, four)
 
     foreign_id = _upload(client, foreign, site_id)
     _run_all(worker)
