@@ -117,6 +117,8 @@ class AlignmentResult:
     profile_y: Profile
     profile_rotation: Profile
     grid: AlignmentGrid | None = None
+    #: the shift inside a lattice cell added after the rotation (``sub_cells``); (tx_m, ty_m) includes it
+    offset_m: tuple[float, float] = (0.0, 0.0)
 
     def to_json_dict(self) -> dict:
         """The result as plain JSON data: transform, score under the metric's name, unit, profiles."""
@@ -170,13 +172,10 @@ def _shifted(tmap: TransitionMap, dq: int, dr: int) -> TransitionMap:
     return TransitionMap(tmap.qr + np.array([dq, dr], np.int64), tmap.counts, tmap.hex_radius_m, tmap.alpha)
 
 
-def _rotated(p: TransitionMap, rotation_rad: float, pivot_m) -> TransitionMap:
-    return p.transformed(float(rotation_rad), 0.0, 0.0, pivot_m)
-
-
 def apply_alignment(p: TransitionMap, result: AlignmentResult) -> TransitionMap:
     """P in Q's frame: rotated about the pivot, then shifted by the found lattice vector (as scored)."""
-    return _shifted(_rotated(p, result.rotation_rad, result.pivot_m), result.dq, result.dr)
+    ox, oy = result.offset_m
+    return _shifted(p.transformed(float(result.rotation_rad), ox, oy, result.pivot_m), result.dq, result.dr)
 
 
 # -- exact scores (the definition; the oracle) -------------------------------------------------------------
@@ -253,13 +252,16 @@ def align_maps(
     rotations_rad=None,
     method: str = "fft",
     top_k: int = DEFAULT_TOP_K,
+    sub_cells: int = 1,
     cancelled: CancelCheck = None,
     progress: Callable[[float, str], None] | None = None,
 ) -> AlignmentResult:
     """Best rotation about ``pivot_m`` + lattice translation of P onto Q (paper 5.2.2, eqs. 35/37, 40).
 
     Minimises ``metric`` over ``rotations_rad`` (default every ``rotation_step_deg`` over the full
-    circle) x every lattice shift with |t| <= ``max_shift_m``. ``method="fft"`` is the fast search,
+    circle) x every lattice shift with |t| <= ``max_shift_m`` (x ``sub_cells``^2 shifts inside a lattice
+    cell, :func:`sub_lattice_offsets`, added after the rotation: the translations between lattice
+    points, where a map's true fit can lie). ``method="fft"`` is the fast search,
     ``"brute_force"`` the definition at every point; either way the ``top_k`` best are re-scored exactly.
     ``progress(fraction, stage)`` is called as the search goes (rotating P, the grid search, re-scoring).
     Raises ``ValueError`` for bad arguments or an empty map, ``MapMismatchError`` for different radii.
@@ -274,28 +276,42 @@ def align_maps(
         rotations = np.asarray(rotations_rad, np.float64).reshape(-1)
         if len(rotations) == 0 or not np.all(np.isfinite(rotations)):
             raise ValueError("rotations_rad must be a non-empty list of finite angles")
+    if int(sub_cells) < 1 or (int(sub_cells) > 1 and return_grid):
+        raise ValueError("sub_cells must be at least 1 (and 1 with return_grid)")
     dq, dr, mask = lattice_shifts(max_shift_m, p.hex_radius_m)
-    # The FFT search rotates by the compiled kernel (bit for bit _rotated); brute force, the oracle, by
-    # TransitionMap.transformed itself.
-    rotate = rotator(p, pivot) if method == "fft" else (lambda a: _rotated(p, a, pivot))
-    rotated = []
-    for k, a in enumerate(rotations):
-        check(cancelled)
-        if k % 8 == 0:
-            report(0.2 * k / len(rotations), f"rotating P {k}/{len(rotations)}")
-        rotated.append(rotate(a))
-    report(0.2, f"searching {len(rotations)} rotations x {int(mask.sum()):,} shifts")
-    if method == "fft":
-        scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric, cancelled)
-    else:
-        brute = _brute_force_grid(rotated, q, dq, dr, mask, metric, cancelled)
-        scores = search_scores(brute, 0, 0, np.full(len(rotations), np.nan), mask)
+    offsets = sub_lattice_offsets(int(sub_cells), p.hex_radius_m)
+    best: tuple | None = None
+    for n_o, off in enumerate(offsets):
+        share = (n_o / len(offsets), (n_o + 1) / len(offsets))
 
-    # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
-    cand = scores.best(int(top_k))
-    report(0.9, f"re-scoring the best {len(cand)}")
-    exact = [exact_score(_shifted(rotated[a], int(dq[i]), int(dr[j])), q, metric, "nats") for a, i, j in cand]
-    a, i, j = cand[int(np.argmin(exact))]
+        def part(frac, stage, share=share):
+            report(share[0] + frac * (share[1] - share[0]), stage)
+
+        # The FFT search rotates by the compiled kernel (bit for bit TransitionMap.transformed); brute
+        # force, the oracle, by TransitionMap.transformed itself.
+        rotate = rotator(p, pivot, off) if method == "fft" else _transformer(p, pivot, off)
+        rotated = []
+        for k, a in enumerate(rotations):
+            check(cancelled)
+            if k % 8 == 0:
+                part(0.2 * k / len(rotations), f"rotating P {k}/{len(rotations)}")
+            rotated.append(rotate(a))
+        part(0.2, f"searching {len(rotations)} rotations x {int(mask.sum()):,} shifts")
+        if method == "fft":
+            scores = fft_search(rotated, q, p.alpha, dq, dr, mask, metric, cancelled)
+        else:
+            brute = _brute_force_grid(rotated, q, dq, dr, mask, metric, cancelled)
+            scores = search_scores(brute, 0, 0, np.full(len(rotations), np.nan), mask)
+        # Re-score the best few candidates by the definition; FFT rounding cannot then pick a wrong optimum.
+        cand = scores.best(int(top_k))
+        part(0.9, f"re-scoring the best {len(cand)}")
+        exact = [
+            exact_score(_shifted(rotated[a], int(dq[i]), int(dr[j])), q, metric, "nats") for a, i, j in cand
+        ]
+        if best is None or min(exact) < best[0]:
+            best = (min(exact), cand[int(np.argmin(exact))], scores, off)
+    assert best is not None
+    exact_min, (a, i, j), scores, off = best
 
     tx, ty = hexgrid.hex_to_point(dq[i], dr[j], p.hex_radius_m)
     px, py, prot = _profiles(scores, rotations, dq, dr, a, i, j, p.hex_radius_m, units)
@@ -307,11 +323,11 @@ def align_maps(
     report(1.0, "done")
     return AlignmentResult(
         rotation_rad=float(rotations[a]),
-        tx_m=float(tx),
-        ty_m=float(ty),
+        tx_m=float(tx) + float(off[0]),
+        ty_m=float(ty) + float(off[1]),
         dq=int(dq[i]),
         dr=int(dr[j]),
-        score=float(_to_units(min(exact), units)),
+        score=float(_to_units(exact_min, units)),
         search_score=float(_to_units(scores.at(a, i, j), units)),
         units=units,
         metric=metric,
@@ -320,7 +336,22 @@ def align_maps(
         profile_y=py,
         profile_rotation=prot,
         grid=grid,
+        offset_m=(float(off[0]), float(off[1])),
     )
+
+
+def _transformer(p: TransitionMap, pivot, shift) -> Callable[[float], TransitionMap]:
+    """``a -> p.transformed(a, *shift, pivot)``: the brute-force oracle's rotation."""
+    return lambda a: p.transformed(float(a), float(shift[0]), float(shift[1]), pivot)
+
+
+def sub_lattice_offsets(n: int, hex_radius_m: float) -> list[np.ndarray]:
+    """``n`` x ``n`` shifts evenly inside one lattice cell (the zero shift alone for n = 1), m: searched
+    beside the lattice shifts, they stand for the translations between lattice points."""
+    b1 = np.array(hexgrid.hex_to_point(1, 0, hex_radius_m))
+    b2 = np.array(hexgrid.hex_to_point(0, 1, hex_radius_m))
+    frac = (np.arange(n) + 0.5) / n - 0.5 if n > 1 else np.zeros(1)
+    return [fa * b1 + fb * b2 for fa in frac for fb in frac]
 
 
 # -- aligning a walked path --------------------------------------------------------------------------------
@@ -393,22 +424,16 @@ def align_path(
     pivot = np.asarray(pivot_m, np.float64).reshape(2)
     radius, alpha = q.hex_radius_m, q.alpha
     metric = "relative_map_entropy"
-    b1 = np.array(hexgrid.hex_to_point(1, 0, radius))
-    b2 = np.array(hexgrid.hex_to_point(0, 1, radius))
 
     def build(a, shift):
         check(cancelled)
         return TransitionMap.from_path(_moved_path(xy, a, pivot, shift), radius, alpha)
 
-    def offsets(n):
-        frac = (np.arange(n) + 0.5) / n - 0.5 if n > 1 else np.zeros(1)
-        return [fa * b1 + fb * b2 for fa in frac for fb in frac]
-
     if rotations_rad is None:
         rotations = default_rotations_rad(rotation_step_deg)
     else:
         rotations = np.asarray(rotations_rad, np.float64).reshape(-1)
-    coarse_off = offsets(int(coarse_sub_cells))
+    coarse_off = sub_lattice_offsets(int(coarse_sub_cells), radius)
     n_off = len(coarse_off)
     dq, dr, mask = lattice_shifts(max_shift_m, radius)
     coarse = [build(a, o) for a in rotations for o in coarse_off]
@@ -446,7 +471,7 @@ def align_path(
             seeds.append((ang, coarse_off[c % n_off] + cell_m))
 
     # fine pass
-    sub = offsets(int(sub_cells))
+    sub = sub_lattice_offsets(int(sub_cells), radius)
     n_fine = int(round(2 * refine_span_deg / refine_step_deg)) + 1
     fdq, fdr, fmask = lattice_shifts(2.0 * hexgrid.SQRT3 * radius, radius)
     refined = []

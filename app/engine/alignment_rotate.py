@@ -32,8 +32,9 @@ _NY = hexgrid.EDGE_NORMALS[:, 1].copy()
 
 
 @njit(cache=True)
-def _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, radius, max_cells):
-    """One rotation: edges (ex, ey) and centres (hx, hy) relative to the pivot, edge weights ew.
+def _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, sx, sy, radius, max_cells):
+    """One rotation (then the shift sx, sy): edges (ex, ey) and centres (hx, hy) relative to the pivot,
+    edge weights ew.
 
     Returns (qr, counts) sorted by (q, r), or empty arrays with ok = False when the box is too large.
     Arithmetic as in transition_map._transform / nearest_edge / hexgrid.point_to_hex.
@@ -48,8 +49,8 @@ def _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, radius, max_cells):
     q_lo = r_lo = np.iinfo(np.int64).max
     q_hi = r_hi = np.iinfo(np.int64).min
     for e in range(n_e):
-        x = c * ex[e] - s * ey[e] + px + 0.0
-        y = s * ex[e] + c * ey[e] + py + 0.0
+        x = c * ex[e] - s * ey[e] + px + sx
+        y = s * ex[e] + c * ey[e] + py + sy
         q, r = _point_to_hex_scalar(x, y, radius)
         dx = x - hexgrid.SQRT3 * radius * (q + r / 2.0)
         dy = y - 1.5 * radius * r
@@ -70,8 +71,8 @@ def _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, radius, max_cells):
         r_lo = min(r_lo, r, rn)
         r_hi = max(r_hi, r, rn)
     for h in range(n_h):
-        x = c * hx[h] - s * hy[h] + px + 0.0
-        y = s * hx[h] + c * hy[h] + py + 0.0
+        x = c * hx[h] - s * hy[h] + px + sx
+        y = s * hx[h] + c * hy[h] + py + sy
         q, r = _point_to_hex_scalar(x, y, radius)
         hq[h] = q
         hr[h] = r
@@ -113,8 +114,8 @@ def _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, radius, max_cells):
     return qr, counts, True
 
 
-def rotator(p: TransitionMap, pivot_m=(0.0, 0.0)) -> Callable[[float], TransitionMap]:
-    """``a -> p.transformed(a, 0.0, 0.0, pivot_m)``, with the per-edge and per-centre work done once."""
+def rotator(p: TransitionMap, pivot_m=(0.0, 0.0), shift_m=(0.0, 0.0)) -> Callable[[float], TransitionMap]:
+    """``a -> p.transformed(a, *shift_m, pivot_m)``, with the per-edge and per-centre work done once."""
     radius = float(p.hex_radius_m)
     px, py = float(pivot_m[0]), float(pivot_m[1])
     rows, ks = np.nonzero(p.counts[:, :3] > 0)  # each undirected edge once, as in _transform
@@ -126,11 +127,13 @@ def rotator(p: TransitionMap, pivot_m=(0.0, 0.0)) -> Callable[[float], Transitio
     hx, hy = hexgrid.hex_to_point(p.qr[:, 0], p.qr[:, 1], radius)
     hx, hy = hx - px, hy - py
 
+    sx, sy = float(shift_m[0]), float(shift_m[1])
+
     def rotate(rotation_rad: float) -> TransitionMap:
         c, s = math.cos(float(rotation_rad)), math.sin(float(rotation_rad))
-        qr, counts, ok = _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, radius, MAX_BOX_CELLS)
+        qr, counts, ok = _rotate_kernel(ex, ey, ew, hx, hy, c, s, px, py, sx, sy, radius, MAX_BOX_CELLS)
         if not ok:
-            return p.transformed(float(rotation_rad), 0.0, 0.0, (px, py))
+            return p.transformed(float(rotation_rad), sx, sy, (px, py))
         return TransitionMap(qr, counts, p.hex_radius_m, p.alpha)
 
     return rotate

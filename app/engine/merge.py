@@ -58,6 +58,15 @@ class MergeParams:
             "bench/RESULTS.md, site_map_walks.py)"
         ),
     ] = 1.0
+    map_sub_cells: Annotated[
+        Int,
+        Ge(1),
+        Le(4),
+        Field(
+            description="shifts per axis inside a lattice cell searched beside the lattice shifts when a "
+            "map alone is aligned (its true fit lies between lattice points; bench/RESULTS.md, merge_maps)"
+        ),
+    ] = 2
     path_coarse_sub_cells: Annotated[
         Int,
         Ge(1),
@@ -171,7 +180,12 @@ def align_to(
         heading_sigma_deg = own_heading_sigma_deg(res, res.rotation_rad, score, profile)
     else:
         found = alignment.align_maps(
-            c.map, merged, rotation_step_deg=params.rotation_step_deg, max_shift_m=shift, cancelled=cancelled
+            c.map,
+            merged,
+            rotation_step_deg=params.rotation_step_deg,
+            max_shift_m=shift,
+            sub_cells=params.map_sub_cells,
+            cancelled=cancelled,
         )
         t = Transform(found.rotation_rad, found.tx_m, found.ty_m)
         moved = t.apply_map(c.map)

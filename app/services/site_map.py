@@ -252,7 +252,7 @@ def list_versions(session: Session, site_id: int, limit: int, offset: int) -> tu
             .where(SiteMapContribution.site_id == site_id, SiteMapContribution.version.in_(list(decided)))
             .order_by(SiteMapContribution.id)
         ):
-            decided[r.version].append(r)
+            decided[int(r.version or 0)].append(r)  # never None here: version IN the page's
     return [_version_dict(v, decided[v.version]) for v in items], total
 
 

@@ -679,3 +679,47 @@ def test_best_candidates_equal_a_full_sort():
             got = scores.best(k)
             assert [float(full[a, i, j]) for a, i, j in got] == ref[:k]
             assert all(mask[i, j] for _, i, j in got) and len(set(got)) == len(got)
+
+
+def test_rotation_kernel_with_a_shift_equals_transformed(office_pair):
+    """The rotation kernel adds a shift after the rotation exactly as TransitionMap.transformed does."""
+    from app.engine import alignment_rotate
+
+    p, _ = office_pair
+    rng = np.random.default_rng(11)
+    for pivot in [(0.0, 0.0), (3.3, -1.7)]:
+        for shift in [(0.21, -0.13), (-0.43, 0.37), (7.9, 2.6)]:
+            rotate = alignment_rotate.rotator(p, pivot, shift)
+            for a in rng.uniform(-7.0, 7.0, 12):
+                assert rotate(float(a)).equals(p.transformed(float(a), *shift, pivot)), (pivot, shift, a)
+
+
+def test_sub_cell_search_equals_brute_force_and_finds_an_off_lattice_fit(office_pair):
+    """With 2 x 2 shifts inside a cell, the FFT search and brute force (TransitionMap.transformed at every
+    point) agree on the optimum and its score; the result's transform, offset included, is the map that
+    was scored; and a map moved a quarter cell off the lattice is found exactly only with them."""
+    p, q = office_pair
+    near = np.deg2rad([-24.0, -23.0, -22.0])
+    fast = al.align_maps(p, q, rotations_rad=near, max_shift_m=4.0, sub_cells=2)
+    slow = al.align_maps(
+        p, q, rotations_rad=near, max_shift_m=4.0, sub_cells=2, method="brute_force", top_k=1
+    )
+    assert (slow.rotation_rad, slow.dq, slow.dr) == pytest.approx((fast.rotation_rad, fast.dq, fast.dr))
+    assert slow.offset_m == pytest.approx(fast.offset_m)
+    assert slow.score == pytest.approx(fast.score, rel=1e-12)
+    moved = p.transformed(fast.rotation_rad, fast.tx_m, fast.ty_m, fast.pivot_m)
+    assert al.apply_alignment(p, fast).equals(moved)
+    assert fast.score == pytest.approx(float(entropy.relative_map_entropy(moved, q)), rel=1e-12)
+    offsets = al.sub_lattice_offsets(2, q.hex_radius_m)
+    assert any(np.allclose(fast.offset_m, o) for o in offsets) and len(offsets) == 4
+    # Q moved by a quarter of a lattice cell: the fit between lattice points scores lower than any on it
+    b1 = np.array(hexgrid.hex_to_point(1, 0, q.hex_radius_m))
+    b2 = np.array(hexgrid.hex_to_point(0, 1, q.hex_radius_m))
+    off = 0.25 * b1 + 0.25 * b2
+    q_off = q.transformed(0.0, float(off[0]), float(off[1]))
+    on = al.align_maps(q, q_off, rotations_rad=[0.0], max_shift_m=3.0)
+    between = al.align_maps(q, q_off, rotations_rad=[0.0], max_shift_m=3.0, sub_cells=2)
+    assert between.score < on.score
+    assert np.allclose([between.tx_m, between.ty_m], off) and between.score == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="sub_cells"):
+        al.align_maps(p, q, sub_cells=0)

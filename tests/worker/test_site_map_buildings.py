@@ -8,7 +8,8 @@
   reason and the site map does not change (no new version, the same map, bit for bit).
 
 Measured (hall, seed 1006, 600 steps per walker, maps in frames turned and shifted by up to 20 m):
-worst relative error 1.04 deg and 0.40 m (mean over the moved map's hexagons). Map-only alignment is
+worst relative error 0.62 deg and 0.26 m (mean over the moved map's hexagons), joined one by one or
+merged by one merge_maps job. Map-only alignment is
 not reliable on every building: on near-symmetric ones (a single-ring loop, two parallel corridors)
 the join puts a map turned by 180 deg, and on some hall and wings seeds the shared-area test leaves
 maps of the same building out (bench/RESULTS.md, "Issue 21: site map under load")."""
@@ -73,6 +74,20 @@ def building_maps() -> tuple[list[TransitionMap], list[Transform]]:
     return maps, frames
 
 
+def _worst_relative(recorded: list[Transform], frames: list[Transform], maps) -> tuple[float, float]:
+    """The worst (deg, m) over ordered pairs of map i's placement relative to map j, against the truth."""
+    worst_rot, worst_pos = 0.0, 0.0
+    for i in range(len(maps)):
+        for j in range(len(maps)):
+            if i == j:
+                continue
+            found = recorded[j].inverse().compose(recorded[i])  # map i -> map j, as the site has them
+            true = frames[j].compose(frames[i].inverse())
+            rot, pos = relative_errors(found, true, maps[i])
+            worst_rot, worst_pos = max(worst_rot, rot), max(worst_pos, pos)
+    return worst_rot, worst_pos
+
+
 def _site_with_maps(client, worker, maps: list[TransitionMap]) -> tuple[int, list[int]]:
     site = client.post("/v1/sites", json={"name": "hall"}).json()["id"]
     ids = [_upload(client, m, site) for m in maps]
@@ -89,19 +104,39 @@ def test_four_maps_of_one_building_merge_within_1_m_and_3_deg_of_the_truth(clien
     assert sorted(by_map) == sorted(ids) and all(c["status"] == "merged" for c in by_map.values())
     recorded = [Transform(**by_map[m]["transform"]) for m in ids]  # map k -> site frame
     assert recorded[0] == Transform()  # the first map's frame is the site frame
-    worst_rot, worst_pos = 0.0, 0.0
-    for i in range(4):
-        for j in range(4):
-            if i == j:
-                continue
-            found = recorded[j].inverse().compose(recorded[i])  # map i -> map j, as the site has them
-            true = frames[j].compose(frames[i].inverse())
-            rot, pos = relative_errors(found, true, maps[i])
-            worst_rot, worst_pos = max(worst_rot, rot), max(worst_pos, pos)
+    worst_rot, worst_pos = _worst_relative(recorded, frames, maps)
     print(f"worst relative transform error {worst_rot:.2f} deg, {worst_pos:.2f} m")  # shown with -s
     assert worst_rot < 3.0 and worst_pos < 1.0, (worst_rot, worst_pos)
     # the version's map is the four maps, each moved once by its recorded transform, summed
     moved = tm.sum_maps([maps[0]] + [t.apply_map(m) for t, m in zip(recorded[1:], maps[1:], strict=True)])
+    assert tm.loads(client.get(f"/v1/maps/{current['map_id']}/file").content).equals(moved)
+
+
+def test_four_maps_merged_by_one_merge_maps_job_make_version_1_within_1_m_and_3_deg(
+    client, worker, building_maps
+):
+    """The four maps held on a manual site, merged by one merge_maps job the FeetSLAM way (lowest map
+    entropy first, each aligned to the merge so far, eq. 35/37): version 1 holds all four, placed
+    relative to each other within 1 m and 3 deg (one map was 8.4 m off, a lane, when a map was
+    aligned on the lattice shifts alone: MergeParams.map_sub_cells)."""
+    maps, frames = building_maps
+    site = client.post("/v1/sites", json={"name": "hall", "map_joining": "manual"}).json()["id"]
+    ids = [_upload(client, m, site) for m in maps]
+    assert _run_all(worker) == []  # manual: held
+    r = client.post("/v1/jobs", json={"kind": "merge_maps", "map_ids": ids})
+    assert r.status_code == 202, r.text
+    worker.run_once()
+    job = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    assert job["status"] == "succeeded", job
+    current = client.get(f"/v1/sites/{site}/map").json()
+    assert current["version"] == 1
+    by_map = {c["map_id"]: c for c in current["contributions"]}
+    assert sorted(by_map) == sorted(ids) and all(c["status"] == "merged" for c in by_map.values())
+    recorded = [Transform(**by_map[m]["transform"]) for m in ids]
+    worst_rot, worst_pos = _worst_relative(recorded, frames, maps)
+    print(f"one merge_maps job: worst relative transform error {worst_rot:.2f} deg, {worst_pos:.2f} m")
+    assert worst_rot < 3.0 and worst_pos < 1.0, (worst_rot, worst_pos)
+    moved = tm.sum_maps([t.apply_map(m) for t, m in zip(recorded, maps, strict=True)])
     assert tm.loads(client.get(f"/v1/maps/{current['map_id']}/file").content).equals(moved)
 
 
