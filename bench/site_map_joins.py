@@ -16,7 +16,8 @@ is added to the site map.
 Figures: every merged walk's site-frame path (the founder's own path, the others' localised paths)
 fitted to the truth by **one** rigid transform, mean distance per walk; the join's cost as (alignment +
 localising run) over the walk's own run, wall times measured here, one after the other; the final site
-map's entropy (eq. 26); the walks left out with their scores.
+map's entropy (eq. 26); the walks left out with their scores; and a rebuild as the service's rebuild
+job makes it (every walk's own map and path in one ``merge.merge_maps``), fitted the same way.
 """
 
 from __future__ import annotations
@@ -67,11 +68,12 @@ def _fit(paths, truths) -> list[float]:
 def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int) -> dict:
     """Join the walks one by one into a site map; the figures of the module docstring."""
     site = None
-    paths, fitted_truths, rows = [], [], []
+    paths, fitted_truths, rows, owns = [], [], [], []
     for i, walk in enumerate(walks):
         t0 = time.perf_counter()
         own = run_footslam(walk, fsp, seed=seed * 100 + i)
         own_s = time.perf_counter() - t0
+        owns.append(own)
         if site is None:
             site = own.accumulated_map
             paths.append(own.best_path[:, :2])
@@ -111,7 +113,24 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
             c, s = math.cos(fit.rotation_rad), math.sin(fit.rotation_rad)
             xy = row.pop("moved") @ np.array([[c, s], [-s, c]]) + fit.translation_m
             row["would_be_error_m"] = float(np.hypot(*(xy - row.pop("truth")).T).mean())
-    return {"rows": rows, "map_entropy_bits": float(entropy.map_entropy(site)), "hexes": site.n_hexes}
+    # a rebuild as the service's rebuild job makes it: every walk's own map and path, one merge_maps
+    t0 = time.perf_counter()
+    rebuilt = merge.merge_maps([merge.Contribution(o.accumulated_map, o.best_path) for o in owns], mp)
+    rebuild_s = time.perf_counter() - t0
+    kept = [i for i, out in enumerate(rebuilt.outcomes) if out.merged]
+    rb_paths = [rebuilt.outcomes[i].transform.apply_points(owns[i].best_path[:, :2]) for i in kept]
+    rebuild = {
+        "merged": kept,
+        "errors_m": _fit(rb_paths, [truths[i] for i in kept]) if kept else [],
+        "map_entropy_bits": float(entropy.map_entropy(rebuilt.merged)) if rebuilt.merged else None,
+        "wall_s": rebuild_s,
+    }
+    return {
+        "rows": rows,
+        "map_entropy_bits": float(entropy.map_entropy(site)),
+        "hexes": site.n_hexes,
+        "rebuild": rebuild,
+    }
 
 
 def main() -> None:
@@ -155,6 +174,11 @@ def main() -> None:
         errs = [r["error_m"] for r in got["rows"] if r["merged"]]
         print(f"  {name:12s} mean error {np.mean(errs):.2f} m, worst {max(errs):.2f} m, "
               f"site map {got['map_entropy_bits']:.3f} bits, {got['hexes']} hexes")  # fmt: skip
+        rb = got["rebuild"]
+        if rb["errors_m"]:
+            print(f"  {name:12s} rebuild (own maps, one merge_maps): {len(rb['merged'])} merged, mean "
+                  f"error {np.mean(rb['errors_m']):.2f} m, worst {max(rb['errors_m']):.2f} m, "
+                  f"{rb['map_entropy_bits']:.3f} bits, {rb['wall_s']:.1f} s")  # fmt: skip
     print(f"overall: mean error {np.mean(all_err):.2f} m, worst {max(all_err):.2f} m, walks left out "
           f"{left}, join cost {min(all_cost):.2f}-{max(all_cost):.2f} runs "
           f"(median {np.median(all_cost):.2f})")  # fmt: skip

@@ -73,10 +73,11 @@ class MergeParams:
         Le(4),
         Field(
             description="sub-lattice pre-shifts per axis of a walk's path at every coarse rotation (the "
-            "fine pass uses 4 x 4 about the best candidates); 2 gave the same placements at 2.5-3x "
-            "the alignment's time (bench/RESULTS.md, site_map_joins.py)"
+            "fine pass uses 4 x 4 about the best candidates); 1 places a walk joining a site map alone "
+            "as well at a third of the time, but misplaced walks merged by their own maps "
+            "(bench/RESULTS.md, site_map_joins.py)"
         ),
-    ] = 1
+    ] = 2
     max_shift_m: Annotated[
         Annotated[Real, Gt(0), Le(500)] | None,
         Field(description="largest translation searched, m; null: large enough for both maps' extents"),

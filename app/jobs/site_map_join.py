@@ -89,6 +89,12 @@ class _Located:
     end_spread_m: float
 
 
+#: one contribution joining the site map: a walk is localised from its alignment right after, and one
+#: coarse pre-shift per rotation placed every joining walk as 2 x 2 did, at a third of the time; a
+#: rebuild or merge_maps over many walks keeps MergeParams' 2 x 2 (bench/RESULTS.md, site_map_joins.py)
+JOIN_PARAMS = MergeParams(path_coarse_sub_cells=1)
+
+
 def _locate(
     walk, fs_params: dict, seed: int, base: TransitionMap, own_path, joined, is_cancelled
 ) -> _Located:
@@ -227,7 +233,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         )
     else:
         report_progress(0.1, f"aligning contribution {cid} to version {expected} of the site map")
-        merged, ((_, joined),), _ = _merge([item], base, n_base, MergeParams(), is_cancelled)
+        merged, ((_, joined),), _ = _merge([item], base, n_base, JOIN_PARAMS, is_cancelled)
         new_map = merged if joined.merged else None
         if joined.merged and walk is not None and path is not None and source is not None:
             report_progress(0.2, f"localising walk {c_walk_id} on the site map (FootSLAM, eq. 18)")
