@@ -51,6 +51,7 @@ def run(args) -> int:
                 pivot_m=params.pivot_m,
                 metric=params.metric,
                 units=params.units,
+                sub_cells=params.sub_cells,
                 progress=lambda frac, stage: bar.update(round(frac, 3), stage),
             )
         except tm.MapMismatchError as exc:

@@ -132,6 +132,7 @@ class AlignmentResult:
             "pivot_m": list(self.pivot_m),
             "shift_dq": self.dq,
             "shift_dr": self.dr,
+            "offset_m": list(self.offset_m),
             "profile_x": self.profile_x.to_json_dict(),
             "profile_y": self.profile_y.to_json_dict(),
             "profile_rotation": self.profile_rotation.to_json_dict(),

@@ -13,7 +13,7 @@ from pydantic import Field
 from pydantic.dataclasses import dataclass
 
 from app.engine import params as pt
-from app.engine.params import JobEstimate, Real
+from app.engine.params import Int, JobEstimate, Real
 
 #: The finest rotation step of a search, deg (3 600 rotations of the whole map).
 MIN_ROTATION_STEP_DEG = 0.1
@@ -56,6 +56,15 @@ class AlignParams:
         ),
     ] = (0.0, 0.0)
     units: Annotated[Literal["bits", "nats"], Field(description="unit of the scores")] = "bits"
+    sub_cells: Annotated[
+        Int,
+        Ge(1),
+        Le(4),
+        Field(
+            description="also search n x n shifts inside a lattice cell (the translations between lattice "
+            "points; n^2 times the work): 2 places maps that only fit between lattice points"
+        ),
+    ] = 1
 
     @classmethod
     def from_dict(cls, data: Mapping | None) -> AlignParams:
@@ -118,7 +127,8 @@ def estimate(params: AlignParams, hex_radius_m: float, hexes_p: int, hexes_q: in
     one of ``hexes_q``: one rotated copy of P and one cross-correlation per rotation (:func:`_search`)."""
     n_rot = rotation_count(params.rotation_step_deg)
     memory, seconds = _search(n_rot, params.max_shift_m, hex_radius_m, hexes_p, hexes_q)
-    advice = "a coarser rotation_step_deg or a smaller max_shift_m"
+    seconds *= int(params.sub_cells) ** 2  # one search per shift inside the cell, one at a time
+    advice = "a coarser rotation_step_deg, a smaller max_shift_m or fewer sub_cells"
     return JobEstimate(memory, seconds, advice, advice)
 
 

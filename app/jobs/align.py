@@ -84,6 +84,7 @@ def handler(session_factory, job: JobSnapshot, report_progress, is_cancelled):
             pivot_m=params.pivot_m,
             metric=params.metric,
             units=params.units,
+            sub_cells=params.sub_cells,
             cancelled=is_cancelled,
         )
     except (ValueError, MapMismatchError) as exc:

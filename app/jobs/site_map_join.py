@@ -369,7 +369,11 @@ def merge_prepare(session: Session, req: MergeMapsRequest, limits: JobLimits) ->
             )
     total = sum(r.n_hexes for r in rows)
     shift = params.max_shift_m or 200.0
-    align = ap.AlignParams(rotation_step_deg=params.rotation_step_deg, max_shift_m=min(shift, 200.0))
+    align = ap.AlignParams(
+        rotation_step_deg=params.rotation_step_deg,
+        max_shift_m=min(shift, 200.0),
+        sub_cells=params.map_sub_cells,
+    )
     estimate = None
     for r in rows[1:]:
         one = ap.estimate(align, r.hex_radius_m, r.n_hexes, total)

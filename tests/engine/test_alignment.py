@@ -507,6 +507,27 @@ def test_cli_json_matches_engine_and_writes_aligned_map(map_files, office_pair, 
     assert float(entropy.relative_map_entropy(aligned, q)) == pytest.approx(ref.score, rel=1e-12)
 
 
+def test_cli_sub_cells_search_between_lattice_points_and_cost_their_square(map_files, office_pair, capsys):
+    """``--sub-cells 2``: the engine's result with its offset inside the cell, the aligned map written
+    by it; the job estimate (the API's bound on the work) grows by the square."""
+    from app.engine import alignment_params as ap
+
+    p, q = office_pair
+    out = map_files / "aligned-sub.json"
+    argv = ["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--json", "--sub-cells", "2"]
+    argv += ["--rotation-step-deg", "6", "--max-shift-m", "5", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    ref = al.align_maps(p, q, rotation_step_deg=6.0, max_shift_m=5.0, sub_cells=2)
+    assert (doc["rotation_rad"], doc["tx_m"], doc["ty_m"]) == (ref.rotation_rad, ref.tx_m, ref.ty_m)
+    assert doc["offset_m"] == list(ref.offset_m) and doc["offset_m"] != [0.0, 0.0]
+    assert load(out).equals(p.transformed(ref.rotation_rad, ref.tx_m, ref.ty_m))
+    one, four = (ap.estimate(ap.AlignParams(sub_cells=n), 0.5, 2000, 2000) for n in (1, 2))
+    assert four.seconds == pytest.approx(4 * one.seconds) and four.memory_bytes == one.memory_bytes
+    assert main(["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--sub-cells", "9"]) == 2
+    assert "--sub-cells: Input should be less than or equal to 4" in capsys.readouterr().err
+
+
 def test_cli_text_output_nats_and_metric(map_files, office_pair, capsys):
     p, q = office_pair
     argv = ["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--rotation-step-deg", "10"]

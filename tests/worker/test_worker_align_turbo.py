@@ -29,12 +29,15 @@ def _upload_map(client, tmap, site_id) -> int:
     return r.json()["id"]
 
 
-def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(client, worker, site_id, rng):
+@pytest.mark.parametrize("sub_cells", [1, 2])
+def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(
+    client, worker, site_id, rng, sub_cells
+):
     xy = np.vstack([[0.0, 0.0], np.cumsum(random_walk_steps(rng, 300), axis=0)])
     q = TransitionMap.from_path(xy)
     p = q.transformed(-0.5, -1.3, 0.9)  # Q seen from another frame
     pid, qid = _upload_map(client, p, site_id), _upload_map(client, q, site_id)
-    params = {"rotation_step_deg": 5.0, "max_shift_m": 4.0}
+    params = {"rotation_step_deg": 5.0, "max_shift_m": 4.0, "sub_cells": sub_cells}
     r = client.post(
         "/v1/jobs", json={"kind": "align", "map_id": pid, "reference_map_id": qid, "params": params}
     )
@@ -42,7 +45,7 @@ def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(client
     worker.run_once()
     job = client.get(f"/v1/jobs/{r.json()['id']}").json()
     assert job["status"] == "succeeded", job
-    direct = alignment.align_maps(p, q, rotation_step_deg=5.0, max_shift_m=4.0)
+    direct = alignment.align_maps(p, q, rotation_step_deg=5.0, max_shift_m=4.0, sub_cells=sub_cells)
     res = job["result"]
     assert res["transform"]["rotation_rad"] == direct.rotation_rad
     assert (res["transform"]["tx_m"], res["transform"]["ty_m"]) == (direct.tx_m, direct.ty_m)
