@@ -174,7 +174,8 @@ def _shifted(tmap: TransitionMap, dq: int, dr: int) -> TransitionMap:
 
 
 def apply_alignment(p: TransitionMap, result: AlignmentResult) -> TransitionMap:
-    """P in Q's frame: rotated about the pivot, then shifted by the found lattice vector (as scored)."""
+    """P in Q's frame: rotated about the pivot, shifted inside the cell (``offset_m``), then by the found
+    lattice vector (as scored)."""
     ox, oy = result.offset_m
     return _shifted(p.transformed(float(result.rotation_rad), ox, oy, result.pivot_m), result.dq, result.dr)
 

@@ -127,7 +127,9 @@ def estimate(params: AlignParams, hex_radius_m: float, hexes_p: int, hexes_q: in
     one of ``hexes_q``: one rotated copy of P and one cross-correlation per rotation (:func:`_search`)."""
     n_rot = rotation_count(params.rotation_step_deg)
     memory, seconds = _search(n_rot, params.max_shift_m, hex_radius_m, hexes_p, hexes_q)
-    seconds *= int(params.sub_cells) ** 2  # one search per shift inside the cell, one at a time
+    if params.sub_cells > 1:  # one search per shift inside the cell, one at a time; the best one's
+        seconds *= int(params.sub_cells) ** 2  # score grid is held beside the next one's (at most 2x)
+        memory *= 2
     advice = "a coarser rotation_step_deg, a smaller max_shift_m or fewer sub_cells"
     return JobEstimate(memory, seconds, advice, advice)
 

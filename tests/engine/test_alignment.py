@@ -523,7 +523,7 @@ def test_cli_sub_cells_search_between_lattice_points_and_cost_their_square(map_f
     assert doc["offset_m"] == list(ref.offset_m) and doc["offset_m"] != [0.0, 0.0]
     assert load(out).equals(p.transformed(ref.rotation_rad, ref.tx_m, ref.ty_m))
     one, four = (ap.estimate(ap.AlignParams(sub_cells=n), 0.5, 2000, 2000) for n in (1, 2))
-    assert four.seconds == pytest.approx(4 * one.seconds) and four.memory_bytes == one.memory_bytes
+    assert four.seconds == pytest.approx(4 * one.seconds) and four.memory_bytes == 2 * one.memory_bytes
     assert main(["align", str(map_files / "P.json"), str(map_files / "Q.json"), "--sub-cells", "9"]) == 2
     assert "--sub-cells: Input should be less than or equal to 4" in capsys.readouterr().err
 
