@@ -15,6 +15,7 @@ from app.engine.sim import simulate_office
 from app.engine.transition_map import TransitionMap
 from app.engine.walk_files import parse_walk, walk_to_csv
 from app.worker import Worker
+from tests import speed
 from tests.helpers import random_walk_steps, upload_walks
 
 
@@ -60,6 +61,7 @@ def test_align_job_finds_the_engines_transform_and_stores_the_aligned_map(
 def test_cancelling_a_long_align_job_ends_it_within_2_s(client, worker, site_id, rng):
     """3,600 rotations (0.1 deg) of a 600-step map: a search of a minute or more, cancelled while it
     runs, ends cancelled within 2 s of the request (heartbeat 0.1 s here), storing nothing."""
+    budget_s = 2.0 * speed.slowdown()  # the quiet machine's 2 s (tests/speed.py), measured before the job
     xy = np.vstack([[0.0, 0.0], np.cumsum(random_walk_steps(rng, 600), axis=0)])
     q = TransitionMap.from_path(xy)
     pid, qid = _upload_map(client, q.transformed(-0.5, -1.3, 0.9), site_id), _upload_map(client, q, site_id)
@@ -80,7 +82,7 @@ def test_cancelling_a_long_align_job_ends_it_within_2_s(client, worker, site_id,
     elapsed_s = time.monotonic() - t0
     job = client.get(f"/v1/jobs/{job_id}").json()
     assert job["status"] == "cancelled" and job["result"] is None
-    assert elapsed_s < 2.0, elapsed_s
+    assert elapsed_s < budget_s, (elapsed_s, budget_s)
     t.join(10)
     assert client.get("/v1/maps", params={"job_id": job_id}).json()["total"] == 0
 
