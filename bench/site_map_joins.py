@@ -33,7 +33,7 @@ from app.engine import entropy, merge
 from app.engine import transition_map as tm
 from app.engine.footslam import FootSlamParams, run_footslam
 from app.engine.localize import LocalizeParams, localising_run
-from app.engine.rigid_fit import rigid_fit_2d
+from app.engine.rigid_fit import fit_paths, rigid_fit_2d
 from app.engine.sim import simulate_building_walkers, simulate_office
 from app.engine.sim.buildings import family_of
 
@@ -52,16 +52,6 @@ def _buildings(which: str, n: int, walks: int, steps: int, office_seed: int | No
         kind = family_of(seed)
         sims = simulate_building_walkers(kind, seed, steps, walks)
         out.append((f"{kind} {seed}", [s.walk for s in sims], [s.truth.positions_m() for s in sims]))
-    return out
-
-
-def _fit(paths, truths) -> list[float]:
-    fit = rigid_fit_2d(np.vstack(paths), np.vstack(truths))
-    out, k = [], 0
-    for t in truths:
-        d = fit.fitted_m[k : k + len(t)] - t
-        out.append(float(np.hypot(d[:, 0], d[:, 1]).mean()))
-        k += len(t)
     return out
 
 
@@ -101,8 +91,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
         paths.append(res.best_path[:, :2])
         fitted_truths.append(truths[i])
         rows.append({**row, "merged": True, "localise_s": loc_s, "join_runs": (align_s + loc_s) / own_s})
-    fit = rigid_fit_2d(np.vstack(paths), np.vstack(fitted_truths))
-    errors = _fit(paths, fitted_truths)
+    fit, errors = fit_paths(paths, fitted_truths)
     for row, e, path, truth in zip(
         [r for r in rows if r["merged"]], errors, paths, fitted_truths, strict=True
     ):
@@ -110,8 +99,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
         row["alone_m"] = rigid_fit_2d(path, truth).mean_error_m  # its shape: fitted by itself
     for row in rows:  # a walk left out: its own path where its best alignment put it, by the same fit
         if not row["merged"]:
-            c, s = math.cos(fit.rotation_rad), math.sin(fit.rotation_rad)
-            xy = row.pop("moved") @ np.array([[c, s], [-s, c]]) + fit.translation_m
+            xy = fit.apply(row.pop("moved"))
             row["would_be_error_m"] = float(np.hypot(*(xy - row.pop("truth")).T).mean())
     # a rebuild as the service's rebuild job makes it: every walk's own map and path, one merge_maps
     t0 = time.perf_counter()
@@ -121,7 +109,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
     rb_paths = [rebuilt.outcomes[i].transform.apply_points(owns[i].best_path[:, :2]) for i in kept]
     rebuild = {
         "merged": kept,
-        "errors_m": _fit(rb_paths, [truths[i] for i in kept]) if kept else [],
+        "errors_m": fit_paths(rb_paths, [truths[i] for i in kept])[1] if kept else [],
         "map_entropy_bits": float(entropy.map_entropy(rebuilt.merged)) if rebuilt.merged else None,
         "wall_s": rebuild_s,
     }

@@ -30,7 +30,7 @@ import httpx
 import numpy as np
 
 from app.cli.serve import KEY_LINE_PREFIX
-from app.engine.rigid_fit import rigid_fit_2d
+from app.engine.rigid_fit import fit_paths
 from app.engine.sim import simulate_office
 from app.engine.turbo.model import Transform
 from app.engine.walk_files import walk_to_csv
@@ -69,13 +69,8 @@ def _xy(path: dict) -> np.ndarray:
 
 def _fit(paths: list[np.ndarray], truths: list[np.ndarray]) -> tuple[list[float], float]:
     """Each walk's mean distance to its truth after one rigid fit of all paths; the fit's rotation, deg."""
-    fit = rigid_fit_2d(np.vstack(paths), np.vstack(truths))
-    out, k = [], 0
-    for t in truths:
-        d = fit.fitted_m[k : k + len(t)] - t
-        out.append(float(np.hypot(d[:, 0], d[:, 1]).mean()))
-        k += len(t)
-    return out, math.degrees(fit.rotation_rad)
+    fit, errors = fit_paths(paths, truths)
+    return errors, math.degrees(fit.rotation_rad)
 
 
 def main() -> None:

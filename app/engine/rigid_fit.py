@@ -25,6 +25,25 @@ class RigidFit:
     mean_error_m: float
     rms_error_m: float
 
+    def apply(self, points_m) -> np.ndarray:
+        """Other points (n, 2) moved by the fitted transform."""
+        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        rot = self.scale * np.array([[c, -s], [s, c]])
+        return np.asarray(points_m, np.float64) @ rot.T + self.translation_m
+
+
+def fit_paths(paths_m, truths_m) -> tuple[RigidFit, list[float]]:
+    """One rigid fit of several paths onto their truths (each (n_i, 2), pair by pair, all concatenated)
+    and each path's mean distance left: how well walks placed in one common frame agree with the
+    building, up to the one transform no walk observes."""
+    fit = rigid_fit_2d(np.vstack(paths_m), np.vstack(truths_m))
+    errors, k = [], 0
+    for truth in truths_m:
+        d = fit.fitted_m[k : k + len(truth)] - truth
+        errors.append(float(np.hypot(d[:, 0], d[:, 1]).mean()))
+        k += len(truth)
+    return fit, errors
+
 
 def rigid_fit_2d(source_m, target_m, scale: bool = False) -> RigidFit:
     """Fit the points ``source_m`` (n, 2) onto ``target_m`` (n, 2), pair by pair, by the rotation and
