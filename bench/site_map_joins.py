@@ -55,10 +55,23 @@ def _buildings(which: str, n: int, walks: int, steps: int, office_seed: int | No
     return out
 
 
-def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int) -> dict:
-    """Join the walks one by one into a site map; the figures of the module docstring."""
+def _foreign(which: str, n: int, steps: int, fsp: FootSlamParams) -> list[merge.Contribution]:
+    """Walker 0 of ``n`` generated buildings of the set (seeds 1000.. or 2000..), each with its own
+    FootSLAM map and path: walks of other buildings that a site map must leave out."""
+    first = SETS[which][1]
+    out = []
+    for seed in range(first, first + n):
+        (sim,) = simulate_building_walkers(family_of(seed), seed, steps, 1)
+        own = run_footslam(sim.walk, fsp, seed=seed)
+        out.append(merge.Contribution(own.accumulated_map, own.best_path))
+    return out
+
+
+def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int, foreign=()) -> dict:
+    """Join the walks one by one into a site map; the figures of the module docstring. Each foreign
+    contribution is aligned to every version of the site map (scored, never merged)."""
     site = None
-    paths, fitted_truths, rows, owns = [], [], [], []
+    paths, fitted_truths, rows, owns, scores, foreign_rows = [], [], [], [], [], []
     for i, walk in enumerate(walks):
         t0 = time.perf_counter()
         own = run_footslam(walk, fsp, seed=seed * 100 + i)
@@ -70,11 +83,20 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
             fitted_truths.append(truths[i])
             rows.append({"walk": i, "merged": True, "own_s": own_s, "founds": True})
             continue
+        for f, c in enumerate(foreign):
+            fj = merge.align_to(c, site, len(paths), mp, merged_scores=scores)
+            limit = merge.score_limit_bits(mp, scores)
+            foreign_rows.append({"foreign": f, "before_walk": i, "versions": len(paths),
+                                 "per_hex_bits": fj.per_shared_hex_bits, "shared": fj.shared_hexes,
+                                 "limit_bits": limit, "merged": fj.merged})  # fmt: skip
         t0 = time.perf_counter()
-        joined = merge.align_to(merge.Contribution(own.accumulated_map, own.best_path), site, len(paths), mp)
+        joined = merge.align_to(
+            merge.Contribution(own.accumulated_map, own.best_path), site, len(paths), mp, merged_scores=scores
+        )
         align_s = time.perf_counter() - t0
         row = {"walk": i, "own_s": own_s, "align_s": align_s, "shared": joined.shared_hexes,
-               "per_hex_bits": joined.per_shared_hex_bits}  # fmt: skip
+               "per_hex_bits": joined.per_shared_hex_bits,
+               "limit_bits": merge.score_limit_bits(mp, scores)}  # fmt: skip
         if joined.transform is None:
             moved = joined.best_transform.apply_points(own.best_path[:, :2])
             rows.append({**row, "merged": False, "reason": joined.reason, "moved": moved, "truth": truths[i]})
@@ -88,6 +110,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
         )  # fmt: skip
         loc_s = time.perf_counter() - t0
         site = tm.sum_maps([site, res.accumulated_map])
+        scores.append(float(joined.per_shared_hex_bits))
         paths.append(res.best_path[:, :2])
         fitted_truths.append(truths[i])
         rows.append({**row, "merged": True, "localise_s": loc_s, "join_runs": (align_s + loc_s) / own_s})
@@ -118,6 +141,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
         "map_entropy_bits": float(entropy.map_entropy(site)),
         "hexes": site.n_hexes,
         "rebuild": rebuild,
+        "foreign": foreign_rows,
     }
 
 
@@ -130,6 +154,7 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=10000)
     ap.add_argument("--office-seed", type=int, default=None, help="another office seed than the set's")
     ap.add_argument("--merge-param", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--foreign", type=int, default=0, help="walks of this many other buildings scored")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     changes = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.merge_param)}
@@ -138,16 +163,18 @@ def main() -> None:
     print(f"set {args.set}, {args.buildings} buildings x {args.walks} walks x {args.steps} steps, "
           f"{args.particles} particles, merge params {changes or 'default'}")  # fmt: skip
     out, all_err, all_cost, left = [], [], [], 0
+    foreign = _foreign(args.set, args.foreign, args.steps, fsp)
     for b, (name, walks, truths) in enumerate(
         _buildings(args.set, args.buildings, args.walks, args.steps, args.office_seed)
     ):
-        got = join_building(walks, truths, fsp, mp, seed=b + 1)
+        got = join_building(walks, truths, fsp, mp, seed=b + 1, foreign=foreign if b == 0 else ())
         got["building"] = name
         out.append(got)
         for r in got["rows"]:
             state = "founds" if r.get("founds") else ("merged" if r["merged"] else "LEFT OUT")
             extra = "" if r.get("founds") else (
                 f" align {r['align_s']:.2f} s, shared {r['shared']}, {r['per_hex_bits']:.2f} bits/hex"
+                f" (limit {r['limit_bits']:.2f})"
             )  # fmt: skip
             if r["merged"] and not r.get("founds"):
                 extra += f", localise {r['localise_s']:.2f} s, join {r['join_runs']:.2f} runs"
@@ -162,6 +189,12 @@ def main() -> None:
         errs = [r["error_m"] for r in got["rows"] if r["merged"]]
         print(f"  {name:12s} mean error {np.mean(errs):.2f} m, worst {max(errs):.2f} m, "
               f"site map {got['map_entropy_bits']:.3f} bits, {got['hexes']} hexes")  # fmt: skip
+        for k in sorted({r["versions"] for r in got["foreign"]}):
+            fr = [r for r in got["foreign"] if r["versions"] == k]
+            print(
+                f"  {name:12s} foreign walks against {k} walks merged (limit {fr[0]['limit_bits']:.2f}): "
+                + ", ".join(f"{r['per_hex_bits']:.2f}{' MERGED' if r['merged'] else ''}" for r in fr)
+            )
         rb = got["rebuild"]
         if rb["errors_m"]:
             print(f"  {name:12s} rebuild (own maps, one merge_maps): {len(rb['merged'])} merged, mean "

@@ -100,6 +100,11 @@ class SiteMapContributionOut(BaseModel):
     version: int | None = Field(description="the version it joined, or that was current when left out")
     transform: SiteTransform | None = Field(description="its transform into the site frame (merged)")
     shared_hexes: int | None = Field(description="hexagons its best alignment shares with the site map")
+    alignment_bits_per_hex: float | None = Field(
+        description="its best alignment's relative map entropy (eq. 35/37) per shared hexagon over the "
+        "square root of the contributions merged before it, bits; above the join's limit it is not "
+        "merged (null: it founded the map, or was never aligned)"
+    )
     created_at: dt.datetime
     joined_at: dt.datetime | None
 

@@ -256,6 +256,9 @@ class SiteMapContribution(Base):
     tx_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     ty_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     shared_hexes: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: its best alignment's score (eq. 35/37 per shared hexagon over sqrt(contributions merged before
+    #: it)); null for the one that founded the map. The merged ones' scores set the next joins' limit.
+    alignment_bits_per_hex: Mapped[float | None] = mapped_column(Float, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime, default=utcnow)
     joined_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime, nullable=True)
 

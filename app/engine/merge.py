@@ -7,7 +7,8 @@ re-discretisation), a map alone by moving the map (:func:`alignment.align_maps`)
 is then moved by the found transform (:meth:`Transform.apply_map`) and summed into the merge
 (:func:`transition_map.sum_maps`), in the frame of the first map (or of ``base``, the site map, whose
 frame then stays). A contribution that shares no area with the merge is left out with its reason, by
-the test Turbo FeetSLAM's round 0 uses (:func:`app.engine.turbo.rounds.shared_area`).
+the score Turbo FeetSLAM's round 0 uses (:func:`app.engine.turbo.rounds.shared_area`), against a limit
+that also follows the scores of the contributions merged before (:func:`score_limit_bits`).
 """
 
 from __future__ import annotations
@@ -100,6 +101,17 @@ class MergeParams:
             "hexagon, over the square root of the contributions merged so far, exceeds this, bits"
         ),
     ] = _TURBO.max_shared_relative_entropy_bits
+    max_shared_bits_over_median: Annotated[
+        Real,
+        Ge(1),
+        Le(100),
+        Field(
+            description="... and, once at least three contributions have joined by alignment, the "
+            "limit is this many times the median of their scores if that is larger (the score grows "
+            "with the walks' length and counts: a site whose walks score high; bench/RESULTS.md, "
+            "site_map_joins.py)"
+        ),
+    ] = 2.0
 
     @classmethod
     def from_dict(cls, data: Mapping | None) -> MergeParams:
@@ -121,7 +133,8 @@ class Contribution:
 class Joined:
     """One contribution's outcome: its transform into the merge's frame (None: not merged, ``reason``
     says why), the hexagons its best alignment shares with the merge and the alignment's relative map
-    entropy (eq. 35/37, bits) per shared hexagon over sqrt(contributions merged before it)."""
+    entropy (eq. 35/37, bits) per shared hexagon over sqrt(contributions merged before it) (None for
+    the contribution that founded the merge: it was not aligned)."""
 
     transform: Transform | None
     shared_hexes: int = 0
@@ -157,11 +170,31 @@ def _map_extent_m(tmap: TransitionMap) -> float:
     return _extent_m(np.stack([x, y], 1))
 
 
+#: scores of at least this many contributions joined by alignment before one set its limit
+MIN_SCORES_FOR_MEDIAN = 3
+
+
+def score_limit_bits(params: MergeParams, merged_scores: Sequence[float] = ()) -> float:
+    """The largest score (eq. 35/37 per shared hexagon over sqrt(contributions merged)) that joins: the
+    fixed limit, or ``max_shared_bits_over_median`` times the median score of the contributions joined
+    by alignment before (from three on), whichever is larger."""
+    limit = float(params.max_shared_relative_entropy_bits)
+    if len(merged_scores) >= MIN_SCORES_FOR_MEDIAN:
+        limit = max(limit, params.max_shared_bits_over_median * float(np.median(merged_scores)))
+    return limit
+
+
 def align_to(
-    c: Contribution, merged: TransitionMap, n_merged: int, params: MergeParams, cancelled: CancelCheck = None
+    c: Contribution,
+    merged: TransitionMap,
+    n_merged: int,
+    params: MergeParams,
+    cancelled: CancelCheck = None,
+    merged_scores: Sequence[float] = (),
 ) -> Joined:
     """Align one contribution to the merge of ``n_merged`` contributions and judge its overlap: a walk's
-    path by :func:`alignment.align_path`, a map alone by :func:`alignment.align_maps` (eq. 35/37)."""
+    path by :func:`alignment.align_path`, a map alone by :func:`alignment.align_maps` (eq. 35/37);
+    ``merged_scores`` are the scores of those that joined by alignment (:func:`score_limit_bits`)."""
     own = c.path_xy_m[:, :2] if c.path_xy_m is not None else None
     extent = _extent_m(own) if own is not None else _map_extent_m(c.map)
     shift = params.max_shift_m or min(500.0, extent + _map_extent_m(merged) + 2.0)
@@ -194,11 +227,12 @@ def align_to(
         heading_sigma_deg = None
     shared = int(np.isin(moved.keys, merged.keys).sum())
     per_hex = score / max(shared, 1) / math.sqrt(max(n_merged, 1))
-    if shared < params.min_shared_hexes or per_hex > params.max_shared_relative_entropy_bits:
+    limit = score_limit_bits(params, merged_scores)
+    if shared < params.min_shared_hexes or per_hex > limit:
         reason = (
             f"shares no area with the merged map: best alignment overlap {shared} hexagons, relative map "
             f"entropy {per_hex:.2f} bits per shared hexagon and sqrt(contributions merged) (merged from "
-            f"{params.min_shared_hexes} hexagons and up to {params.max_shared_relative_entropy_bits:g} bits)"
+            f"{params.min_shared_hexes} hexagons and up to {limit:.2f} bits)"
         )
         return Joined(None, shared, per_hex, reason, heading_sigma_deg, t)
     return Joined(t, shared, per_hex, heading_sigma_deg=heading_sigma_deg, best_transform=t)
@@ -217,11 +251,13 @@ def merge_maps(
     base: TransitionMap | None = None,
     base_contributions: int = 1,
     cancelled: CancelCheck = None,
+    base_scores: Sequence[float] = (),
 ) -> MapMerge:
     """Merge the contributions into ``base`` (its frame; it counts as ``base_contributions``), or with
     no base into the lowest-entropy map's frame (if that one is left alone, the next one founds it, as
     Turbo's round 0). In entropy order each is aligned to the merge so far; those left out are tried
-    again once others have joined. Empty maps are left out. Different hexagon radii: MapMismatchError."""
+    again once others have joined. Empty maps are left out. Different hexagon radii: MapMismatchError.
+    ``base_scores``: the scores of the base's contributions that joined it by alignment."""
     params = params or MergeParams()
     tm.check_compatible([c.map for c in contributions] + ([base] if base is not None else []))
     n = len(contributions)
@@ -229,7 +265,9 @@ def merge_maps(
     usable = [i for i, c in enumerate(contributions) if c.map.n_hexes > 0]
     order = [usable[k] for k in entropy_order([contributions[i].map for i in usable])] if usable else []
     if base is not None:
-        got = _merge_from(base, base_contributions, None, order, contributions, params, cancelled)
+        got = _merge_from(
+            base, base_contributions, None, order, contributions, params, cancelled, base_scores
+        )
     else:
         got = MapMerge(None, [empty] * n, [])
         for founder in order:
@@ -252,11 +290,12 @@ def _merge_from(
     contributions: Sequence[Contribution],
     params: MergeParams,
     cancelled: CancelCheck,
+    base_scores: Sequence[float] = (),
 ) -> MapMerge:
     outcomes: list[Joined] = [Joined(None)] * len(contributions)
-    merged, joined = start, []
+    merged, joined, scores = start, [], list(base_scores)
     if founder is not None:
-        outcomes[founder] = Joined(Transform(), int(start.n_hexes), 0.0)
+        outcomes[founder] = Joined(Transform(), int(start.n_hexes))
         joined.append(founder)
     pending = [i for i in order if i != founder]
     while pending:
@@ -264,13 +303,15 @@ def _merge_from(
         for i in pending:
             check(cancelled)
             n_merged = n_start + len(joined) - (founder is not None)
-            got = align_to(contributions[i], merged, n_merged, params, cancelled)
+            got = align_to(contributions[i], merged, n_merged, params, cancelled, scores)
             outcomes[i] = got
             if got.transform is None:
                 left.append(i)
                 continue
             merged = tm.sum_maps([merged, got.transform.apply_map(contributions[i].map)])
             joined.append(i)
+            if got.per_shared_hex_bits is not None:
+                scores.append(got.per_shared_hex_bits)
         if len(left) == len(pending):
             break
         pending = left

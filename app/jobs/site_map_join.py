@@ -4,7 +4,7 @@ the list holds the site map's current map, else into a new map).
 
 Both merge with :func:`app.engine.merge.merge_maps`: ordered by map entropy (eq. 26), each aligned to
 the merged-so-far map by the KL grid search (eq. 35/37), summed; a map that shares no area is left out
-with its reason. The queue runs them one at a time per site, in order (app/services/queue.py), and the
+with its reason (the limit on its score follows the merged contributions' stored scores). The queue runs them one at a time per site, in order (app/services/queue.py), and the
 writer stages the new version, its map and every contribution's outcome in the job's success
 transaction, after checking that the version merged into is still the current one: a worker dying
 mid-join leaves the job to another, never half a version.
@@ -142,6 +142,7 @@ def _merge(
     n_base: int,
     params: MergeParams,
     is_cancelled,
+    base_scores: list[float] | None = None,
 ) -> tuple[TransitionMap | None, list[tuple[_Item, engine_merge.Joined]], list[int]]:
     """The engine's merge of the items that can join: the merged map, each item's outcome (skipped
     ones not merged) and the map ids in the order they joined."""
@@ -157,6 +158,7 @@ def _merge(
                 base=base,
                 base_contributions=max(n_base, 1),
                 cancelled=is_cancelled,
+                base_scores=base_scores or (),
             )
         except MapMismatchError as exc:
             res = engine_merge.MapMerge(
@@ -175,8 +177,23 @@ def _merge(
 def _outcome(contribution_id: int, joined: engine_merge.Joined) -> Outcome:
     t = joined.transform
     if t is None:
-        return Outcome(contribution_id, False, shared_hexes=joined.shared_hexes, reason=joined.reason)
-    return Outcome(contribution_id, True, t.rotation_rad, t.tx_m, t.ty_m, joined.shared_hexes)
+        return Outcome(
+            contribution_id,
+            False,
+            shared_hexes=joined.shared_hexes,
+            reason=joined.reason,
+            alignment_bits_per_hex=joined.per_shared_hex_bits,
+        )
+    return Outcome(
+        contribution_id,
+        True,
+        t.rotation_rad,
+        t.tx_m,
+        t.ty_m,
+        joined.shared_hexes,
+        None,
+        joined.per_shared_hex_bits,
+    )
 
 
 def _transform_dict(joined: engine_merge.Joined) -> dict | None:
@@ -197,6 +214,7 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         base_map_id = current.map_id if current is not None else None
         base = map_service.load_map(session, base_map_id) if base_map_id is not None else None
         n_base = site_maps.merged_count(session, site_id)
+        scores = site_maps.merged_scores(session, site_id)
         skip = None
         tmap, path, map_id = TransitionMap.empty(), None, c.map_id
         if map_id is None or session.get(Map, map_id) is None:
@@ -229,11 +247,11 @@ def join_handler(session_factory, job: JobSnapshot, report_progress, is_cancelle
         joined = (
             engine_merge.Joined(None, reason=skip)
             if skip
-            else engine_merge.Joined(Transform(), int(tmap.n_hexes), 0.0)
+            else engine_merge.Joined(Transform(), int(tmap.n_hexes))
         )
     else:
         report_progress(0.1, f"aligning contribution {cid} to version {expected} of the site map")
-        merged, ((_, joined),), _ = _merge([item], base, n_base, JOIN_PARAMS, is_cancelled)
+        merged, ((_, joined),), _ = _merge([item], base, n_base, JOIN_PARAMS, is_cancelled, scores)
         new_map = merged if joined.merged else None
         if joined.merged and walk is not None and path is not None and source is not None:
             report_progress(0.2, f"localising walk {c_walk_id} on the site map (FootSLAM, eq. 18)")
@@ -396,6 +414,7 @@ def merge_handler(session_factory, job: JobSnapshot, report_progress, is_cancell
         site_map_id = current.map_id if into_site and current is not None else None
         base = map_service.load_map(session, current.map_id) if into_site and current is not None else None
         n_base = site_maps.merged_count(session, site_id) if into_site and site_id is not None else 0
+        scores = site_maps.merged_scores(session, site_id) if into_site and site_id is not None else []
         contributions = {}
         if site_id is not None:
             contributions = {
@@ -421,7 +440,7 @@ def merge_handler(session_factory, job: JobSnapshot, report_progress, is_cancell
                 _Item(c.id if c is not None else None, m, map_service.load_map(session, m), path, skip)
             )
     report_progress(0.05, f"merging {len(map_ids)} maps")
-    merged, outcomes, order = _merge(items, base, n_base, params, is_cancelled)
+    merged, outcomes, order = _merge(items, base, n_base, params, is_cancelled, scores)
     if is_cancelled():
         raise JobInterrupted()
     any_merged = any(joined.merged for _, joined in outcomes)

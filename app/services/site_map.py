@@ -159,6 +159,23 @@ def merged_count(session: Session, site_id: int) -> int:
     return int(n or 0)
 
 
+def merged_scores(session: Session, site_id: int) -> list[float]:
+    """The alignment scores of the contributions in the site's current map that joined by alignment
+    (the founder has none): they set the next join's limit (:func:`app.engine.merge.score_limit_bits`)."""
+    return [
+        float(s or 0.0)
+        for s in session.scalars(
+            select(SiteMapContribution.alignment_bits_per_hex)
+            .where(
+                SiteMapContribution.site_id == site_id,
+                SiteMapContribution.status == "merged",
+                SiteMapContribution.alignment_bits_per_hex.is_not(None),
+            )
+            .order_by(SiteMapContribution.id)
+        )
+    ]
+
+
 def contribution_status(row: SiteMapContribution, job: Job | None) -> tuple[str, str | None]:
     """A contribution's status and reason as clients see them: a pending one whose join job ended
     without joining it (failed or cancelled) is "failed" with the job's error."""
@@ -184,6 +201,7 @@ def contribution_dict(row: SiteMapContribution, job: Job | None) -> dict:
         "version": row.version,
         "transform": transform,
         "shared_hexes": row.shared_hexes,
+        "alignment_bits_per_hex": row.alignment_bits_per_hex,
         "created_at": row.created_at,
         "joined_at": row.joined_at,
     }
@@ -293,6 +311,7 @@ class Outcome:
     ty_m: float | None = None
     shared_hexes: int | None = None
     reason: str | None = None
+    alignment_bits_per_hex: float | None = None
 
 
 def check_current(session: Session, site_id: int, expected: int) -> None:
@@ -327,6 +346,7 @@ def record(
         c.version = at if at else None
         c.reason = o.reason
         c.rotation_rad, c.tx_m, c.ty_m, c.shared_hexes = o.rotation_rad, o.tx_m, o.ty_m, o.shared_hexes
+        c.alignment_bits_per_hex = o.alignment_bits_per_hex
         c.joined_at = now
     session.flush()
     return row

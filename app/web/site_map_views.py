@@ -156,6 +156,7 @@ def contributions(items: list[dict]) -> str:
                 "" if c["version"] is None else str(c["version"]),
                 esc(_transform(c["transform"])),
                 "" if c["shared_hexes"] is None else f"{c['shared_hexes']:,}",
+                "" if c["alignment_bits_per_hex"] is None else f"{c['alignment_bits_per_hex']:.2f}",
                 link(f"/jobs/{c['join_job_id']}", f"job {c['join_job_id']}") if c["join_job_id"] else "",
             )
         )
@@ -168,6 +169,7 @@ def contributions(items: list[dict]) -> str:
         "version",
         "transform into the site frame",
         "shared hexagons",
+        "alignment score, bits per shared hexagon",
         "join job",
     ]
     return table(heads, rows, "site-map-contributions")

@@ -22,7 +22,7 @@ def test_head_matches_the_models_and_round_trips(db_url):
         with engine.connect() as conn:
             ctx = MigrationContext.configure(conn, opts={"compare_type": True})
             assert compare_metadata(ctx, Base.metadata) == []
-            assert ctx.get_current_revision() == "0006"
+            assert ctx.get_current_revision() == "0007"
         downgrade(db_url, "0001")
         assert "api_keys" not in inspect(engine).get_table_names()
         assert "parent_id" not in {c["name"] for c in inspect(engine).get_columns("jobs")}
@@ -51,7 +51,7 @@ def test_sqlite_connections_use_wal_busy_timeout_and_foreign_keys(tmp_path):
 def test_migrate_command_creates_the_database(tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'new' / 'feetslam.db'}"
     assert cli_main(["migrate", "--database-url", url]) == 0
-    assert capsys.readouterr().out.strip() == f"database {url} is at revision 0006"
+    assert capsys.readouterr().out.strip() == f"database {url} is at revision 0007"
     assert (tmp_path / "new" / "feetslam.db").exists()
     assert cli_main(["migrate", "--database-url", url]) == 0  # idempotent
 

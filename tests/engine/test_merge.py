@@ -122,3 +122,35 @@ def test_reframe_moves_the_merge_into_the_anchors_frame(maps, merged):
     expected = tm.sum_maps([out.outcomes[k].transform.apply_map(maps[k]) for k in out.order])
     assert out.merged.equals(expected)
     assert out.merged.total_crossings() == pytest.approx(merged.merged.total_crossings())
+
+
+def test_the_limit_is_the_fixed_one_or_twice_the_merged_scores_median_from_three_on():
+    p = merge.MergeParams()
+    assert p.max_shared_relative_entropy_bits == 17.5 and p.max_shared_bits_over_median == 2.0
+    assert merge.score_limit_bits(p) == 17.5
+    assert merge.score_limit_bits(p, [30.0, 40.0]) == 17.5  # two scores: not yet
+    assert merge.score_limit_bits(p, [10.0, 12.0, 30.0]) == pytest.approx(24.0)  # 2 x median 12
+    assert merge.score_limit_bits(p, [5.0, 6.0, 7.0, 8.0]) == 17.5  # 2 x 6.5 is below the fixed one
+    q = merge.MergeParams(max_shared_bits_over_median=3.0, max_shared_relative_entropy_bits=1.0)
+    assert merge.score_limit_bits(q, [4.0, 2.0, 9.0, 1.0]) == pytest.approx(9.0)  # 3 x median 3
+
+
+def test_a_contribution_above_the_fixed_limit_joins_a_merge_whose_scores_are_high(maps, merged):
+    """The corridor of another building scores X > 17.5 against the office's merge: merged when the
+    base's contributions scored X / 1.5 (limit 2 X / 1.5), left out when they scored X / 2.5."""
+    corridor = merge.Contribution(
+        TransitionMap.from_path(_corridor_walk(_corridor(3), np.random.default_rng(5)))
+    )
+    alone = merge.merge_maps([corridor], base=merged.merged, base_contributions=4)
+    x = alone.outcomes[0].per_shared_hex_bits
+    assert x > 17.5 and f"up to {17.5:.2f} bits" in alone.outcomes[0].reason
+    high = merge.merge_maps([corridor], base=merged.merged, base_contributions=4, base_scores=[x / 1.5] * 3)
+    assert high.outcomes[0].merged and high.outcomes[0].per_shared_hex_bits == pytest.approx(x)
+    assert high.outcomes[0].transform == alone.outcomes[0].best_transform
+    low = merge.merge_maps([corridor], base=merged.merged, base_contributions=4, base_scores=[x / 2.5] * 3)
+    limit = max(17.5, 2 * x / 2.5)
+    assert not low.outcomes[0].merged and f"up to {limit:.2f} bits" in low.outcomes[0].reason
+    # the founder of a merge was not aligned: it has no score; the others have theirs
+    founder = merged.order[0]
+    assert merged.outcomes[founder].per_shared_hex_bits is None
+    assert all(merged.outcomes[k].per_shared_hex_bits > 0 for k in merged.order[1:])

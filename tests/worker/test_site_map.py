@@ -89,17 +89,20 @@ def test_each_uploaded_map_makes_a_version_and_a_foreign_map_is_not_merged(
     each version's figures are the engine's of the merge computed here; the transforms into the site
     frame (the first map's, the building's here) are within 1 m and 3 deg of the truth. Then a map of
     another building is listed as not merged and the site map does not change."""
-    ids, expected = [], None
+    ids, expected, scores = [], None, []
     for k, tmap in enumerate(maps):
         ids.append(_upload(client, tmap, site_id))
         _run_all(worker)
-        # the engine's own merge of this map into the previous version
+        # the engine's own merge of this map into the previous version, its limit set by the scores
         if expected is None:
             expected = tmap
         else:
-            out = merge.merge_maps([merge.Contribution(tmap)], base=expected, base_contributions=k)
+            out = merge.merge_maps(
+                [merge.Contribution(tmap)], base=expected, base_contributions=k, base_scores=scores
+            )
             assert out.outcomes[0].merged
             expected = out.merged
+            scores.append(out.outcomes[0].per_shared_hex_bits)
         current = client.get(f"/v1/sites/{site_id}/map").json()
         assert current["version"] == k + 1
         stored = _map(client, current["map_id"])
@@ -116,6 +119,8 @@ def test_each_uploaded_map_makes_a_version_and_a_foreign_map_is_not_merged(
     for k, map_id in enumerate(ids):
         c = by_map[map_id]
         assert c["status"] == "merged" and c["version"] == k + 1 and c["kind"] == "map"
+        # the founder was not aligned; the others' scores are the engine's (they set the next limits)
+        assert c["alignment_bits_per_hex"] == (None if k == 0 else pytest.approx(scores[k - 1], rel=1e-12))
         found = Transform(**c["transform"])
         rot_err, pos_err = transform_errors(found, truth(k), maps[k])
         assert rot_err < 3.0 and pos_err < 1.0, (k, rot_err, pos_err)
@@ -144,6 +149,8 @@ def test_each_uploaded_map_makes_a_version_and_a_foreign_map_is_not_merged(
         "items"
     ]
     assert left["map_id"] == foreign_id and "shares no area" in left["reason"] and left["version"] == 4
+    limit = merge.score_limit_bits(merge.MergeParams(), scores)
+    assert left["alignment_bits_per_hex"] > limit and f"up to {limit:.2f} bits" in left["reason"]
     assert client.get(f"/v1/sites/{site_id}/map/versions").json()["items"][-1]["not_merged"] == [
         {"contribution_id": left["id"], "reason": left["reason"]}
     ]
