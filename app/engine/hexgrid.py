@@ -204,6 +204,64 @@ def _path_kernel(x, y, radius, out_q, out_r, out_k):
     return n
 
 
+#: hexagon key q * 2**32 + r, ordered like (q, r) lexicographically (transition_map.hex_keys)
+_KEY_SCALE = np.int64(2**32)
+
+
+@njit(cache=True)
+def _path_counts_kernel(x, y, radius, buf_q, buf_r, buf_k):
+    """Keys (sorted, unique) of the hexagons a path visits and their counts of crossed edges, each
+    crossing counted on both sides; the start hexagon is held with no count."""
+    n = _path_kernel(x, y, radius, buf_q, buf_r, buf_k)
+    if n < 0:
+        return -1, np.zeros(0, np.int64), np.zeros((0, 6))
+    q0, r0 = _point_to_hex_scalar(x[0], y[0], radius)
+    m = 2 * n + 1
+    keys = np.empty(m, np.int64)
+    edges = np.empty(m, np.int64)
+    for i in range(n):
+        k = buf_k[i]
+        keys[2 * i] = buf_q[i] * _KEY_SCALE + buf_r[i]
+        edges[2 * i] = k
+        keys[2 * i + 1] = (buf_q[i] + NEIGHBOUR_OFFSETS[k, 0]) * _KEY_SCALE + (
+            buf_r[i] + NEIGHBOUR_OFFSETS[k, 1]
+        )
+        edges[2 * i + 1] = (k + 3) % 6
+    keys[m - 1] = np.int64(q0) * _KEY_SCALE + np.int64(r0)
+    edges[m - 1] = -1
+    order = np.argsort(keys)
+    out = np.empty(m, np.int64)
+    counts = np.zeros((m, 6))
+    u = 0
+    for j in range(m):
+        key = keys[order[j]]
+        if u == 0 or key != out[u - 1]:
+            out[u] = key
+            u += 1
+        e = edges[order[j]]
+        if e >= 0:
+            counts[u - 1, e] += 1.0
+    return u, out[:u].copy(), counts[:u].copy()
+
+
+def path_hex_counts(xy_m: np.ndarray, hex_radius_m: float = DEFAULT_HEX_RADIUS_M):
+    """The map of a polyline of positions (n >= 2, 2) in one compiled pass: sorted unique hexagon keys
+    (q * 2**32 + r) and their (m, 6) counts, every crossed edge counted once on each side, the start
+    hexagon held even with no crossing (what ``TransitionMap.from_path`` builds)."""
+    xy = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+    if len(xy) < 2 or not np.all(np.isfinite(xy)):
+        raise ValueError("a path needs at least two finite positions")
+    length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    cap = max_crossings(length, hex_radius_m) + 4 * len(xy)
+    out = np.empty((3, cap), np.int64)
+    n, keys, counts = _path_counts_kernel(
+        xy[:, 0].copy(), xy[:, 1].copy(), float(hex_radius_m), out[0], out[1], out[2]
+    )
+    if n < 0:
+        raise ValueError("path crossing buffer overflow")
+    return keys, counts
+
+
 def path_crossings(xy_m: np.ndarray, hex_radius_m: float = DEFAULT_HEX_RADIUS_M):
     """All crossings of a polyline of positions (n, 2): arrays q, r, k in walking order.
 

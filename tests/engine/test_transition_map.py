@@ -170,3 +170,23 @@ def test_symmetry_tolerance_is_relative():
 def test_empty_map_round_trips():
     m = TransitionMap.empty()
     assert tm.loads(tm.dumps(m)).equals(m)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_from_path_in_one_compiled_pass_is_the_crossings_counted_and_the_start_hexagon_added(seed):
+    """The compiled from_path equals from_crossings of the path's crossings plus its start hexagon,
+    bit for bit: random walks anywhere on the plane (negative coordinates, far from the origin), any
+    radius, a path that never leaves its hexagon, and a path with repeated points."""
+    rng = np.random.default_rng(seed)
+    radius = float(rng.choice([0.25, 0.5, 1.3]))
+    start = rng.uniform(-5e4, 5e4, 2) if seed % 2 else rng.uniform(-3, 3, 2)
+    steps = rng.normal(0, 0.7, (int(rng.integers(2, 800)), 2))
+    steps[rng.random(len(steps)) < 0.05] = 0.0  # standing still
+    paths = [start + np.cumsum(steps, axis=0), start + np.array([[0.0, 0.0], [1e-3, 0.0]])]
+    for xy in paths:
+        got = TransitionMap.from_path(xy, radius, 0.3)
+        q, r, k = hg.path_crossings(xy, radius)
+        q0, r0 = hg.point_to_hex(xy[0][0], xy[0][1], radius)
+        expected = TransitionMap.from_crossings(q, r, k, None, radius, 0.3).with_hexes(np.array([[q0, r0]]))
+        assert got.equals(expected)
+        assert got.n_hexes >= 1 and got.total_crossings() == len(q)
