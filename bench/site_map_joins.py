@@ -67,7 +67,9 @@ def _foreign(which: str, n: int, steps: int, fsp: FootSlamParams) -> list[merge.
     return out
 
 
-def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int, foreign=()) -> dict:
+def join_building(
+    walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, seed: int, foreign=(), loc_fsp=None
+) -> dict:
     """Join the walks one by one into a site map; the figures of the module docstring. Each foreign
     contribution is aligned to every version of the site map (scored, never merged)."""
     site = None
@@ -106,7 +108,7 @@ def join_building(walks, truths, fsp: FootSlamParams, mp: merge.MergeParams, see
         t0 = time.perf_counter()
         res, _ = localising_run(
             walk, site, tuple(float(v) for v in pose), math.radians(sigma_deg),
-            LocalizeParams(footslam=fsp), seed * 100 + 50 + i,
+            LocalizeParams(footslam=loc_fsp or fsp), seed * 100 + 50 + i,
         )  # fmt: skip
         loc_s = time.perf_counter() - t0
         site = tm.sum_maps([site, res.accumulated_map])
@@ -155,6 +157,7 @@ def main() -> None:
     ap.add_argument("--office-seed", type=int, default=None, help="another office seed than the set's")
     ap.add_argument("--merge-param", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--foreign", type=int, default=0, help="walks of this many other buildings scored")
+    ap.add_argument("--localise-particles", type=int, default=None, help="the localising runs' particles")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     changes = {k: json.loads(v) for k, v in (p.split("=", 1) for p in args.merge_param)}
@@ -167,7 +170,10 @@ def main() -> None:
     for b, (name, walks, truths) in enumerate(
         _buildings(args.set, args.buildings, args.walks, args.steps, args.office_seed)
     ):
-        got = join_building(walks, truths, fsp, mp, seed=b + 1, foreign=foreign if b == 0 else ())
+        loc = FootSlamParams(n_particles=args.localise_particles) if args.localise_particles else None
+        got = join_building(
+            walks, truths, fsp, mp, seed=b + 1, foreign=foreign if b == 0 else (), loc_fsp=loc
+        )
         got["building"] = name
         out.append(got)
         for r in got["rows"]:
