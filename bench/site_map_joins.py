@@ -195,10 +195,11 @@ def main() -> None:
         errs = [r["error_m"] for r in got["rows"] if r["merged"]]
         print(f"  {name:12s} mean error {np.mean(errs):.2f} m, worst {max(errs):.2f} m, "
               f"site map {got['map_entropy_bits']:.3f} bits, {got['hexes']} hexes")  # fmt: skip
-        for k in sorted({r["versions"] for r in got["foreign"]}):
-            fr = [r for r in got["foreign"] if r["versions"] == k]
+        for i in sorted({r["before_walk"] for r in got["foreign"]}):
+            fr = [r for r in got["foreign"] if r["before_walk"] == i]
             print(
-                f"  {name:12s} foreign walks against {k} walks merged (limit {fr[0]['limit_bits']:.2f}): "
+                f"  {name:12s} foreign walks where walk {i} joins {fr[0]['versions']} merged "
+                f"(limit {fr[0]['limit_bits']:.2f}): "
                 + ", ".join(f"{r['per_hex_bits']:.2f}{' MERGED' if r['merged'] else ''}" for r in fr)
             )
         rb = got["rebuild"]
