@@ -4,10 +4,11 @@ the list holds the site map's current map, else into a new map).
 
 Both merge with :func:`app.engine.merge.merge_maps`: ordered by map entropy (eq. 26), each aligned to
 the merged-so-far map by the KL grid search (eq. 35/37), summed; a map that shares no area is left out
-with its reason (the limit on its score follows the merged contributions' stored scores). The queue runs them one at a time per site, in order (app/services/queue.py), and the
-writer stages the new version, its map and every contribution's outcome in the job's success
-transaction, after checking that the version merged into is still the current one: a worker dying
-mid-join leaves the job to another, never half a version.
+with its reason (the limit on its score follows the merged contributions' stored scores). The queue
+runs them one at a time per site, in order (app/services/queue.py), and the writer stages the new
+version, its map and every contribution's outcome in the job's success transaction, after checking
+that the version merged into is still the current one: a worker dying mid-join leaves the job to
+another, never half a version.
 """
 
 from __future__ import annotations
