@@ -216,7 +216,7 @@ def localising_run(
     fraction to its second, with its message. Returns (FootSlamResult, end spread m)."""
     placed = walk.with_start(float(start[0]), float(start[1]), float(wrap_rad(start[2])))
     run_params = replace(
-        params.footslam,
+        params.footslam.without_series(),  # the series is not read: a join or a localize job's result
         initial_position_sigma_m=params.start_position_sigma_m,
         initial_heading_sigma_rad=float(heading_sigma_rad),
     )
@@ -251,7 +251,12 @@ def localize(
         int(s.generate_state(1, np.uint64)[0]) for s in np.random.SeedSequence(seed).spawn(2)
     )
     own = _run(
-        FootSlam(walk, fsp, own_seed, levels=False), progress, 0.0, 0.45, "the walk's own run", cancelled
+        FootSlam(walk, fsp.without_series(), own_seed, levels=False),
+        progress,
+        0.0,
+        0.45,
+        "the walk's own run",
+        cancelled,
     )
     heading_sigma = math.radians(params.start_heading_sigma_deg)
     starts: list[tuple[tuple[float, float, float], Transform | None, float | None, float]] = []

@@ -288,6 +288,23 @@ def test_a_long_walks_series_has_its_points_at_the_default_stride():
     np.testing.assert_array_equal(steps, np.append(np.arange(0, 12_600, 51), 12_600))
 
 
+def test_a_run_without_its_series_gives_the_same_results_and_keeps_the_first_and_last_points():
+    """without_series (Turbo's and the localising runs) only skips the intermediate series points: the
+    maps, paths, weights and evidence are those of the run with its series, bit for bit."""
+    meas, _ = _loop_walk(laps=2, seed=5)
+    prior = TransitionMap.from_path(np.cumsum(np.asarray(meas, float), axis=0))
+    p = _params(n_particles=400)
+    for kw in ({}, {"prior_map": prior}):
+        full = run_footslam(meas, p, seed=3, **kw)
+        bare = run_footslam(meas, p.without_series(), seed=3, **kw)
+        assert len(full.entropy_series) > 2 and list(bare.entropy_series["step"]) == [0, len(meas)]
+        assert bare.entropy_series[-1] == full.entropy_series[-1]
+        assert bare.accumulated_map.equals(full.accumulated_map) and bare.best_map.equals(full.best_map)
+        assert np.array_equal(bare.best_path, full.best_path) and np.array_equal(bare.weights, full.weights)
+        assert bare.log_evidence_nats == full.log_evidence_nats
+        assert np.array_equal(bare.resample_steps, full.resample_steps)
+
+
 # -- parameters and inputs ----------------------------------------------------------------------------------
 def test_params_from_dict_validate_and_name_the_field():
     p = FootSlamParams.from_dict({"n_particles": 50, "alpha": 1, "snapshot_steps": [5, 3, 5]})

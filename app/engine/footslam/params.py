@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Annotated, ClassVar, Literal
 
 from annotated_types import Ge, Gt, Le, MaxLen
@@ -201,6 +202,12 @@ class FootSlamParams:
         if self.entropy_stride_steps is not None:
             return int(self.entropy_stride_steps)
         return max(SERIES_STRIDE_STEPS, -(-int(n_steps) // SERIES_POINTS))
+
+    def without_series(self) -> FootSlamParams:
+        """These parameters with the entropy series kept at its first and last steps only: for runs
+        whose series nobody reads (Turbo's, the localising runs), each skipped point an accumulated
+        map (eq. 9) of every particle. The filter's results are the same."""
+        return replace(self, entropy_stride_steps=MAX_STEPS)
 
     def scale_sigma(self, has_prior: bool) -> float:
         """The stride scale spread a run uses: ``scale_sigma_frac``, or when it is null

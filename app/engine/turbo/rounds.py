@@ -190,7 +190,8 @@ def run(
     (raises :class:`app.engine.cancel.Cancelled`)."""
     start = run_.start
     placed = walk.with_start(start.tx_m, start.ty_m, start.rotation_rad) if start is not None else walk
-    fs_params = footslam_params(params, run_.spread_start, run_.heading_sigma_rad)
+    # a run's entropy series is not part of Turbo's result: skipping it changes no figure
+    fs_params = footslam_params(params, run_.spread_start, run_.heading_sigma_rad).without_series()
     # folded onto one plane: the alignment and merges are 2-D (multi-level Turbo: issue 22 item 4)
     res = run_footslam(
         placed, fs_params, run_.seed, run_.prior, params.prior_weight, progress, cancelled, levels=False
