@@ -439,7 +439,8 @@ def align_path(
     n_off = len(coarse_off)
     dq, dr, mask = lattice_shifts(max_shift_m, radius)
     coarse = [build(a, o) for a in rotations for o in coarse_off]
-    scores = fft_search(coarse, q, alpha, dq, dr, mask, metric, cancelled)
+    # single precision: the coarse pass only picks the seeds, refined and re-scored in double
+    scores = fft_search(coarse, q, alpha, dq, dr, mask, metric, cancelled, single=True)
     per_cand = np.array(scores.outside, dtype=np.float64)
     if scores.inner.size:
         per_cand = np.fmin(per_cand, scores.inner.reshape(len(coarse), -1).min(axis=1))

@@ -263,9 +263,19 @@ def _irfft2_lags(spec: np.ndarray, shape, n_cols: int) -> np.ndarray:
 
 
 def fft_search(
-    rotated, q: TransitionMap, alpha_p: float, dq, dr, mask, metric: str, cancelled: CancelCheck = None
+    rotated,
+    q: TransitionMap,
+    alpha_p: float,
+    dq,
+    dr,
+    mask,
+    metric: str,
+    cancelled: CancelCheck = None,
+    single: bool = False,
 ) -> SearchScores:
     """Scores (nats) of every rotation x every shift by FFT cross-correlation (module docstring).
+    ``single``: the transforms in single precision (twice as fast; errors ~1e-6 of the correlation
+    sums), for a pass that only picks candidates that are re-scored in double precision.
 
     Shifts at which no hexagon of any rotated P' can meet Q's box have no overlap: their score is the
     shift-independent part alone. The FFT covers only the other shifts, so its size is bounded by the
@@ -278,11 +288,20 @@ def fft_search(
     d_lo, d_hi = q.qr.min(axis=0) - p_hi, q.qr.max(axis=0) - p_lo
     i0, i1 = np.searchsorted(dq, d_lo[0]), np.searchsorted(dq, d_hi[0], side="right")
     j0, j1 = np.searchsorted(dr, d_lo[1]), np.searchsorted(dr, d_hi[1], side="right")
-    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric, cancelled)
+    inner, outside = _fft_grid(rotated, q, alpha_p, dq[i0:i1], dr[j0:j1], metric, cancelled, single)
     return search_scores(inner, i0, j0, outside, mask)
 
 
-def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, cancelled: CancelCheck = None):
+def _fft_grid(
+    rotated,
+    q: TransitionMap,
+    alpha_p: float,
+    dq,
+    dr,
+    metric: str,
+    cancelled: CancelCheck = None,
+    single: bool = False,
+):
     """Scores (nats) of every rotation x every shift of the box dq x dr, and of no overlap (n_rot,)."""
     kl = metric == "relative_map_entropy"
     a_ubar_scalar, a_ubar = p_terms(metric, np.zeros(6), alpha_p)
@@ -314,7 +333,8 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         len_p = len_q + np.array([len(dq), len(dr)]) - 1
         origin_p = origin_q - d_max
         shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
-        g = np.zeros((n_ch, *shape))
+        dtype = np.float32 if single else np.float64
+        g = np.zeros((n_ch, *shape), dtype)
         _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
         g_hat_conj = np.conj(_rfft2(g))
         if kl and need_overlap:
@@ -330,7 +350,9 @@ def _fft_grid(rotated, q: TransitionMap, alpha_p: float, dq, dr, metric: str, ca
         chunk = rotated[start : start + _ROTATION_CHUNK]
         base = np.empty(len(chunk))
         mass_p = np.empty(len(chunk))
-        f = np.zeros((len(chunk), n_ch, *shape) if has_box else (len(chunk), 0))
+        f = np.zeros(
+            (len(chunk), n_ch, *shape) if has_box else (len(chunk), 0), dtype if has_box else np.float64
+        )
         for b, moved in enumerate(chunk):
             a_u_scalar, a_u = p_terms(metric, moved.counts, alpha_p)
             base[b] = (a_u_scalar + b_vbar_scalar[0] + a_u @ b_vbar[0]).sum() + sum_q
