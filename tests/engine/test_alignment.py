@@ -246,6 +246,23 @@ def test_fft_search_of_asymmetric_maps_equals_brute_force(office_pair, metric):
 
 
 @pytest.mark.parametrize("metric", al.METRICS)
+def test_single_precision_search_is_brute_force_to_1e_5_and_keeps_the_best_cells(office_pair, metric):
+    """The path alignment's coarse pass (single=True) picks candidates only: its grid is brute force
+    within 1e-5 relative (float32 transforms), and its 20 best cells score, in double precision, the
+    20 best values (the shifted copies tie exactly, so the cells of a tie may come in another order)."""
+    p, q = office_pair
+    dq, dr, mask = al.lattice_shifts(3.0, R_M)
+    moved = [p, al._shifted(p, 1, -1), al._shifted(p, -2, 1)]
+    single = alignment_fft.fft_search(moved, q, p.alpha, dq, dr, mask, metric, single=True)
+    double = alignment_fft.fft_search(moved, q, p.alpha, dq, dr, mask, metric)
+    slow = al._brute_force_grid(moved, q, dq, dr, mask, metric)
+    np.testing.assert_allclose(single.full(), slow, rtol=1e-5)
+    assert np.nanmax(np.abs(single.full() - double.full())) > 0  # the float32 transforms did run
+    picked = sorted(double.at(a, i, j) for a, i, j in single.best(20))
+    np.testing.assert_allclose(picked, [double.at(a, i, j) for a, i, j in double.best(20)], rtol=1e-12)
+
+
+@pytest.mark.parametrize("metric", al.METRICS)
 def test_shifts_without_overlap_are_scored_exactly(metric):
     """Small maps, large search disk: shifts at which the maps cannot meet are outside the FFT box and get
     the no-overlap score; the whole grid still equals the definition point by point."""
