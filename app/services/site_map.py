@@ -91,10 +91,8 @@ def _queue_join(session: Session, row: SiteMapContribution) -> None:
     row.status = "pending"
 
 
-def join_held(session: Session, site_id: int) -> list[int]:
-    """Queue a join job for each held contribution of the site, and again for each whose join job
-    failed or was cancelled, oldest first; their ids. Commits."""
-    get_site(session, site_id)
+def _held(session: Session, site_id: int) -> list[SiteMapContribution]:
+    """The site's held contributions and those whose join job failed or was cancelled, oldest first."""
     rows = list(
         session.scalars(
             select(SiteMapContribution)
@@ -106,11 +104,23 @@ def join_held(session: Session, site_id: int) -> list[int]:
     )
     ids = {r.join_job_id for r in rows if r.join_job_id is not None}
     jobs = {j.id: j for j in session.scalars(select(Job).where(Job.id.in_(ids)))} if ids else {}
-    held = [
+    return [
         r
         for r in rows
         if r.status == "held" or contribution_status(r, jobs.get(r.join_job_id or 0))[0] == "failed"
     ]
+
+
+def held_count(session: Session, site_id: int) -> int:
+    """How many contributions :func:`join_held` would queue (the site page's join button)."""
+    return len(_held(session, site_id))
+
+
+def join_held(session: Session, site_id: int) -> list[int]:
+    """Queue a join job for each held contribution of the site, and again for each whose join job
+    failed or was cancelled, oldest first; their ids. Commits."""
+    get_site(session, site_id)
+    held = _held(session, site_id)
     for row in held:
         _queue_join(session, row)
     session.commit()

@@ -183,7 +183,7 @@ def site_map_html(request: Request, session: Session, site_id: int, units: str, 
     contribs, n_contribs = _newest(
         lambda s, lim, off: site_map_service.list_contributions(session, s, lim, off), site_id, LIST_LIMIT
     )
-    held = sum(c["status"] in ("held", "failed") for c in contribs)
+    held = site_map_service.held_count(session, site_id)  # all of them, not only the listed page
     body = site_map_views.summary(current, units, site.map_joining)
     body += site_map_views.actions(site_id, current is not None, held)
     if current is not None:

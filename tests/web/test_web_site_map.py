@@ -118,3 +118,15 @@ def test_manual_joining_offers_the_join_button_with_the_held_count(client, worke
     _run_all(worker)
     page = client.get(f"/sites/{site_id}/map").text
     assert 'data-version="2"' in page and "join the" not in page
+
+
+def test_the_join_button_counts_held_contributions_beyond_the_listed_page(client, site_id, maps, monkeypatch):
+    from app.web import pages
+
+    monkeypatch.setattr(pages, "LIST_LIMIT", 1)  # the page lists the newest contribution only
+    assert client.patch(f"/v1/sites/{site_id}", json={"map_joining": "manual"}).status_code == 200
+    for tmap in maps[:3]:
+        upload_map(client, tmap, site_id)
+    page = client.get(f"/sites/{site_id}/map").text
+    assert "join the 3 held or failed contributions" in page
+    assert page.count('id="contribution-') == 1
