@@ -304,6 +304,7 @@ def _fft_grid(
 ):
     """Scores (nats) of every rotation x every shift of the box dq x dr, and of no overlap (n_rot,)."""
     kl = metric == "relative_map_entropy"
+    dtype = np.float32 if single else np.float64  # of the transformed channels
     a_ubar_scalar, a_ubar = p_terms(metric, np.zeros(6), alpha_p)
     b_vbar_scalar, b_vbar = q_terms(metric, np.zeros(6), q.alpha)
     h0 = float(a_ubar_scalar[0] + b_vbar_scalar[0] + a_ubar[0] @ b_vbar[0])
@@ -333,7 +334,6 @@ def _fft_grid(
         len_p = len_q + np.array([len(dq), len(dr)]) - 1
         origin_p = origin_q - d_max
         shape = tuple(scipy.fft.next_fast_len(int(n), real=True) for n in len_p)
-        dtype = np.float32 if single else np.float64
         g = np.zeros((n_ch, *shape), dtype)
         _scatter(g, q, b_v - b_vbar, origin_q, mode_q, indicator)
         g_hat_conj = np.conj(_rfft2(g))
@@ -350,9 +350,7 @@ def _fft_grid(
         chunk = rotated[start : start + _ROTATION_CHUNK]
         base = np.empty(len(chunk))
         mass_p = np.empty(len(chunk))
-        f = np.zeros(
-            (len(chunk), n_ch, *shape) if has_box else (len(chunk), 0), dtype if has_box else np.float64
-        )
+        f = np.zeros((len(chunk), n_ch, *shape) if has_box else (len(chunk), 0), dtype)
         for b, moved in enumerate(chunk):
             a_u_scalar, a_u = p_terms(metric, moved.counts, alpha_p)
             base[b] = (a_u_scalar + b_vbar_scalar[0] + a_u @ b_vbar[0]).sum() + sum_q

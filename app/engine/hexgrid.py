@@ -244,19 +244,25 @@ def _path_counts_kernel(x, y, radius, buf_q, buf_r, buf_k):
     return u, out[:u].copy(), counts[:u].copy()
 
 
+def _path_inputs(xy: np.ndarray, hex_radius_m: float):
+    """A path's (n >= 2, 2) finite positions as the kernels take them: x, y, radius and a crossing
+    buffer (3, cap) large enough for the whole path."""
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("path positions must be finite")
+    length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    cap = max_crossings(length, hex_radius_m) + 4 * len(xy)
+    return xy[:, 0].copy(), xy[:, 1].copy(), float(hex_radius_m), np.empty((3, cap), np.int64)
+
+
 def path_hex_counts(xy_m: np.ndarray, hex_radius_m: float = DEFAULT_HEX_RADIUS_M):
     """The map of a polyline of positions (n >= 2, 2) in one compiled pass: sorted unique hexagon keys
     (q * 2**32 + r) and their (m, 6) counts, every crossed edge counted once on each side, the start
     hexagon held even with no crossing (what ``TransitionMap.from_path`` builds)."""
-    xy = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
-    if len(xy) < 2 or not np.all(np.isfinite(xy)):
-        raise ValueError("a path needs at least two finite positions")
-    length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
-    cap = max_crossings(length, hex_radius_m) + 4 * len(xy)
-    out = np.empty((3, cap), np.int64)
-    n, keys, counts = _path_counts_kernel(
-        xy[:, 0].copy(), xy[:, 1].copy(), float(hex_radius_m), out[0], out[1], out[2]
-    )
+    xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    if len(xy) < 2:
+        raise ValueError("a path needs at least two positions")
+    x, y, radius, out = _path_inputs(xy, hex_radius_m)
+    n, keys, counts = _path_counts_kernel(x, y, radius, out[0], out[1], out[2])
     if n < 0:
         raise ValueError("path crossing buffer overflow")
     return keys, counts
@@ -267,15 +273,11 @@ def path_crossings(xy_m: np.ndarray, hex_radius_m: float = DEFAULT_HEX_RADIUS_M)
 
     Consecutive steps are chained (each starts in the hexagon the previous one ended in).
     """
-    xy = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+    xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
     if len(xy) < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if not np.all(np.isfinite(xy)):
-        raise ValueError("path positions must be finite")
-    length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
-    cap = max_crossings(length, hex_radius_m) + 4 * len(xy)
-    out = np.empty((3, cap), np.int64)
-    n = _path_kernel(xy[:, 0].copy(), xy[:, 1].copy(), float(hex_radius_m), out[0], out[1], out[2])
+    x, y, radius, out = _path_inputs(xy, hex_radius_m)
+    n = _path_kernel(x, y, radius, out[0], out[1], out[2])
     if n < 0:
         raise ValueError("path crossing buffer overflow")
     return out[0, :n].copy(), out[1, :n].copy(), out[2, :n].copy()

@@ -90,9 +90,8 @@ class TransitionMap:
     @classmethod
     def from_path(cls, xy_m, hex_radius_m=DEFAULT_HEX_RADIUS_M, alpha=DEFAULT_ALPHA):
         """The map of one walked path of positions (n, 2) in metres: every crossed edge counted once."""
-        xy = np.asarray(xy_m, np.float64).reshape(-1, 2)
-        if len(xy) >= 2 and np.all(np.isfinite(xy)):  # one compiled pass (the alignment's hot path)
-            keys, counts = hexgrid.path_hex_counts(xy, hex_radius_m)
+        if len(np.asarray(xy_m).reshape(-1, 2)) >= 2:  # one compiled pass (the alignment's hot path)
+            keys, counts = hexgrid.path_hex_counts(xy_m, hex_radius_m)
             return cls(keys_to_qr(keys), counts, float(hex_radius_m), float(alpha))
         q, r, k = hexgrid.path_crossings(xy_m, hex_radius_m)
         tmap = cls.from_crossings(q, r, k, None, hex_radius_m, alpha)

@@ -14,6 +14,7 @@ another, never half a version.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -143,7 +144,7 @@ def _merge(
     n_base: int,
     params: MergeParams,
     is_cancelled,
-    base_scores: list[float] | None = None,
+    base_scores: Sequence[float] = (),
 ) -> tuple[TransitionMap | None, list[tuple[_Item, engine_merge.Joined]], list[int]]:
     """The engine's merge of the items that can join: the merged map, each item's outcome (skipped
     ones not merged) and the map ids in the order they joined."""
@@ -159,7 +160,7 @@ def _merge(
                 base=base,
                 base_contributions=max(n_base, 1),
                 cancelled=is_cancelled,
-                base_scores=base_scores or (),
+                base_scores=base_scores,
             )
         except MapMismatchError as exc:
             res = engine_merge.MapMerge(
@@ -177,23 +178,13 @@ def _merge(
 
 def _outcome(contribution_id: int, joined: engine_merge.Joined) -> Outcome:
     t = joined.transform
-    if t is None:
-        return Outcome(
-            contribution_id,
-            False,
-            shared_hexes=joined.shared_hexes,
-            reason=joined.reason,
-            alignment_bits_per_hex=joined.per_shared_hex_bits,
-        )
     return Outcome(
         contribution_id,
-        True,
-        t.rotation_rad,
-        t.tx_m,
-        t.ty_m,
-        joined.shared_hexes,
-        None,
-        joined.per_shared_hex_bits,
+        t is not None,
+        *((t.rotation_rad, t.tx_m, t.ty_m) if t is not None else (None, None, None)),
+        shared_hexes=joined.shared_hexes,
+        reason=joined.reason,
+        alignment_bits_per_hex=joined.per_shared_hex_bits,
     )
 
 
